@@ -1,0 +1,39 @@
+# Quickstart: `make sim` and `make test`. Both create .venv on first use.
+PYTHON ?= python3
+VENV   := .venv
+BIN    := $(VENV)/bin
+STAMP  := $(VENV)/.installed-stamp
+OUT    := out
+
+.PHONY: sim test lint bench clean
+
+$(STAMP): pyproject.toml
+	@$(PYTHON) -c 'import sys; sys.exit(0 if sys.version_info >= (3, 11) else "mailbot needs Python 3.11 or newer; found " + sys.version.split()[0])'
+	@test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
+	$(BIN)/python -m pip install --quiet --disable-pip-version-check -e '.[dev]'
+	@touch $(STAMP)
+
+# Until the simulator lands: validate, plan and render a route on the bundled carleton map.
+sim: $(STAMP)
+	@mkdir -p $(OUT)
+	$(BIN)/mailbot-map validate carleton
+	$(BIN)/mailbot-map route carleton UC Mackenzie/Minto
+	$(BIN)/mailbot-map render carleton --route UC Mackenzie/Minto -o $(OUT)/carleton-route.svg
+	$(BIN)/mailbot-map show carleton --route UC Mackenzie/Minto
+
+# pytest exits 5 when it collects nothing; that must fail loudly, not look like a pass.
+test: $(STAMP)
+	@$(BIN)/python -m pytest -q; status=$$?; \
+	if [ $$status -eq 5 ]; then echo "make test: pytest collected no tests" >&2; fi; \
+	exit $$status
+
+lint: $(STAMP)
+	$(BIN)/ruff check .
+	$(BIN)/ruff format --check .
+	$(BIN)/mypy
+
+bench: $(STAMP)
+	$(BIN)/python -m benchmarks.planner
+
+clean:
+	rm -rf $(VENV) $(OUT) .pytest_cache .mypy_cache .ruff_cache .hypothesis

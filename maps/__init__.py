@@ -1,0 +1,1 @@
+"""Bundled tunnel maps, one directory each (``junctions.csv``, ``beacons.csv``, ``hallways.csv``)."""

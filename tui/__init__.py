@@ -1,0 +1,1 @@
+"""Textual terminal dashboard (``mailbot dash``)."""
