@@ -235,3 +235,16 @@ def test_every_verb_has_help() -> None:
 
 def test_no_temporary_files_are_left_behind(mapdir: Path) -> None:
     assert [p.name for p in mapdir.iterdir() if p.name.startswith(".")] == []
+
+
+def test_render_and_show_on_the_bundled_map(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    out = tmp_path / "carleton.svg"
+    code, text, err = run(capsys, "render", "carleton", "--route", "UC", "Mackenzie/Minto", "-o", str(out))
+    assert code == 0, err
+    assert out.read_bytes().startswith(b"<?xml")
+    code, text, _ = run(capsys, "show", "carleton", "--route", "UC", "Mackenzie/Minto")
+    assert code == 0
+    assert "Nicol            left" in text
+    code, _, err = run(capsys, "render", "carleton", "-o", str(tmp_path / "map.gif"))
+    assert code == 1
+    assert ".gif" in err and not (tmp_path / "map.gif").exists()

@@ -1,0 +1,239 @@
+"""Plain-text drawings and listings of maps and routes."""
+
+from __future__ import annotations
+
+from dataclasses import replace
+
+import pytest
+
+from mapping.model import Exit, Junction, Side, TunnelMap
+from mapping.planner import plan
+from mapping.terminal import ROUTE_CHAR, describe, describe_route, draw, junction_keys
+
+
+def placed_map() -> TunnelMap:
+    """Five junctions on a loop with a spur out of the mapped area, sides matching positions."""
+    tmap = TunnelMap()
+    for jid, name, pos, station, dock in [
+        ("mail", "Mail room", (0.0, 0.0), False, True),
+        ("j2", None, (30.0, 0.0), False, False),
+        ("tory", "Tory", (30.0, 20.0), True, False),
+        ("j4", None, (60.0, 0.0), False, False),
+        ("lib", "Library", (60.0, 20.0), True, True),
+    ]:
+        tmap.add_junction(Junction(jid, name=name, position=pos, station=station, dock=dock))
+    beacon = {"mail": "b1", "j2": "b2", "tory": "b3", "j4": "b4", "lib": "b5"}
+    for a, side, b, length in [
+        ("mail", Side.E, "j2", 30.0),
+        ("j2", Side.N, "tory", 20.0),
+        ("j2", Side.E, "j4", 30.0),
+        ("j4", Side.N, "lib", 20.0),
+        ("tory", Side.E, "lib", 35.0),
+    ]:
+        tmap.link(a, side, b, beacon=beacon[b], back_beacon=beacon[a], length_m=length, width_m=3.0)
+    tmap.link("j4", Side.E, "99", beacon="b9")
+    return tmap
+
+
+def unplaced_map() -> TunnelMap:
+    tmap = TunnelMap()
+    for jid in ("1", "2", "3", "4"):
+        tmap.add_junction(Junction(jid, station=jid == "4"))
+    tmap.link("1", Side.N, "2", beacon="12", back_beacon="21")
+    tmap.link("2", Side.E, "3", back=Side.S, beacon="23", back_beacon="32")
+    tmap.link("3", Side.N, "4", back=Side.W, beacon="34", back_beacon="43")
+    tmap.link("1", Side.W, "25", beacon="15")
+    return tmap
+
+
+def grid_and_legend(text: str) -> tuple[list[str], list[str]]:
+    lines = text.splitlines()
+    blank = len(lines) - 1 - lines[::-1].index("")  # the grid itself may have empty rows
+    return lines[:blank], lines[blank + 1 :]
+
+
+def find(grid: list[str], key: str) -> tuple[int, int]:
+    """(column, row) of a one-character key, which must appear exactly once."""
+    hits = [(line.index(key), row) for row, line in enumerate(grid) if key in line]
+    assert len(hits) == 1, (key, grid)
+    return hits[0]
+
+
+def cell(grid: list[str], col: int, row: int) -> str:
+    return grid[row][col] if col < len(grid[row]) else " "
+
+
+def test_keys_follow_file_order() -> None:
+    assert list(junction_keys(placed_map()).values()) == ["A", "B", "C", "D", "E"]
+
+
+def test_keys_stay_unique_past_one_character() -> None:
+    tmap = TunnelMap()
+    for i in range(70):
+        tmap.add_junction(Junction(f"j{i}", position=(float(i), 0.0)))
+    keys = junction_keys(tmap)
+    assert len(set(keys.values())) == 70
+    assert {len(k) for k in keys.values()} == {2}
+
+
+def test_grid_shows_every_key_and_legend_every_junction() -> None:
+    tmap = placed_map()
+    grid, legend = grid_and_legend(draw(tmap))
+    keys = junction_keys(tmap)
+    for key in keys.values():
+        find(grid, key)
+    for junction in tmap.junctions.values():
+        (line,) = [entry for entry in legend if entry.startswith(keys[junction.id] + " ")]
+        assert f" {junction.id} " in line
+        assert (junction.name or "") in line
+        assert ("[station]" in line) == junction.station
+        assert ("[dock]" in line) == junction.dock
+        assert f"beacon {tmap.junction_beacon(junction.id)}" in line
+
+
+def test_grid_keeps_the_layout() -> None:
+    grid, _ = grid_and_legend(draw(placed_map()))
+    a, b, c, d, e = (find(grid, k) for k in "ABCDE")
+    assert a[1] == b[1] == d[1] and c[1] == e[1] < a[1]  # the bottom row and the top row
+    assert a[0] < b[0] == c[0] < d[0] == e[0]
+    # 30 m across and 20 m up, with characters about twice as tall as wide.
+    assert (b[0] - a[0]) / (a[1] - c[1]) == pytest.approx(2 * 30 / 20, rel=0.2)
+
+
+def test_hallways_are_drawn_with_line_characters() -> None:
+    grid, _ = grid_and_legend(draw(placed_map()))
+    (ax, ay), (bx, _), (cx, cy) = find(grid, "A"), find(grid, "B"), find(grid, "C")
+    assert {cell(grid, col, ay) for col in range(ax + 1, bx)} == {"-"}
+    assert {cell(grid, cx, row) for row in range(cy + 1, ay)} == {"|"}
+    assert ROUTE_CHAR not in "".join(grid)
+    (dx, dy) = find(grid, "D")
+    assert cell(grid, dx + 1, dy) == "."  # the side that leaves the mapped area
+
+
+def test_route_hallways_are_marked() -> None:
+    tmap = placed_map()
+    route = plan(tmap, "mail", "lib")
+    assert route.path == ("mail", "j2", "j4", "lib")
+    grid, legend = grid_and_legend(draw(tmap, route))
+    (ax, ay), (bx, _), (cx, cy), (dx, _), (ex, ey) = (find(grid, k) for k in "ABCDE")
+    assert {cell(grid, col, ay) for col in range(ax + 1, dx) if col != bx} == {ROUTE_CHAR}
+    assert {cell(grid, ex, row) for row in range(ey + 1, ay)} == {ROUTE_CHAR}
+    assert {cell(grid, cx, row) for row in range(cy + 1, ay)} == {"|"}  # off the route
+    assert {cell(grid, col, cy) for col in range(cx + 1, ex)} == {"-"}
+    assert legend[-1] == "route mail → j2 → j4 → lib, 80 m"
+
+
+def test_diagonal_hallways_lean_the_right_way() -> None:
+    tmap = TunnelMap()
+    for jid, pos in [("o", (0.0, 0.0)), ("ne", (10.0, 8.0)), ("se", (20.0, 0.0))]:
+        tmap.add_junction(Junction(jid, position=pos))
+    tmap.link("o", Side.N, "ne", back=Side.W)
+    tmap.link("ne", Side.E, "se", back=Side.N)
+    grid, _ = grid_and_legend(draw(tmap, width=41, height=11))
+    (ox, _), (nx, _), (sx, _) = find(grid, "A"), find(grid, "B"), find(grid, "C")
+    left = {ch for line in grid for ch in line[ox + 1 : nx]} - {" "}
+    right = {ch for line in grid for ch in line[nx + 1 : sx]} - {" "}
+    assert left == {"/"} and right == {"\\"}
+
+
+def test_nearby_junctions_keep_their_own_keys() -> None:
+    tmap = TunnelMap()
+    for jid, pos in [("a", (0.0, 0.0)), ("b", (0.01, 0.0)), ("c", (100.0, 50.0))]:
+        tmap.add_junction(Junction(jid, position=pos))
+    grid, _ = grid_and_legend(draw(tmap))
+    for key in "ABC":
+        find(grid, key)
+
+
+@pytest.mark.parametrize("width", [30, 50, 78, 120])
+def test_lines_fit_the_width(width: int) -> None:
+    tmap = placed_map()
+    tmap.update_junction(replace(tmap.junctions["tory"], name="Tory Building and a very long name indeed"))
+    route = plan(tmap, "mail", "tory")
+    for text in (
+        draw(tmap, route, width=width, height=12),
+        draw(unplaced_map(), plan(unplaced_map(), "1", "4"), width=width),
+        describe(tmap, width=width),
+        describe_route(route, tmap, width=width),
+    ):
+        assert max(len(line) for line in text.splitlines()) <= width
+
+
+def test_grid_fits_the_height() -> None:
+    grid, _ = grid_and_legend(draw(placed_map(), height=8))
+    assert len(grid) <= 8
+
+
+def test_map_without_positions_lists_neighbours() -> None:
+    text = draw(unplaced_map())
+    lines = text.splitlines()
+    assert "no positions" in lines[0]
+    rows = {line.split()[0]: line.split()[1:] for line in lines[1:]}
+    assert rows == {
+        "1": ["N→2", "W→25"],
+        "2": ["E→3", "S→1"],
+        "3": ["N→4", "S→2"],
+        "4": ["[station]", "W→3"],
+    }
+    assert ROUTE_CHAR not in text
+
+
+def test_describe_gives_each_side_with_hallway_and_beacon() -> None:
+    text = describe(placed_map())
+    lines = text.splitlines()
+    assert lines[0] == "5 junctions, 5 hallways, 0 beacons listed"
+    j4 = lines.index("j4 beacon b4  at (60, 0)")
+    assert lines[j4 + 1 : j4 + 4] == [
+        '  N → lib "Library"  20 m long, 3 m wide  beacon b5',
+        "  E → 99 (edge of the mapped area)  beacon b9",
+        "  W → j2  30 m long, 3 m wide  beacon b2",
+    ]
+    assert 'lib "Library" [station] [dock] beacon b5  at (60, 20)' in lines
+
+
+def test_describe_without_sizes_or_positions() -> None:
+    lines = describe(unplaced_map()).splitlines()
+    assert lines[1:4] == [
+        "1 beacon 21",
+        "  N → 2  beacon 12",
+        "  W → 25 (edge of the mapped area)  beacon 15",
+    ]
+
+
+def test_describe_flags_a_side_with_no_way_back() -> None:
+    tmap = unplaced_map()
+    tmap.update_junction(tmap.junctions["3"].with_exit(Side.E, Exit("x", "1")))
+    assert "  E → 1  (no side of 1 leads back)  beacon x" in describe(tmap).splitlines()
+
+
+def test_describe_route_lists_actions_in_order_with_total() -> None:
+    tmap = placed_map()
+    route = plan(tmap, "mail", "lib")
+    lines = describe_route(route).splitlines()
+    assert lines[0] == "from mail, leave by East"
+    assert [line.split()[:3] for line in lines[1:-1]] == [
+        ["j2", "straight", "beacon"],
+        ["j4", "left", "beacon"],
+        ["lib", "arrive", "beacon"],
+    ]
+    assert [line.split()[-1] for line in lines[1:-1]] == ["b2", "b4", "b5"]
+    assert lines[-1] == "total 80 m"
+    named = describe_route(route, tmap).splitlines()
+    assert named[0] == 'from mail "Mail room", leave by East'
+    assert named[-2].split()[:3] == ["lib", '"Library"', "arrive"]
+
+
+def test_describe_route_without_lengths() -> None:
+    tmap = unplaced_map()
+    lines = describe_route(plan(tmap, "1", "4")).splitlines()
+    assert [line.split()[1] for line in lines[1:-1]] == ["right", "straight", "arrive"]
+    assert lines[-1] == "total length unknown"
+
+
+def test_describe_route_to_where_the_robot_is() -> None:
+    assert describe_route(plan(placed_map(), "j2", "j2")) == "already at j2; 0 m"
+
+
+def test_empty_map() -> None:
+    assert draw(TunnelMap()) == "(no junctions)"
+    assert describe(TunnelMap()) == "0 junctions, 0 hallways, 0 beacons listed"
