@@ -13,49 +13,14 @@ import pytest
 
 from mapping import store
 from mapping.errors import MapError
-from mapping.model import Junction, Side, TunnelMap
+from mapping.model import Junction, TunnelMap
 from mapping.planner import plan
 from mapping.render import DPI, FIGSIZE_IN, render_map
+from tests.conftest import lineage_file
+from tests.mapping.sample_maps import placed_map, unplaced_map
 
 SVG_TEXT = "{http://www.w3.org/2000/svg}text"
 PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
-LINEAGE = Path("/work/shared/data/lineage")
-
-
-def placed_map() -> TunnelMap:
-    """Five junctions on a loop with a spur out of the mapped area, sides matching positions."""
-    tmap = TunnelMap()
-    for jid, name, pos, station, dock in [
-        ("A", "Mail room", (0.0, 0.0), False, True),
-        ("B", None, (30.0, 0.0), False, False),
-        ("C", "Tory", (30.0, 20.0), True, False),
-        ("D", None, (60.0, 0.0), False, False),
-        ("E", "Library", (60.0, 20.0), True, False),
-    ]:
-        tmap.add_junction(Junction(jid, name=name, position=pos, station=station, dock=dock))
-    beacon = {"A": "b1", "B": "b2", "C": "b3", "D": "b4", "E": "b5"}
-    for a, side, b, length in [
-        ("A", Side.E, "B", 30.0),
-        ("B", Side.N, "C", 20.0),
-        ("B", Side.E, "D", 30.0),
-        ("D", Side.N, "E", 20.0),
-        ("C", Side.E, "E", 35.0),
-    ]:
-        tmap.link(a, side, b, beacon=beacon[b], back_beacon=beacon[a], length_m=length, width_m=3.0)
-    tmap.link("D", Side.E, "99", beacon="b9")
-    return tmap
-
-
-def lineage_style_map() -> TunnelMap:
-    """Junctions with sides only, as the lineage wrote them, and a side off the mapped area."""
-    tmap = TunnelMap()
-    for jid in ("1", "2", "3", "4"):
-        tmap.add_junction(Junction(jid))
-    tmap.link("1", Side.N, "2", beacon="12", back_beacon="21")
-    tmap.link("2", Side.E, "3", back=Side.S, beacon="23", back_beacon="32")
-    tmap.link("3", Side.N, "4", back=Side.W, beacon="34", back_beacon="43")
-    tmap.link("1", Side.W, "25", beacon="15")
-    return tmap
 
 
 def svg_texts(path: Path) -> list[str]:
@@ -173,7 +138,7 @@ def test_render_leaves_global_settings_alone(tmp_path: Path) -> None:
 
 
 def test_map_without_positions_renders_as_schematic(tmp_path: Path) -> None:
-    tmap = lineage_style_map()
+    tmap = unplaced_map()
     out = tmp_path / "lineage.svg"
     render_map(tmap, out, route=plan(tmap, "1", "4"), title="2021-22")
     texts = svg_texts(out)
@@ -195,7 +160,7 @@ def test_partly_placed_map_says_how_many_lack_positions(tmp_path: Path) -> None:
 
 
 def test_schematic_renders_deterministically(tmp_path: Path) -> None:
-    tmap = lineage_style_map()
+    tmap = unplaced_map()
     render_map(tmap, tmp_path / "a.png")
     render_map(tmap, tmp_path / "b.png")
     assert (tmp_path / "a.png").read_bytes() == (tmp_path / "b.png").read_bytes()
@@ -204,7 +169,7 @@ def test_schematic_renders_deterministically(tmp_path: Path) -> None:
 def test_empty_and_disconnected_maps_render(tmp_path: Path) -> None:
     render_map(TunnelMap(), tmp_path / "empty.svg")
     assert "no junctions" in svg_texts(tmp_path / "empty.svg")
-    tmap = lineage_style_map()
+    tmap = unplaced_map()
     tmap.add_junction(Junction("lonely"))
     render_map(tmap, tmp_path / "apart.svg")
     assert "lonely" in svg_texts(tmp_path / "apart.svg")
@@ -212,9 +177,7 @@ def test_empty_and_disconnected_maps_render(tmp_path: Path) -> None:
 
 @pytest.mark.parametrize("name", ["2021-22/map.csv", "2022-23/development_map.csv"])
 def test_lineage_files_render(tmp_path: Path, name: str) -> None:
-    source = LINEAGE / name
-    if not source.is_file():
-        pytest.skip(f"{source} is not available here")
+    source = lineage_file(name)
     tmap = store.load(source).map
     out = tmp_path / "lineage.svg"
     render_map(tmap, out)

@@ -9,41 +9,15 @@ import pytest
 from mapping.model import Exit, Junction, Side, TunnelMap
 from mapping.planner import plan
 from mapping.terminal import ROUTE_CHAR, describe, describe_route, draw, junction_keys
+from tests.mapping import sample_maps
 
 
 def placed_map() -> TunnelMap:
-    """Five junctions on a loop with a spur out of the mapped area, sides matching positions."""
-    tmap = TunnelMap()
-    for jid, name, pos, station, dock in [
-        ("mail", "Mail room", (0.0, 0.0), False, True),
-        ("j2", None, (30.0, 0.0), False, False),
-        ("tory", "Tory", (30.0, 20.0), True, False),
-        ("j4", None, (60.0, 0.0), False, False),
-        ("lib", "Library", (60.0, 20.0), True, True),
-    ]:
-        tmap.add_junction(Junction(jid, name=name, position=pos, station=station, dock=dock))
-    beacon = {"mail": "b1", "j2": "b2", "tory": "b3", "j4": "b4", "lib": "b5"}
-    for a, side, b, length in [
-        ("mail", Side.E, "j2", 30.0),
-        ("j2", Side.N, "tory", 20.0),
-        ("j2", Side.E, "j4", 30.0),
-        ("j4", Side.N, "lib", 20.0),
-        ("tory", Side.E, "lib", 35.0),
-    ]:
-        tmap.link(a, side, b, beacon=beacon[b], back_beacon=beacon[a], length_m=length, width_m=3.0)
-    tmap.link("j4", Side.E, "99", beacon="b9")
-    return tmap
+    return sample_maps.placed_map(("mail", "j2", "tory", "j4", "lib"), last_is_dock=True)
 
 
 def unplaced_map() -> TunnelMap:
-    tmap = TunnelMap()
-    for jid in ("1", "2", "3", "4"):
-        tmap.add_junction(Junction(jid, station=jid == "4"))
-    tmap.link("1", Side.N, "2", beacon="12", back_beacon="21")
-    tmap.link("2", Side.E, "3", back=Side.S, beacon="23", back_beacon="32")
-    tmap.link("3", Side.N, "4", back=Side.W, beacon="34", back_beacon="43")
-    tmap.link("1", Side.W, "25", beacon="15")
-    return tmap
+    return sample_maps.unplaced_map(last_is_station=True)
 
 
 def grid_and_legend(text: str) -> tuple[list[str], list[str]]:
