@@ -1,0 +1,213 @@
+"""The robot's configuration: one TOML file read by the robot and the simulator alike.
+
+Every section is a frozen dataclass with defaults fitted to the lineage's hardware, so an empty
+(or missing) file is a working configuration. Loading checks every key and names the file, the
+section and the key of each mistake; calibration tools update one section and write the file
+atomically, leaving the rest as it was (comments are not kept: TOML writers do not keep them).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import os
+import tempfile
+import tomllib
+import types
+import typing
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import tomli_w
+
+from mailbot.errors import MailbotError
+
+CONFIG_ENV = "MAILBOT_CONFIG"
+
+
+@dataclass(frozen=True, slots=True)
+class RobotGeometry:
+    """The Create 2's drive: shared by odometry, the simulator and the driver."""
+
+    wheel_base_m: float = 0.235
+    wheel_diameter_m: float = 0.072
+    counts_per_rev: float = 508.8
+    body_radius_m: float = 0.17
+    max_wheel_mps: float = 0.5
+
+    @property
+    def metres_per_count(self) -> float:
+        return math.pi * self.wheel_diameter_m / self.counts_per_rev
+
+
+@dataclass(frozen=True, slots=True)
+class IrMount:
+    """Where an IR sensor sits in the robot frame (x forward, y left, metres) and where it looks
+    (degrees from straight ahead, counter-clockwise; -90 looks straight right)."""
+
+    x_m: float
+    y_m: float
+    angle_deg: float
+
+
+@dataclass(frozen=True, slots=True)
+class IrConfig:
+    #: ``gp2y0a41`` (4–30 cm), ``gp2y0a21`` (10–80 cm) or ``lineage`` (the 2021–23 robot as measured)
+    profile: str = "gp2y0a41"
+    #: The forward beam looks 20° ahead of the rear one, as in the 2022–23 code.
+    front: IrMount = IrMount(0.06, -0.16, -70.0)
+    rear: IrMount = IrMount(-0.02, -0.165, -90.0)
+
+
+@dataclass(frozen=True, slots=True)
+class BleConfig:
+    """The beacons' radio as the robot hears it; docs/ble.md says where each number comes from
+    (``python -m benchmarks.ble_fit`` refits the path loss from the lineage's files)."""
+
+    rssi_at_1m_dbm: float = -69.5
+    path_loss_exponent: float = 1.81
+    packet_sigma_db: float = 5.2
+    beacon_spread_sigma_db: float = 2.69
+    reception: float = 0.904
+    reception_with_people: float = 0.848
+    people_loss_db: float = 3.0  # an assumption: not measured
+    sensitivity_dbm: float = -98.0
+    advertising_interval_s: float = 0.1
+    scan_interval_s: float = 0.01125  # BlueZ discovery: window = interval, always listening
+    scan_window_s: float = 0.01125
+    #: Per-beacon RSSI at 1 m, by beacon id, where a beacon has been calibrated on its own.
+    rssi_at_1m_by_beacon: dict[str, float] = field(default_factory=dict)
+
+
+@dataclass(frozen=True, slots=True)
+class Config:
+    robot: RobotGeometry = RobotGeometry()
+    ir: IrConfig = IrConfig()
+    ble: BleConfig = BleConfig()
+
+
+def default_path() -> Path:
+    """``$MAILBOT_CONFIG``, else ``/etc/mailbot/mailbot.toml`` if it exists, else the user's config."""
+    if os.environ.get(CONFIG_ENV):
+        return Path(os.environ[CONFIG_ENV])
+    system = Path("/etc/mailbot/mailbot.toml")
+    if system.is_file():
+        return system
+    base = Path(os.environ.get("XDG_CONFIG_HOME") or Path.home() / ".config")
+    return base / "mailbot" / "mailbot.toml"
+
+
+def load(path: Path | None = None) -> Config:
+    """The configuration in ``path`` (or the default file); defaults where the file is silent."""
+    path = path or default_path()
+    if not path.exists():
+        return Config()
+    return from_dict(_read(path), str(path))
+
+
+def _read(path: Path) -> dict[str, Any]:
+    try:
+        return tomllib.loads(path.read_text(encoding="utf-8"))
+    except OSError as exc:
+        raise MailbotError(f"{path}: cannot read: {exc.strerror}") from None
+    except UnicodeDecodeError:
+        raise MailbotError(f"{path}: not UTF-8 text") from None
+    except tomllib.TOMLDecodeError as exc:
+        raise MailbotError(f"{path}: invalid TOML: {exc}") from None
+
+
+def from_dict(data: dict[str, Any], source: str = "config") -> Config:
+    problems: list[str] = []
+    config = _build(Config, data, source, "", problems)
+    if problems:
+        raise MailbotError(problems)
+    return typing.cast(Config, config)
+
+
+def _build(cls: type, data: Any, source: str, section: str, problems: list[str]) -> Any:
+    where = f"[{section}]" if section else "top level"
+    if not isinstance(data, dict):
+        problems.append(f"{source}: {where}: expected a table, not {data!r}")
+        return cls()
+    known_problems = len(problems)
+    hints = typing.get_type_hints(cls)
+    fields = {f.name: f for f in dataclasses.fields(cls)}
+    values: dict[str, Any] = {}
+    for key, value in data.items():
+        if key not in fields:
+            problems.append(f"{source}: {where}: unknown key {key!r} (known: {', '.join(fields)})")
+            continue
+        name = f"{section}.{key}" if section else key
+        kind = hints[key]
+        if dataclasses.is_dataclass(kind):
+            default = fields[key].default
+            merged = value
+            if (
+                isinstance(value, dict)
+                and dataclasses.is_dataclass(default)
+                and not isinstance(default, type)
+            ):
+                merged = {**dataclasses.asdict(default), **value}  # a partial table keeps the other defaults
+            values[key] = _build(kind, merged, source, name, problems)  # type: ignore[arg-type]
+        else:
+            checked = _check(kind, value)
+            if checked is None:
+                problems.append(f"{source}: [{section}] {key}: expected {_describe(kind)}, not {value!r}")
+            else:
+                values[key] = checked
+    if len(problems) > known_problems:
+        return None  # the caller raises with every problem; a half-built table is never used
+    try:
+        return cls(**values)
+    except TypeError as exc:  # a required field missing in a nested table
+        problems.append(f"{source}: {where}: {exc}")
+        return None
+
+
+def _check(kind: Any, value: Any) -> Any:
+    if kind is float:
+        return float(value) if isinstance(value, int | float) and not isinstance(value, bool) else None
+    if kind is int:
+        return value if isinstance(value, int) and not isinstance(value, bool) else None
+    if kind is str:
+        return value if isinstance(value, str) else None
+    if kind is bool:
+        return value if isinstance(value, bool) else None
+    if typing.get_origin(kind) is dict:
+        _, item = typing.get_args(kind)
+        if not isinstance(value, dict):
+            return None
+        items = {k: _check(item, v) for k, v in value.items()}
+        return None if any(v is None for v in items.values()) else items
+    if isinstance(kind, types.UnionType):
+        return next((c for c in (_check(k, value) for k in typing.get_args(kind)) if c is not None), None)
+    return None
+
+
+def _describe(kind: Any) -> str:
+    names = {float: "a number", int: "an integer", str: "a string", bool: "true or false"}
+    if typing.get_origin(kind) is dict:
+        return f"a table of {_describe(typing.get_args(kind)[1])}s"
+    return names.get(kind, str(kind))
+
+
+def to_dict(config: Config) -> dict[str, Any]:
+    return dataclasses.asdict(config)
+
+
+def update(path: Path, section: str, values: dict[str, Any]) -> Config:
+    """Set keys of one section in the file (creating it), validate, and write atomically."""
+    data = _read(path) if path.exists() else {}
+    data.setdefault(section, {}).update(values)
+    config = from_dict(data, str(path))
+    text = tomli_w.dumps(data)
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+        with os.fdopen(fd, "w", encoding="utf-8") as handle:
+            handle.write(text)
+        Path(tmp).replace(path)
+    except OSError as exc:
+        raise MailbotError(f"{path}: cannot write: {exc.strerror}") from None
+    return config

@@ -1,0 +1,78 @@
+"""The robot config: defaults, validation messages, and atomic updates."""
+
+from __future__ import annotations
+
+import dataclasses
+from pathlib import Path
+
+import pytest
+
+from mailbot import config
+from mailbot.config import BleConfig, Config
+from mailbot.errors import MailbotError
+from tests.conftest import LINEAGE
+
+
+def test_missing_file_means_defaults(tmp_path: Path) -> None:
+    assert config.load(tmp_path / "none.toml") == Config()
+
+
+def test_partial_tables_keep_the_other_defaults(tmp_path: Path) -> None:
+    path = tmp_path / "mailbot.toml"
+    path.write_text('[ir]\nprofile = "lineage"\n[ir.front]\nangle_deg = -60\n[ble]\nreception = 0.8\n')
+    loaded = config.load(path)
+    assert loaded.ir.profile == "lineage"
+    assert loaded.ir.front.angle_deg == -60.0 and loaded.ir.front.x_m == Config().ir.front.x_m
+    assert loaded.ble.reception == 0.8 and loaded.ble.path_loss_exponent == BleConfig().path_loss_exponent
+
+
+def test_every_mistake_is_named(tmp_path: Path) -> None:
+    path = tmp_path / "mailbot.toml"
+    path.write_text('[ble]\nreception = "high"\nloudness = 3\n[ir.rear]\nx_m = true\n')
+    with pytest.raises(MailbotError) as caught:
+        config.load(path)
+    known = ", ".join(f.name for f in dataclasses.fields(BleConfig))
+    assert caught.value.lines == [
+        f"{path}: [ble] reception: expected a number, not 'high'",
+        f"{path}: [ble]: unknown key 'loudness' (known: {known})",
+        f"{path}: [ir.rear] x_m: expected a number, not True",
+    ]
+
+
+def test_invalid_toml_is_one_line(tmp_path: Path) -> None:
+    path = tmp_path / "mailbot.toml"
+    path.write_text("[ble\n")
+    with pytest.raises(MailbotError) as caught:
+        config.load(path)
+    assert len(caught.value.lines) == 1 and caught.value.lines[0].startswith(f"{path}: invalid TOML:")
+
+
+def test_update_round_trips_and_keeps_other_sections(tmp_path: Path) -> None:
+    path = tmp_path / "etc" / "mailbot.toml"
+    path.parent.mkdir()
+    path.write_text('[ir]\nprofile = "gp2y0a21"\n')
+    updated = config.update(path, "ble", {"rssi_at_1m_dbm": -61.0, "path_loss_exponent": 2.2})
+    assert updated.ble.rssi_at_1m_dbm == -61.0
+    again = config.load(path)
+    assert again == updated and again.ir.profile == "gp2y0a21"
+    assert [p.name for p in path.parent.iterdir()] == ["mailbot.toml"]
+
+
+def test_a_bad_update_writes_nothing(tmp_path: Path) -> None:
+    path = tmp_path / "mailbot.toml"
+    path.write_text('[ir]\nprofile = "gp2y0a21"\n')
+    before = path.read_bytes()
+    with pytest.raises(MailbotError):
+        config.update(path, "ble", {"reception": "x"})
+    assert path.read_bytes() == before
+
+
+def test_ble_defaults_are_the_documented_fit() -> None:
+    """BleConfig's numbers come from benchmarks.ble_fit; this catches one changing without the other."""
+    if not (LINEAGE / "2021-22" / "beacon-testing").is_dir():
+        pytest.skip("lineage beacon-testing files are not present")
+    from benchmarks.ble_fit import analyse
+
+    defaults = analyse(LINEAGE)["defaults"]
+    expected = {k: v for k, v in dataclasses.asdict(BleConfig()).items() if k != "rssi_at_1m_by_beacon"}
+    assert defaults == expected
