@@ -1,0 +1,261 @@
+"""The simulated tunnels: walls from the map's geometry, beacons, docks and obstacles.
+
+Map frame: metres, angles counter-clockwise from +x (the map's own junction bearings, clockwise
+from +y, are converted here, once). Walls are kept as numpy segment arrays so rays and contacts
+cost a few microseconds: the robot asks every 15 ms, so a shapely call per question would make
+the simulator slower than the robot it imitates. Only the segments near the robot are searched;
+that set is refreshed as it moves.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+import shapely
+from shapely.geometry import LineString
+
+from mailbot.sim.radio import Link
+from mapping.geometry import TunnelGeometry, build_geometry
+from mapping.model import SIDES, TunnelMap
+
+#: Walls farther than this from the robot are not searched (IR reach is 1.5 m at most).
+LOCAL_RADIUS_M = 3.0
+#: The local wall set is rebuilt when the robot has moved this far from where it was built.
+LOCAL_REFRESH_M = 1.0
+#: Extra loss when a wall stands between the robot and a beacon (round a corner).
+WALL_LOSS_DB = 12.0
+#: Beacon sight lines are rechecked after the robot moves this far.
+SIGHT_REFRESH_M = 0.5
+#: Beacon distances are recomputed after the robot moves this far (0.2 dB at 1 m, less beyond).
+LINK_REFRESH_M = 0.05
+
+
+@dataclass(frozen=True, slots=True)
+class Disc:
+    """A round obstacle: a bin, a cart, a person."""
+
+    x: float
+    y: float
+    radius: float
+
+
+@dataclass(frozen=True, slots=True)
+class Dock:
+    """A Home Base against a junction's wall; ``facing_rad`` is where its front (and IR) points."""
+
+    junction: str
+    x: float
+    y: float
+    facing_rad: float
+
+
+@dataclass(frozen=True, slots=True)
+class BeaconSite:
+    beacon: str
+    mac: str
+    junction: str
+    x: float
+    y: float
+
+
+def map_angle(bearing_deg: float) -> float:
+    """A compass-style bearing (clockwise from +y) as a map angle (counter-clockwise from +x)."""
+    return math.radians(90.0 - bearing_deg)
+
+
+class World:
+    def __init__(
+        self,
+        tmap: TunnelMap,
+        geometry: TunnelGeometry | None = None,
+        obstacles: Sequence[Disc] = (),
+    ) -> None:
+        self.map = tmap
+        self.geometry = geometry or build_geometry(tmap)
+        self.obstacles = tuple(obstacles)
+        segments = []
+        for line in self.geometry.walls.geoms:
+            coords = np.asarray(line.coords)
+            segments.append(np.hstack([coords[:-1], coords[1:]]))
+        self._segments = np.vstack(segments) if segments else np.zeros((0, 4))
+        self._local_at = (math.inf, math.inf)
+        self._local: list[tuple[float, float, float, float, float]] = []
+        self.beacons = self._beacon_sites()
+        self.docks = self._docks()
+        self._sight: dict[str, float] = {}
+        self._sight_at = (math.inf, math.inf)
+        self._links: dict[str, Link] = {}
+        self._links_at: tuple[float, float, bool] = (math.inf, math.inf, False)
+        self._moving: np.ndarray = np.zeros((0, 3))
+
+    # ------------------------------------------------------------------ furniture
+
+    def _beacon_sites(self) -> tuple[BeaconSite, ...]:
+        sites = []
+        for junction in self.map.junctions.values():
+            beacon = self.map.junction_beacon(junction.id)
+            if beacon is None or beacon not in self.map.beacons or junction.position is None:
+                continue
+            sites.append(BeaconSite(beacon, self.map.beacons[beacon], junction.id, *junction.position))
+        return tuple(sites)
+
+    def _docks(self) -> tuple[Dock, ...]:
+        docks = []
+        for junction in self.map.junctions.values():
+            if not junction.dock or junction.position is None:
+                continue
+            free = [side for side in SIDES if junction.exit(side).neighbour is None]
+            if not free:
+                continue  # a four-way junction has no wall to put a dock against
+            side = free[0]
+            area = self.geometry.junction_areas[junction.id]
+            half = math.sqrt(area.area) / 2
+            out = map_angle(junction.bearing_deg + side.bearing_deg)
+            x, y = junction.position
+            docks.append(Dock(junction.id, x + half * math.cos(out), y + half * math.sin(out), out + math.pi))
+        return tuple(docks)
+
+    def hallway_pose(self, a: str, b: str, along_m: float, right_gap_m: float) -> tuple[float, float, float]:
+        """(x, y, heading) ``along_m`` down the hallway from ``a`` towards ``b``, with the robot's
+        centre ``right_gap_m`` from the right-hand wall."""
+        pa, pb = self.map.junctions[a].position, self.map.junctions[b].position
+        if pa is None or pb is None:
+            raise ValueError(f"hallway {a}–{b} has no positions")
+        key = (a, b) if (a, b) in self.geometry.widths else (b, a)
+        width = self.geometry.widths[key]
+        heading = math.atan2(pb[1] - pa[1], pb[0] - pa[0])
+        ux, uy = math.cos(heading), math.sin(heading)
+        lateral = width / 2 - right_gap_m  # to the right of the centreline, negative = right
+        x = pa[0] + ux * along_m + uy * lateral
+        y = pa[1] + uy * along_m - ux * lateral
+        return x, y, heading
+
+    def dock_at(self, junction: str) -> Dock | None:
+        return next((d for d in self.docks if d.junction == junction), None)
+
+    def set_moving_discs(self, discs: np.ndarray) -> None:
+        """Discs that move (pedestrians) as an (n, 3) array of x, y, radius, for this step."""
+        self._moving = discs
+
+    # ------------------------------------------------------------------ queries
+
+    def _near(self, x: float, y: float) -> list[tuple[float, float, float, float, float]]:
+        """The segments near (x, y) as (x1, y1, dx, dy, |d|²), cached while the robot stays near.
+
+        Plain floats, not numpy: a handful of segments is all there is near the robot, and for so
+        few numpy's per-call cost is larger than the arithmetic.
+        """
+        lx, ly = self._local_at
+        if (x - lx) ** 2 + (y - ly) ** 2 > LOCAL_REFRESH_M**2:
+            s = self._segments
+            # Distance from (x, y) to each segment's bounding box.
+            dx = np.maximum(np.maximum(np.minimum(s[:, 0], s[:, 2]) - x, x - np.maximum(s[:, 0], s[:, 2])), 0)
+            dy = np.maximum(np.maximum(np.minimum(s[:, 1], s[:, 3]) - y, y - np.maximum(s[:, 1], s[:, 3])), 0)
+            near = s[dx * dx + dy * dy <= (LOCAL_RADIUS_M + LOCAL_REFRESH_M) ** 2]
+            self._local = [
+                (
+                    float(x1),
+                    float(y1),
+                    float(x2 - x1),
+                    float(y2 - y1),
+                    max(float((x2 - x1) ** 2 + (y2 - y1) ** 2), 1e-12),
+                )
+                for x1, y1, x2, y2 in near
+            ]
+            self._local_at = (x, y)
+        return self._local
+
+    def _discs(self) -> list[tuple[float, float, float]]:
+        fixed = [(d.x, d.y, d.radius) for d in self.obstacles]
+        return (
+            fixed + [(float(a), float(b), float(c)) for a, b, c in self._moving]
+            if len(self._moving)
+            else fixed
+        )
+
+    def raycast(self, x: float, y: float, angle: float, max_range: float) -> tuple[float, float]:
+        """Range to the first wall or obstacle along a ray from (x, y) (inf beyond ``max_range``)
+        and the incidence angle there (0 = square on)."""
+        return self.raycast_from(x, y, [(x, y, angle, max_range)])[0]
+
+    def raycast_from(
+        self, cx: float, cy: float, rays: list[tuple[float, float, float, float]]
+    ) -> list[tuple[float, float]]:
+        """(range, incidence) for each ray (x, y, angle, reach), all starting near the robot at cx, cy."""
+        segments = self._near(cx, cy)
+        discs = self._discs()
+        out = []
+        for ox, oy, angle, reach in rays:
+            ux, uy = math.cos(angle), math.sin(angle)
+            best, cos_inc = math.inf, 1.0
+            for x1, y1, ex, ey, length2 in segments:
+                denom = ux * ey - uy * ex
+                if denom == 0.0:
+                    continue
+                px, py = x1 - ox, y1 - oy
+                t = (px * ey - py * ex) / denom
+                if t <= 0.0 or t >= best or t > reach:
+                    continue
+                u = (px * uy - py * ux) / denom
+                if 0.0 <= u <= 1.0:
+                    best, cos_inc = t, abs(denom) / math.sqrt(length2)
+            incidence = math.acos(min(cos_inc, 1.0))
+            for dx, dy, r in discs:
+                qx, qy = dx - ox, dy - oy
+                along = ux * qx + uy * qy
+                inside = r * r - (qx * qx + qy * qy - along * along)
+                if along > 0 and inside >= 0:
+                    t = along - math.sqrt(inside)
+                    if 0 < t < best and t <= reach:
+                        best, incidence = t, 0.0
+            out.append((best, incidence))
+        return out
+
+    def nearest_contact(self, x: float, y: float) -> tuple[float, float]:
+        """Distance from a point to the nearest wall or obstacle surface, and the map angle
+        from the point towards it."""
+        best2, qx_best, qy_best = math.inf, 0.0, 0.0
+        for x1, y1, ex, ey, length2 in self._near(x, y):
+            k = min(1.0, max(0.0, ((x - x1) * ex + (y - y1) * ey) / length2))
+            qx, qy = x1 + k * ex - x, y1 + k * ey - y
+            d2 = qx * qx + qy * qy
+            if d2 < best2:
+                best2, qx_best, qy_best = d2, qx, qy
+        best, angle = math.sqrt(best2), math.atan2(qy_best, qx_best)
+        for dx, dy, r in self._discs():
+            gap = math.hypot(dx - x, dy - y) - r
+            if gap < best:
+                best, angle = gap, math.atan2(dy - y, dx - x)
+        return best, angle
+
+    def links(self, x: float, y: float, people_near: float | None = None) -> dict[str, Link]:
+        """Radio links from the robot to every beacon, with a wall loss where a corner hides it.
+
+        ``people_near`` is the distance to the nearest pedestrian, who block the signal when
+        closer than a metre.
+        """
+        sx, sy = self._sight_at
+        if (x - sx) ** 2 + (y - sy) ** 2 > SIGHT_REFRESH_M**2:
+            self._sight = {
+                site.beacon: 0.0
+                if self.geometry.free_space.covers(LineString([(x, y), (site.x, site.y)]))
+                else WALL_LOSS_DB
+                for site in self.beacons
+            }
+            self._sight_at = (x, y)
+            self._links_at = (math.inf, math.inf, False)
+        people = people_near is not None and people_near < 1.0
+        lx, ly, was_people = self._links_at
+        if (x - lx) ** 2 + (y - ly) ** 2 > LINK_REFRESH_M**2 or people != was_people:
+            self._links = {
+                site.beacon: Link(math.hypot(site.x - x, site.y - y), self._sight[site.beacon], people)
+                for site in self.beacons
+            }
+            self._links_at = (x, y, people)
+        return self._links
+
+    def contains(self, x: float, y: float) -> bool:
+        return bool(shapely.intersects_xy(self.geometry.free_space, x, y))
