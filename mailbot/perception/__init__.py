@@ -1,0 +1,1 @@
+"""Perception: odometry, the Kalman wall estimate and the beacon tracker, from SensorFrames."""

@@ -1,0 +1,52 @@
+"""Perception as the loop calls it: one SensorFrame in, one PerceptionState out.
+
+Odometry runs on every frame; the wall filter predicts from it and takes each IR reading in time
+order; the beacon tracker takes each sighting. Nothing here reads a clock: time comes in the frame.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+
+from mailbot.config import Config
+from mailbot.messages import BeaconEvent, PerceptionState, SensorFrame
+from mailbot.perception.beacons import BeaconTracker, TrackerParams
+from mailbot.perception.odometry import Odometry
+from mailbot.perception.wall import WallEstimator, WallParams
+from mailbot.sim.ir import PROFILES, IrProfile
+
+
+class Perception:
+    def __init__(
+        self,
+        config: Config,
+        macs: Mapping[str, str],
+        *,
+        profile: IrProfile | None = None,
+        wall: WallParams | None = None,
+        tracker: TrackerParams | None = None,
+        fuse_light_bumper: bool = False,
+    ) -> None:
+        """``macs`` maps beacon MACs to the map's beacon ids (the map's beacon list, inverted)."""
+        self.odometry = Odometry(config.robot)
+        self.wall = WallEstimator(
+            config.ir.front, config.ir.rear, profile or PROFILES[config.ir.profile], config.robot, wall
+        )
+        self.beacons = BeaconTracker(macs, tracker)
+        self._fuse_light_bumper = fuse_light_bumper
+
+    def update(self, frame: SensorFrame) -> PerceptionState:
+        ds, dtheta = self.odometry.update(frame.base.left_encoder, frame.base.right_encoder)
+        self.wall.predict(ds, dtheta)
+        for sample in frame.ir:
+            self.wall.update(sample)
+        if self._fuse_light_bumper:
+            self.wall.update_light_bumper(frame.base.light_bumper[5])
+        events: list[BeaconEvent] = self.beacons.update(frame.beacons, frame.t)
+        return PerceptionState(
+            frame.t,
+            self.odometry.pose,
+            self.wall.estimate(frame.t),
+            self.beacons.tracks(),
+            tuple(events),
+        )
