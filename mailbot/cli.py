@@ -1,15 +1,21 @@
-"""``mailbot``: the robot's command line (simulation, probes, service and dashboard as they land).
+"""``mailbot``: the robot's command line.
 
-``mailbot map …`` is ``mailbot-map …``, so one entry point reaches the map tools too.
+Verbs live in ``mailbot.commands`` (one module each). ``mailbot map …`` is ``mailbot-map …``, so
+one entry point reaches the map tools too. User errors print one line each and exit 1; usage
+errors exit 2; nothing prints a traceback unless MAILBOT_DEBUG is set.
 """
 
 from __future__ import annotations
 
 import argparse
+import os
 import sys
 from collections.abc import Sequence
 
 from mailbot import __version__
+from mailbot.commands import calibrate, probe
+from mailbot.errors import MailbotError
+from mapping.errors import MapError
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -17,6 +23,8 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--version", action="version", version=f"mailbot {__version__}")
     verbs = parser.add_subparsers(dest="verb", required=True, metavar="VERB")
     verbs.add_parser("map", help="the map tools (same as mailbot-map)", add_help=False)
+    probe.register(verbs)
+    calibrate.register(verbs)
     return parser
 
 
@@ -26,8 +34,25 @@ def main(argv: Sequence[str] | None = None) -> int:
         from mapping.cli import main as map_main
 
         return map_main(argv[1:])
-    build_parser().parse_args(argv)
-    return 0
+    args = build_parser().parse_args(argv)
+    try:
+        code: int = args.handler(args)
+    except (MailbotError, MapError) as exc:
+        for line in exc.lines:
+            print(line, file=sys.stderr)
+        return 1
+    except BrokenPipeError:
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        return 0
+    except Exception as exc:  # a bug of ours: one line, not a traceback
+        if os.environ.get("MAILBOT_DEBUG"):
+            raise
+        print(
+            f"mailbot: internal error: {type(exc).__name__}: {exc} (MAILBOT_DEBUG=1 shows more)",
+            file=sys.stderr,
+        )
+        return 3
+    return code
 
 
 if __name__ == "__main__":

@@ -1,0 +1,100 @@
+"""The ``mailbot`` command line: probes, calibration, and how it fails."""
+
+from __future__ import annotations
+
+import json
+import math
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from mailbot import config
+from mailbot.cli import main
+
+
+@pytest.fixture(autouse=True)
+def no_user_config(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.setenv(config.CONFIG_ENV, str(tmp_path / "absent.toml"))
+
+
+def run(capsys: pytest.CaptureFixture[str], *argv: str) -> tuple[int, str, str]:
+    code = main(list(argv))
+    out, err = capsys.readouterr()
+    return code, out, err
+
+
+def test_probe_ir_json(capsys: pytest.CaptureFixture[str]) -> None:
+    code, out, _ = run(
+        capsys, "probe", "ir", "--distance", "0.15", "--profile", "lineage", "--samples", "500", "--json"
+    )
+    assert code == 0
+    result = json.loads(out)
+    assert set(result) == {"samples", "valid", "mean_m", "std_m"}
+    assert result["samples"] == 500 and result["valid"] == 500
+    assert result["mean_m"] == pytest.approx(0.147, abs=0.0005)
+
+
+def test_probe_beacon_json_and_people(capsys: pytest.CaptureFixture[str]) -> None:
+    code, out, _ = run(capsys, "probe", "beacon", "--distance", "5", "--samples", "4000", "--json")
+    clear = json.loads(out)
+    assert code == 0 and set(clear) == {"pings", "received", "rssi_mean", "rssi_std"}
+    _, out, _ = run(capsys, "probe", "beacon", "--distance", "5", "--samples", "4000", "--people", "--json")
+    people = json.loads(out)
+    assert people["received"] < clear["received"] and people["rssi_mean"] < clear["rssi_mean"]
+
+
+def test_probe_reads_the_config_it_is_given(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    path = tmp_path / "robot.toml"
+    path.write_text("[ble]\nrssi_at_1m_dbm = -50.0\npath_loss_exponent = 2.0\n")
+    _, out, _ = run(
+        capsys, "probe", "beacon", "--distance", "1", "--samples", "4000", "--config", str(path), "--json"
+    )
+    assert json.loads(out)["rssi_mean"] == pytest.approx(-50.0, abs=0.5)
+
+
+def test_bad_values_are_one_line_and_exit_1(capsys: pytest.CaptureFixture[str]) -> None:
+    code, _, err = run(capsys, "probe", "ir", "--distance", "-1")
+    assert code == 1 and err.count("\n") == 1
+    code, _, err = run(capsys, "probe", "ir", "--distance", "0.1", "--profile", "sharp")
+    assert code == 1 and "unknown IR profile 'sharp'" in err
+
+
+def test_calibrate_rssi_fits_plots_and_writes_the_config(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    rows = ["distance_m,rssi"] + [
+        f"{d},{-60 - 20 * math.log10(d) + e}" for d in (1, 2, 4, 8) for e in (-1, 1)
+    ]
+    data = tmp_path / "walk.csv"
+    data.write_text("\n".join(rows) + "\n")
+    target = tmp_path / "robot.toml"
+    plot = tmp_path / "fit.png"
+    code, out, err = run(
+        capsys, "calibrate", "rssi", str(data), "--plot", str(plot), "--write-config", str(target), "--json"
+    )
+    assert code == 0, err
+    result = json.loads(out)
+    assert result["rssi_at_1m_dbm"] == pytest.approx(-60.0, abs=0.01)
+    assert result["path_loss_exponent"] == pytest.approx(2.0, abs=0.001)
+    assert plot.read_bytes().startswith(b"\x89PNG")
+    written = config.load(target).ble
+    assert (written.rssi_at_1m_dbm, written.path_loss_exponent) == (-60.0, 2.0)
+
+
+def test_calibrate_rssi_bad_file_names_the_line(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    data = tmp_path / "walk.csv"
+    data.write_text("distance_m,rssi\n1,-60\ntwo,-70\n")
+    target = tmp_path / "robot.toml"
+    code, _, err = run(capsys, "calibrate", "rssi", str(data), "--write-config", str(target))
+    assert code == 1
+    assert f"{data}:3:" in err
+    assert not target.exists()
+
+
+def test_no_traceback_reaches_the_user(tmp_path: Path) -> None:
+    for argv in (["probe", "ir"], ["calibrate", "rssi", str(tmp_path / "missing.csv")], ["frobnicate"]):
+        done = subprocess.run([sys.executable, "-m", "mailbot.cli", *argv], capture_output=True, text=True)
+        assert done.returncode in (1, 2), argv
+        assert "Traceback" not in done.stderr
