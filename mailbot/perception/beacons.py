@@ -20,6 +20,9 @@ from filterpy.kalman import KalmanFilter
 
 from mailbot.messages import BeaconEvent, BeaconEventKind, BeaconSighting, BeaconTrack
 
+#: Packets before a new track's filtered level is steady enough to measure a rise from.
+SETTLED_PACKETS = 10
+
 
 def white_noise_q(dt: float, variance: float) -> np.ndarray:
     """filterpy's ``Q_discrete_white_noise(2, dt, variance)``, written out: it is built for every
@@ -33,11 +36,15 @@ class TrackerParams:
     rssi_sigma_db: float = 4.5  # per-packet noise (docs/ble.md)
     rate_noise: float = 0.2  # white-noise variance of the rate's change, dB²/s³
     initial_rate_std_dbps: float = 2.0
-    trend_sigma: float = 2.0  # |rate| / σ(rate) needed to call a trend
-    leave_drop_db: float = 3.0  # below the peak by this much after closest: leaving
+    trend_sigma: float = 3.0  # |rate| / σ(rate) needed to call a trend
+    closest_sigma: float = 2.5  # after approaching, a falling trend this clear …
+    closest_drop_db: float = 2.0  # … with the level this far below its peak: the peak is past
+    rise_db: float = 8.0  # a settled level risen this much, then falling: a pass too slow to trend
+    leave_drop_db: float = 6.0  # below the peak by this much after closest: leaving
     floor_dbm: float = -97.0  # weaker than this, a trend is not trusted
     silence_timeout_s: float = 3.0
-    history_s: float = 14.0  # raw packets kept for the peak fit
+    history_s: float = 40.0  # packets kept for finding the peak
+    peak_window_s: float = 6.0  # packets this near the filtered maximum shape the peak fit
 
 
 @dataclass(slots=True)
@@ -47,7 +54,9 @@ class _Track:
     last_t: float
     phase: BeaconEventKind = BeaconEventKind.HEARD
     peak_rssi: float = -math.inf
-    history: deque[tuple[float, float]] = field(default_factory=deque)
+    history: deque[tuple[float, float, float]] = field(default_factory=deque)  # t, raw, filtered
+    low_rssi: float = math.inf  # the filtered level's lowest so far, once it has settled
+    rise_db: float = 0.0  # the largest climb of the filtered level above an earlier low
 
 
 class BeaconTracker:
@@ -83,7 +92,7 @@ class BeaconTracker:
                 )
                 track.kf.update(sighting.rssi_dbm)
                 track.last_t = sighting.t
-            track.history.append((sighting.t, sighting.rssi_dbm))
+            track.history.append((sighting.t, sighting.rssi_dbm, float(track.kf.x[0, 0])))
             while track.history and track.history[0][0] < sighting.t - self.params.history_s:
                 track.history.popleft()
             events += self._advance(track, sighting.t)
@@ -98,15 +107,27 @@ class BeaconTracker:
         p = self.params
         rssi, rate = float(track.kf.x[0, 0]), float(track.kf.x[1, 0])
         trend = rate / math.sqrt(float(track.kf.P[1, 1]))
-        track.peak_rssi = max(track.peak_rssi, rssi)
+        if len(track.history) >= SETTLED_PACKETS:  # a new track's first levels are mostly noise
+            track.peak_rssi = max(track.peak_rssi, rssi)
+            track.low_rssi = min(track.low_rssi, rssi)
+            track.rise_db = max(track.rise_db, rssi - track.low_rssi)  # a rise, low first, then high
         rising, falling = trend > p.trend_sigma and rssi > p.floor_dbm, trend < -p.trend_sigma
+        past_peak = trend < -p.closest_sigma and rssi <= track.peak_rssi - p.closest_drop_db
         kind = None
         if track.phase in (BeaconEventKind.HEARD, BeaconEventKind.LEAVING) and rising:
             kind = BeaconEventKind.APPROACHING
             track.peak_rssi = rssi
         elif track.phase is BeaconEventKind.HEARD and falling:
+            if track.rise_db >= p.rise_db:
+                # It rose clearly but too slowly to call a trend: still a pass.
+                track.phase = BeaconEventKind.CLOSEST
+                return [
+                    BeaconEvent(
+                        t, track.beacon, BeaconEventKind.CLOSEST, track.peak_rssi, self._peak_time(track)
+                    )
+                ]
             kind = BeaconEventKind.LEAVING  # it started near the beacon: no pass to report
-        elif track.phase is BeaconEventKind.APPROACHING and falling:
+        elif track.phase is BeaconEventKind.APPROACHING and past_peak:
             track.phase = BeaconEventKind.CLOSEST
             return [
                 BeaconEvent(t, track.beacon, BeaconEventKind.CLOSEST, track.peak_rssi, self._peak_time(track))
@@ -119,16 +140,20 @@ class BeaconTracker:
         return [BeaconEvent(t, track.beacon, kind, rssi)]
 
     def _peak_time(self, track: _Track) -> float | None:
-        """Vertex of a parabola fitted to the raw packets; None when they do not show a peak."""
-        if len(track.history) < 8:
+        """When the robot was nearest: the vertex of a parabola fitted to the raw packets around
+        the filtered level's maximum (the maximum itself lags by the filter's delay), or that
+        maximum's time when the packets there show no clear peak."""
+        if not track.history:
             return None
         data = np.array(track.history)
-        t0 = data[0, 0]
-        c2, c1, _ = np.polyfit(data[:, 0] - t0, data[:, 1], 2)
-        if c2 >= 0:
-            return None
-        vertex = -c1 / (2 * c2)
-        return float(t0 + vertex) if 0 <= vertex <= data[-1, 0] - t0 else None
+        t_max = float(data[int(np.argmax(data[:, 2])), 0])
+        w = self.params.peak_window_s
+        near = data[np.abs(data[:, 0] - t_max) <= w]
+        if len(near) < 8:
+            return t_max
+        c2, c1, _ = np.polyfit(near[:, 0] - t_max, near[:, 1], 2)
+        vertex = -c1 / (2 * c2) if c2 < 0 else math.inf
+        return t_max + float(vertex) if abs(vertex) <= w else t_max
 
     def tracks(self) -> tuple[BeaconTrack, ...]:
         """Every beacon heard lately, strongest first, as its filter stood at its last packet."""

@@ -214,11 +214,22 @@ def range_sigma_m(profile: IrProfile, distance_m: float, incidence_rad: float = 
 class IrSensor:
     """One simulated sensor; every random draw comes from the injected generator."""
 
-    __slots__ = ("_rng", "profile")
+    __slots__ = ("_next", "_normals", "_rng", "profile")
 
     def __init__(self, profile: IrProfile, rng: np.random.Generator) -> None:
         self.profile = profile
         self._rng = rng
+        self._normals: list[float] = []
+        self._next = 0
+
+    def _normal(self) -> float:
+        """The next standard normal draw, taken from the generator in blocks (one call per draw
+        costs more than the rest of a reading)."""
+        if self._next >= len(self._normals):
+            self._normals = self._rng.standard_normal(512).tolist()
+            self._next = 0
+        self._next += 1
+        return self._normals[self._next - 1]
 
     def read(self, true_range_m: float | None, incidence_rad: float = 0.0) -> float | None:
         """One converted reading in metres, or None when it falls outside the profile's range.
@@ -227,9 +238,9 @@ class IrSensor:
         the beam. Two normal draws per reading for ``lineage``, one otherwise, whatever the range.
         """
         p = self.profile
-        v = volts(p, true_range_m) + _noise_v(p, incidence_rad) * float(self._rng.standard_normal())
+        v = volts(p, true_range_m) + _noise_v(p, incidence_rad) * self._normal()
         if p.clamp_v > 0:
-            v = max(v, p.clamp_v + p.clamp_noise_v * float(self._rng.standard_normal()))
+            v = max(v, p.clamp_v + p.clamp_noise_v * self._normal())
         reading_m = distance_from_counts(p, counts(p, v))
         return reading_m if p.min_range_m <= reading_m <= p.max_range_m else None
 

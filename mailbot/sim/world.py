@@ -21,16 +21,42 @@ from mailbot.sim.radio import Link
 from mapping.geometry import TunnelGeometry, build_geometry
 from mapping.model import SIDES, TunnelMap
 
-#: Walls farther than this from the robot are not searched (IR reach is 1.5 m at most).
-LOCAL_RADIUS_M = 3.0
+#: Walls farther than this from the robot are not searched: the IR reach (1.5 m) plus the
+#: sensors' offset from the centre (0.2 m), and a little to spare.
+LOCAL_RADIUS_M = 1.8
 #: The local wall set is rebuilt when the robot has moved this far from where it was built.
-LOCAL_REFRESH_M = 1.0
+LOCAL_REFRESH_M = 0.5
 #: Extra loss when a wall stands between the robot and a beacon (round a corner).
 WALL_LOSS_DB = 12.0
 #: Beacon sight lines are rechecked after the robot moves this far.
 SIGHT_REFRESH_M = 0.5
 #: Beacon distances are recomputed after the robot moves this far (0.2 dB at 1 m, less beyond).
 LINK_REFRESH_M = 0.05
+#: Spatial fading: the spread of a beacon's level from spot to spot beyond the per-packet noise
+#: (the 2023–24 fit's residual, 3.4 dB, holds it and the beacons' spread), over about 1 m.
+FADING_SIGMA_DB = 3.0
+FADING_LENGTH_M = 1.0
+
+
+class _FadingField:
+    """A beacon's multipath pattern: a fixed, smooth random field of loss over the floor.
+
+    A sum of plane waves with random directions and phases, wavelength about FADING_LENGTH_M:
+    the level at one spot stays put while the robot stands there, as it does in a corridor (the
+    2021–22 walk read 6 dB stronger at 10 m than at 8.5 m), unlike per-packet noise.
+    """
+
+    def __init__(self, rng: np.random.Generator, sigma_db: float, waves: int = 8) -> None:
+        angles = rng.uniform(0, 2 * math.pi, waves)
+        k = 2 * math.pi / (FADING_LENGTH_M * rng.uniform(0.7, 1.4, waves))
+        self._waves = [
+            (float(kk * math.cos(a)), float(kk * math.sin(a)), float(phase))
+            for kk, a, phase in zip(k, angles, rng.uniform(0, 2 * math.pi, waves), strict=True)
+        ]
+        self._scale = sigma_db * math.sqrt(2 / waves)
+
+    def __call__(self, x: float, y: float) -> float:
+        return self._scale * sum(math.cos(kx * x + ky * y + phase) for kx, ky, phase in self._waves)
 
 
 @dataclass(frozen=True, slots=True)
@@ -72,7 +98,11 @@ class World:
         tmap: TunnelMap,
         geometry: TunnelGeometry | None = None,
         obstacles: Sequence[Disc] = (),
+        *,
+        fading_rng: np.random.Generator | None = None,
+        fading_sigma_db: float = FADING_SIGMA_DB,
     ) -> None:
+        """``fading_rng`` draws each beacon's fixed fading pattern; without it there is none."""
         self.map = tmap
         self.geometry = geometry or build_geometry(tmap)
         self.obstacles = tuple(obstacles)
@@ -84,6 +114,11 @@ class World:
         self._local_at = (math.inf, math.inf)
         self._local: list[tuple[float, float, float, float, float]] = []
         self.beacons = self._beacon_sites()
+        self._fading = (
+            {site.beacon: _FadingField(fading_rng, fading_sigma_db) for site in self.beacons}
+            if fading_rng is not None and fading_sigma_db > 0
+            else {}
+        )
         self.docks = self._docks()
         self._sight: dict[str, float] = {}
         self._sight_at = (math.inf, math.inf)
@@ -251,7 +286,11 @@ class World:
         lx, ly, was_people = self._links_at
         if (x - lx) ** 2 + (y - ly) ** 2 > LINK_REFRESH_M**2 or people != was_people:
             self._links = {
-                site.beacon: Link(math.hypot(site.x - x, site.y - y), self._sight[site.beacon], people)
+                site.beacon: Link(
+                    math.hypot(site.x - x, site.y - y),
+                    self._sight[site.beacon] + (self._fading[site.beacon](x, y) if self._fading else 0.0),
+                    people,
+                )
                 for site in self.beacons
             }
             self._links_at = (x, y, people)

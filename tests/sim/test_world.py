@@ -128,3 +128,20 @@ def test_crowd_is_a_function_of_the_seed() -> None:
 
     assert np.array_equal(walk(1), walk(1))
     assert not np.array_equal(walk(1), walk(2))
+
+
+def test_fading_is_fixed_in_space_with_the_stated_spread() -> None:
+    tmap = hallway_map(length=40.0, width=3.0, beacon_at_end=True)
+    world = World(tmap, fading_rng=np.random.default_rng(7))
+    calm = World(tmap)
+    losses = []
+    for x in np.arange(1.0, 39.0, 0.37):
+        link = world.links(float(x), 0.0)["B"]
+        assert link.extra_loss_db == world.links(float(x), 0.0)["B"].extra_loss_db  # same spot, same fade
+        assert link.distance_m == pytest.approx(calm.links(float(x), 0.0)["B"].distance_m)
+        losses.append(link.extra_loss_db)
+    assert calm.links(5.0, 0.0)["B"].extra_loss_db == 0.0
+    assert 2.0 < float(np.std(losses)) < 4.0
+    # Neighbouring spots 5 cm apart differ little; spots metres apart are unrelated.
+    near = [world.links(10.0, 0.0)["B"].extra_loss_db, world.links(10.06, 0.0)["B"].extra_loss_db]
+    assert abs(near[0] - near[1]) < 1.5
