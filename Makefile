@@ -34,6 +34,9 @@ lint: $(STAMP)
 
 bench: $(STAMP)
 	$(BIN)/python -m benchmarks.planner
+	$(BIN)/python -m benchmarks.perception speed
+	$(BIN)/python -m benchmarks.perception wall
+	$(BIN)/python -m benchmarks.perception beacon
 
 clean:
 	rm -rf $(VENV) $(OUT) .pytest_cache .mypy_cache .ruff_cache .hypothesis

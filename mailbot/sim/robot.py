@@ -276,7 +276,7 @@ class SimRobot:
         )
 
     def _cast(self, now: float) -> tuple[tuple[int, int, int, int, int, int], tuple[IrSample, ...]]:
-        """Light bumper and due IR readings from one vectorised ray cast (the simulator's hot path)."""
+        """Light bumper and due IR readings from one ray cast (the simulator's hot path)."""
         p, radius = self._pose, self.geometry.body_radius_m
         cos_h, sin_h = math.cos(p.heading), math.sin(p.heading)
         due: list[tuple[float, int]] = []
@@ -285,8 +285,11 @@ class SimRobot:
                 due.append((self._ir_next[i], i))
                 self._ir_next[i] += self.ir_profile.period_s
         due.sort()
-        # Light-bumper channels look out radially, so rays from the centre, less the radius, serve.
-        rays = [(p.x, p.y, p.heading + a, radius + LIGHT_BUMPER_REACH_M) for a in LIGHT_BUMPER_ANGLES]
+        # Light-bumper channels look out radially, so rays from the centre, less the radius, serve;
+        # with nothing within their reach (the clearance says so) they all read idle uncast.
+        light = self._clearance <= radius + LIGHT_BUMPER_REACH_M
+        reach = radius + LIGHT_BUMPER_REACH_M
+        rays = [(p.x, p.y, p.heading + a, reach) for a in LIGHT_BUMPER_ANGLES] if light else []
         for _, i in due:
             mount = self._mounts[i]
             rays.append(
@@ -299,13 +302,19 @@ class SimRobot:
             )
         hits = self.world.raycast_from(p.x, p.y, rays)
         # A relative signal (0–4095) that rises steeply as a surface nears; idle about 10.
-        s = [
-            10 if math.isinf(r) else min(4095, int(4095 * (0.01 / (max(r - radius, 0.0) + 0.01)) ** 1.5) + 10)
-            for r, _ in hits[:6]
-        ]
+        s = (
+            [
+                10
+                if math.isinf(r)
+                else min(4095, int(4095 * (0.01 / (max(r - radius, 0.0) + 0.01)) ** 1.5) + 10)
+                for r, _ in hits[:6]
+            ]
+            if light
+            else [10] * 6
+        )
         samples = []
         profile = self.ir_profile
-        for (t, i), (r, incidence) in zip(due, hits[6:], strict=True):
+        for (t, i), (r, incidence) in zip(due, hits[6:] if light else hits, strict=True):
             # A beam grazing a surface gets no light back: the sensor sees nothing there.
             true_range = None if math.isinf(r) or incidence >= GRAZING_RAD else r
             if self.noise is SensorNoise.NONE:
