@@ -87,7 +87,7 @@ def test_calibrate_rssi_bad_file_names_the_line(tmp_path: Path, capsys: pytest.C
     data = tmp_path / "walk.csv"
     data.write_text("distance_m,rssi\n1,-60\ntwo,-70\n")
     target = tmp_path / "robot.toml"
-    code, _, err = run(capsys, "calibrate", "rssi", str(data), "--write-config", str(target))
+    code, _, err = run(capsys, "calibrate", "rssi", str(data), "--no-plot", "--write-config", str(target))
     assert code == 1
     assert f"{data}:3:" in err
     assert not target.exists()

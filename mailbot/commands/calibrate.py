@@ -21,7 +21,12 @@ def register(verbs: argparse._SubParsersAction[argparse.ArgumentParser]) -> None
         "(a header is optional).",
     )
     rssi.add_argument("file", metavar="FILE.csv")
-    rssi.add_argument("--plot", metavar="FILE", help="write a plot of the fit (.png or .svg)")
+    rssi.add_argument(
+        "--plot",
+        metavar="FILE",
+        help="where to write the plot of the fit (.png or .svg; default: STEM-fit.png here)",
+    )
+    rssi.add_argument("--no-plot", action="store_true", help="do not write a plot")
     rssi.add_argument(
         "--write-config",
         nargs="?",
@@ -39,15 +44,16 @@ def _rssi(args: argparse.Namespace) -> int:
 
     distances, rssi = read_rssi_csv(Path(args.file))
     fit = fit_path_loss(distances, rssi)
-    if args.plot:
-        plot_fit(fit, distances, rssi, Path(args.plot))
+    plot = None if args.no_plot else Path(args.plot or f"{Path(args.file).stem}-fit.png")
+    if plot is not None:
+        plot_fit(fit, distances, rssi, plot)
     written = None
     if args.write_config is not None:
         target = Path(args.write_config) if args.write_config else config.default_path()
         config.update(target, "ble", fit.config_values())
         written = str(target)
     if args.json:
-        print(json.dumps({**fit.as_dict(), "config": written, "plot": args.plot}))
+        print(json.dumps({**fit.as_dict(), "config": written, "plot": str(plot) if plot else None}))
         return 0
     print(
         f"RSSI at 1 m {fit.rssi_at_1m_dbm:.1f} ± {fit.rssi_at_1m_stderr_db:.1f} dBm, "
@@ -55,8 +61,8 @@ def _rssi(args: argparse.Namespace) -> int:
         f"residual {fit.residual_std_db:.1f} dB over {fit.samples} readings at {len(fit.distances)} distances"
     )
     print(f"mean RSSI reaches -90 dBm at {fit.distance_at(-90.0):.1f} m")
-    if args.plot:
-        print(f"plot: {args.plot}")
+    if plot is not None:
+        print(f"plot: {plot}")
     if written:
         print(f"wrote [ble] {', '.join(f'{k} = {v}' for k, v in fit.config_values().items())} to {written}")
     return 0
