@@ -34,9 +34,11 @@ class Perception:
         )
         self.beacons = BeaconTracker(macs, tracker)
         self._fuse_light_bumper = fuse_light_bumper
+        self.last_motion = (0.0, 0.0)  # distance and turn of the latest frame, for the localiser
 
     def update(self, frame: SensorFrame) -> PerceptionState:
         ds, dtheta = self.odometry.update(frame.base.left_encoder, frame.base.right_encoder)
+        self.last_motion = (ds, dtheta)
         self.wall.predict(ds, dtheta)
         for sample in frame.ir:
             self.wall.update(sample)

@@ -135,6 +135,14 @@ class SimRobot:
         if self.mode is not OiMode.OFF:
             self.mode = OiMode.PASSIVE
 
+    def set_mode(self, mode: OiMode) -> None:
+        """Start (from Off) and then the mode asked for, as the driver sends the opcodes."""
+        if self.mode is OiMode.OFF and mode is not OiMode.OFF:
+            self.start()
+        {OiMode.PASSIVE: self.passive, OiMode.SAFE: self.safe, OiMode.FULL: self.full}.get(
+            mode, self.passive
+        )()
+
     def drive(self, command: DriveCommand) -> None:
         self._command = command
 

@@ -1,0 +1,215 @@
+"""The one loop (DESIGN.md §3), for the simulator and the robot alike.
+
+Each tick: read the robot, update perception and the map pose, write them to the blackboard,
+tick the tree, pass its command through the safety filter, drive, record. Nothing else loops;
+time is the injected clock's, and the period is the Create's stream period.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from collections.abc import Callable
+from dataclasses import asdict, dataclass, field, is_dataclass
+from pathlib import Path
+from typing import IO, Any, Protocol
+
+import py_trees
+
+from mailbot.clock import Clock
+from mailbot.messages import DriveCommand, OiMode, PerceptionState, SensorFrame
+from mailbot.perception.localiser import Localiser
+from mailbot.perception.pipeline import Perception
+from mapping.model import TunnelMap
+from mapping.planner import Route
+from trees import keys
+from trees.intersection import current_step
+
+PERIOD_S = 0.015
+
+
+class Robot(Protocol):
+    def read(self) -> SensorFrame: ...
+    def drive(self, command: DriveCommand) -> None: ...
+    def set_mode(self, mode: OiMode) -> None: ...
+
+
+@dataclass(frozen=True, slots=True)
+class SafetyFilter:
+    """Stops motion in the very tick a hazard appears, whatever the tree asked for.
+
+    A bumper stops everything on the tick it closes and, while it stays closed, forward motion
+    (backing off and turning are how the robot gets free). A wheel drop, a cliff or an e-stop
+    stops everything. Speeds are held to the limits.
+    """
+
+    max_speed_mps: float = 0.5
+
+    def __call__(
+        self, command: DriveCommand, frame: SensorFrame, bumped_before: bool, estop: bool
+    ) -> DriveCommand:
+        base = frame.base
+        if estop or base.cliff or base.wheel_drop_left or base.wheel_drop_right:
+            return DriveCommand()
+        if base.bumped and not bumped_before:
+            return DriveCommand()
+        v = max(-self.max_speed_mps, min(self.max_speed_mps, command.linear_mps))
+        if base.bumped and v > 0:
+            v = 0.0
+        return DriveCommand(v, command.angular_radps)
+
+
+class Recorder:
+    """Each tick as one JSON line: time, blackboard values, tree statuses, the command sent."""
+
+    def __init__(self, stream: IO[str]) -> None:
+        self._stream = stream
+
+    @classmethod
+    def to_file(cls, path: Path) -> Recorder:
+        return cls(path.open("w", encoding="utf-8"))
+
+    def write(self, t: float, tree: py_trees.trees.BehaviourTree, command: DriveCommand) -> None:
+        statuses = {
+            node.name: node.status.value for node in tree.root.iterate() if node.status.value != "INVALID"
+        }
+        board = {
+            key.path: _jsonable(py_trees.blackboard.Blackboard.storage.get(key.path))
+            for key in keys.ALL
+            if key.path in py_trees.blackboard.Blackboard.storage and key not in (keys.FRAME,)
+        }
+        self._stream.write(
+            json.dumps({"t": round(t, 3), "command": asdict(command), "tree": statuses, "blackboard": board})
+            + "\n"
+        )
+
+    def close(self) -> None:
+        self._stream.close()
+
+
+def _jsonable(value: Any) -> Any:
+    if is_dataclass(value) and not isinstance(value, type):
+        return {k: _jsonable(v) for k, v in asdict(value).items()}
+    if isinstance(value, dict):
+        return {str(k): _jsonable(v) for k, v in value.items()}
+    if isinstance(value, list | tuple):
+        return [_jsonable(v) for v in value]
+    if isinstance(value, float):
+        return None if not math.isfinite(value) else round(value, 4)
+    if isinstance(value, str | int | bool) or value is None:
+        return value
+    return str(value)
+
+
+@dataclass(slots=True)
+class TickLog:
+    t: float
+    x: float
+    y: float
+    command: DriveCommand
+    events: tuple[str, ...] = ()
+
+
+@dataclass(slots=True)
+class Runner:
+    robot: Robot
+    clock: Clock
+    perception: Perception
+    localiser: Localiser
+    tree: py_trees.trees.BehaviourTree
+    tmap: TunnelMap
+    safety: SafetyFilter = field(default_factory=SafetyFilter)
+    recorder: Recorder | None = None
+    on_tick: Callable[[Runner, SensorFrame], None] | None = None
+    period_s: float = PERIOD_S
+    estop: bool = False
+    _bb: Any = None
+    _bumped: bool = False
+    _mode: OiMode | None = None
+    _beacon_junction: dict[str, str] = field(default_factory=dict)
+    ticks: int = 0
+    perception_state: PerceptionState | None = None
+
+    def __post_init__(self) -> None:
+        self._bb = keys.client("runner", write=keys.ALL)
+        self._beacon_junction = {}
+        for junction in self.tmap.junctions:
+            beacon = self.tmap.junction_beacon(junction)
+            if beacon is not None:
+                self._beacon_junction[beacon] = junction
+
+    def start(self, route: Route, max_speed: float) -> None:
+        keys.put(self._bb, keys.ROUTE, route)
+        keys.put(self._bb, keys.LEG, 0)
+        keys.put(self._bb, keys.MANOEUVRE, None)
+        keys.put(self._bb, keys.JUNCTIONS, [])
+        keys.put(self._bb, keys.OUTCOME, None)
+        keys.put(self._bb, keys.BATTERY_STOP, None)
+        keys.put(self._bb, keys.BUMPS, [])
+        keys.put(self._bb, keys.RECOVERY, None)
+        keys.put(self._bb, keys.MAX_SPEED, max_speed)
+        keys.put(self._bb, keys.MODE, OiMode.FULL)
+        keys.put(self._bb, keys.COMMAND, DriveCommand())
+        self.safety = SafetyFilter(max_speed_mps=max(max_speed, 0.1))
+
+    def _hallway(self) -> None:
+        step = current_step(keys.get(self._bb, keys.ROUTE), keys.get(self._bb, keys.LEG))
+        if step is not None:
+            self.localiser.set_hallway(step[0], step[1])
+
+    def _in_hallway(self) -> bool:
+        """Between junctions, not in a manoeuvre: where the wall seen is the hallway's own."""
+        if keys.get(self._bb, keys.MANOEUVRE) is not None or keys.get(self._bb, keys.RECOVERY) is not None:
+            return False
+        pose = self.localiser.pose
+        if pose.hallway is None:
+            return False
+        margin = 1.0
+        start, end = (self._square(j) / 2 + margin for j in pose.hallway)
+        return start <= pose.along_m <= pose.length_m - end
+
+    def _square(self, junction: str) -> float:
+        area = self.localiser.geometry.junction_areas.get(junction)
+        return float(area.area) ** 0.5 if area is not None else 2.0
+
+    def tick(self) -> SensorFrame:
+        frame = self.robot.read()
+        state = self.perception_state = self.perception.update(frame)
+        self._hallway()
+        self.localiser.predict(frame.t, *self.perception.last_motion)
+        if self._in_hallway():
+            self.localiser.correct_wall(state.wall)
+        for event in state.events:
+            if event.peak_t is not None and event.beacon in self._beacon_junction:
+                self.localiser.correct_beacon(event.peak_t, self._beacon_junction[event.beacon])
+        keys.put(self._bb, keys.FRAME, frame)
+        keys.put(self._bb, keys.PERCEPTION, state)
+        keys.put(self._bb, keys.POSE, self.localiser.pose)
+        keys.put(self._bb, keys.NOW, frame.t)
+        keys.put(self._bb, keys.ESTOP, self.estop)
+        self.tree.tick()
+        mode = keys.get(self._bb, keys.MODE, OiMode.FULL)
+        if mode is not self._mode:
+            self.robot.set_mode(mode)
+            self._mode = mode
+        command = self.safety(
+            keys.get(self._bb, keys.COMMAND, DriveCommand()), frame, self._bumped, self.estop
+        )
+        self._bumped = frame.base.bumped
+        self.robot.drive(command)
+        if self.recorder is not None:
+            self.recorder.write(frame.t, self.tree, command)
+        if self.on_tick is not None:
+            self.on_tick(self, frame)
+        self.ticks += 1
+        self.clock.sleep_until(frame.t + self.period_s)
+        return frame
+
+    @property
+    def outcome(self) -> keys.Outcome | None:
+        result: keys.Outcome | None = keys.get(self._bb, keys.OUTCOME)
+        return result
+
+    @property
+    def junctions(self) -> list[dict[str, Any]]:
+        return list(keys.get(self._bb, keys.JUNCTIONS, []))

@@ -1,0 +1,137 @@
+"""One simulated delivery: the world, the robot, perception, the tree and the runner, assembled.
+
+``simulate()`` is what ``mailbot sim`` and ``mailbot bench`` run; its result is the summary
+``mailbot sim --json`` prints (issue 4). A run is a function of its arguments: every random
+number comes from generators seeded by ``seed``.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import py_trees
+
+from mailbot.clock import SimClock
+from mailbot.config import Config
+from mailbot.messages import BeaconEventKind
+from mailbot.perception.localiser import Localiser
+from mailbot.perception.pipeline import Perception
+from mailbot.runner import Recorder, Runner
+from mailbot.sim.crowd import Crowd
+from mailbot.sim.robot import RobotParams, SensorNoise, SimRobot, TruePose
+from mailbot.sim.world import World
+from mapping.model import TunnelMap
+from mapping.planner import plan
+from trees.context import TreeContext
+from trees.root import create_root
+
+#: A delivery that has not ended after this many simulated seconds per metre of route has failed.
+TIME_PER_METRE_S = 12.0
+
+
+@dataclass(slots=True)
+class Trace:
+    """What the plot needs: the driven trajectory and where junction events happened."""
+
+    xy: list[tuple[float, float]] = field(default_factory=list)
+    events: list[tuple[float, float, str]] = field(default_factory=list)
+
+
+def start_pose(world: World, ctx: TreeContext, origin: str, towards: str) -> TruePose:
+    along = ctx.square_m(origin) / 2 + 0.3
+    x, y, heading = world.hallway_pose(origin, towards, along, ctx.lane_offset_m)
+    return TruePose(x, y, heading)
+
+
+def simulate(
+    tmap: TunnelMap,
+    origin: str,
+    destination: str,
+    *,
+    seed: int = 0,
+    noise: SensorNoise = SensorNoise.NOMINAL,
+    pedestrians: int = 0,
+    max_speed: float = 0.45,
+    config: Config | None = None,
+    record: Path | None = None,
+    progress: Callable[[float, float], None] | None = None,
+    trace: Trace | None = None,
+    max_sim_s: float | None = None,
+) -> dict[str, Any]:
+    config = config or Config()
+    route = plan(tmap, origin, destination)
+    rng = np.random.default_rng(seed)
+    world = World(
+        tmap, fading_rng=np.random.default_rng(seed + 10_000) if noise is not SensorNoise.NONE else None
+    )
+    crowd = (
+        Crowd(tmap, pedestrians, np.random.default_rng(seed + 20_000), world.geometry.widths)
+        if pedestrians
+        else None
+    )
+    ctx = TreeContext(tmap, world.geometry)
+    clock = SimClock()
+    start = start_pose(world, ctx, route.path[0], route.path[1])
+    robot = SimRobot(
+        world, clock, rng, start=start, config=config, noise=noise, crowd=crowd, params=RobotParams()
+    )
+    perception = Perception(config, {mac: b for b, mac in tmap.beacons.items()}, profile=robot.ir_profile)
+    localiser = Localiser(tmap, World(tmap), config)
+    localiser.reset(start.x, start.y, start.heading)
+    py_trees.blackboard.Blackboard.clear()
+    tree = py_trees.trees.BehaviourTree(create_root(ctx))
+    recorder = Recorder.to_file(record) if record else None
+    runner = Runner(robot, clock, perception, localiser, tree, tmap, recorder=recorder)
+    runner.start(route, max_speed)
+    length = route.length_m or sum(
+        math.dist(tmap.junctions[a].position or (0, 0), tmap.junctions[b].position or (0, 0))
+        for a, b in zip(route.path, route.path[1:], strict=False)
+    )
+    limit_s = max_sim_s or max(120.0, length * TIME_PER_METRE_S)
+    travelled, last = 0.0, (start.x, start.y)
+    wall0 = time.perf_counter()
+    reason = "timeout"
+    delivered = False
+    while clock.now() < limit_s:
+        frame = runner.tick()
+        pose = robot.truth
+        travelled += math.hypot(pose.x - last[0], pose.y - last[1])
+        last = (pose.x, pose.y)
+        if trace is not None:
+            if runner.ticks % 10 == 0:
+                trace.xy.append(last)
+            state = runner.perception_state
+            if state is not None:
+                for event in state.events:
+                    if event.kind is BeaconEventKind.CLOSEST:
+                        trace.events.append((pose.x, pose.y, event.beacon))
+        if progress is not None and runner.ticks % 200 == 0:
+            progress(travelled, length)
+        outcome = runner.outcome
+        if outcome is not None:
+            delivered, reason = outcome.delivered, outcome.reason
+            break
+        del frame
+    if recorder is not None:
+        recorder.close()
+    sim_s = clock.now()
+    return {
+        "outcome": "delivered" if delivered else "failed",
+        "reason": reason,
+        "from": origin,
+        "to": destination,
+        "path": list(route.path),
+        "sim_time_s": round(sim_s, 2),
+        "wall_time_s": round(time.perf_counter() - wall0, 3),
+        "distance_m": round(travelled, 2),
+        "mean_speed_mps": round(travelled / sim_s, 3) if sim_s > 0 else 0.0,
+        "collisions": robot.collisions,
+        "min_clearance_m": round(robot.min_clearance_m, 3) if math.isfinite(robot.min_clearance_m) else None,
+        "junctions": runner.junctions,
+    }

@@ -1,0 +1,21 @@
+"""Small behaviours every subtree uses."""
+
+from __future__ import annotations
+
+import py_trees
+from py_trees.common import Status
+
+from mailbot.messages import DriveCommand
+from trees import keys
+
+
+class Halt(py_trees.behaviour.Behaviour):
+    """Hold still: the zero command, every tick, for as long as it is ticked."""
+
+    def __init__(self, name: str = "Halt") -> None:
+        super().__init__(name)
+        self.bb = keys.client(name, write=(keys.COMMAND,))
+
+    def update(self) -> Status:
+        keys.put(self.bb, keys.COMMAND, DriveCommand())
+        return Status.RUNNING

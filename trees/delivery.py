@@ -1,0 +1,109 @@
+"""Delivery: drive the route, junction by junction, and arrive at the destination.
+
+Reactive (no memory): every tick asks, in order, whether the mission is over, whether the
+destination is reached, whether a junction is at hand, and otherwise follows the wall. The
+route's progress is on the blackboard, so any preemption above this subtree loses nothing.
+"""
+
+from __future__ import annotations
+
+import py_trees
+from py_trees.common import Status
+
+from mailbot.perception.localiser import MapPose
+from mapping.planner import Action
+from trees import keys
+from trees.common import Halt
+from trees.context import TreeContext
+from trees.intersection import DriveManoeuvre, IsJunctionAhead, current_step
+from trees.manoeuvres import plan
+from trees.wall_follow import create_wall_follow
+
+
+class IsMissionOver(py_trees.behaviour.Behaviour):
+    def __init__(self, name: str = "IsMissionOver?") -> None:
+        super().__init__(name)
+        self.bb = keys.client(name, read=(keys.OUTCOME,))
+
+    def update(self) -> Status:
+        return Status.SUCCESS if keys.get(self.bb, keys.OUTCOME) is not None else Status.FAILURE
+
+
+class IsAtDestination(py_trees.behaviour.Behaviour):
+    """On the last leg, within reach of the destination's square."""
+
+    def __init__(self, ctx: TreeContext, name: str = "IsAtDestination?") -> None:
+        super().__init__(name)
+        self.ctx = ctx
+        self.bb = keys.client(name, read=(keys.ROUTE, keys.LEG, keys.POSE, keys.MANOEUVRE))
+
+    def update(self) -> Status:
+        step = current_step(keys.get(self.bb, keys.ROUTE), keys.get(self.bb, keys.LEG))
+        pose: MapPose | None = keys.get(self.bb, keys.POSE)
+        if step is None or step[3] is not Action.ARRIVE or pose is None:
+            return Status.FAILURE
+        trigger = pose.length_m - self.ctx.square_m(step[1]) / 2 - self.ctx.approach_m
+        return Status.SUCCESS if pose.along_m >= trigger else Status.FAILURE
+
+
+class PlanArrival(py_trees.behaviour.Behaviour):
+    def __init__(self, ctx: TreeContext, name: str = "PlanArrival") -> None:
+        super().__init__(name)
+        self.ctx = ctx
+        self.bb = keys.client(name, read=(keys.ROUTE, keys.LEG), write=(keys.MANOEUVRE,))
+
+    def update(self) -> Status:
+        if keys.get(self.bb, keys.MANOEUVRE) is not None:
+            return Status.SUCCESS
+        step = current_step(keys.get(self.bb, keys.ROUTE), keys.get(self.bb, keys.LEG))
+        if step is None:
+            return Status.FAILURE
+        previous, junction, _, _ = step
+        ctx = self.ctx
+        manoeuvre = plan(
+            ctx.map,
+            ctx.geometry.widths,
+            previous=previous,
+            junction=junction,
+            following=None,
+            action=Action.ARRIVE,
+            lane_offset_m=ctx.lane_offset_m,
+            square_m=ctx.square_m(junction),
+        )
+        keys.put(self.bb, keys.MANOEUVRE, manoeuvre)
+        return Status.SUCCESS
+
+
+class Delivered(py_trees.behaviour.Behaviour):
+    def __init__(self, name: str = "Delivered") -> None:
+        super().__init__(name)
+        self.bb = keys.client(name, read=(keys.ROUTE,), write=(keys.OUTCOME, keys.MANOEUVRE, keys.JUNCTIONS))
+
+    def update(self) -> Status:
+        route = keys.get(self.bb, keys.ROUTE)
+        reports = list(keys.get(self.bb, keys.JUNCTIONS, []))
+        reports.append({"junction": route.destination, "action": "arrive", "ok": True})
+        keys.put(self.bb, keys.JUNCTIONS, reports)
+        keys.put(self.bb, keys.MANOEUVRE, None)
+        keys.put(self.bb, keys.OUTCOME, keys.Outcome(True, "delivered"))
+        return Status.SUCCESS
+
+
+def create_arrival(ctx: TreeContext) -> py_trees.composites.Sequence:
+    root = py_trees.composites.Sequence("Arrive", memory=True)
+    root.add_children([PlanArrival(ctx), DriveManoeuvre(ctx, name="DriveToStation"), Delivered()])
+    return root
+
+
+def create_delivery(ctx: TreeContext) -> py_trees.composites.Selector:
+    from trees.intersection import create_intersection
+
+    root = py_trees.composites.Selector("Delivery", memory=False)
+    over = py_trees.composites.Sequence("MissionOver", memory=False)
+    over.add_children([IsMissionOver(), Halt("Hold")])
+    arrive = py_trees.composites.Sequence("AtDestination", memory=False)
+    arrive.add_children([IsAtDestination(ctx), create_arrival(ctx)])
+    junction = py_trees.composites.Sequence("AtJunction", memory=False)
+    junction.add_children([IsJunctionAhead(ctx), create_intersection(ctx)])
+    root.add_children([over, arrive, junction, create_wall_follow(ctx)])
+    return root

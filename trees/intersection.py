@@ -1,0 +1,165 @@
+"""Intersection: take the junction ahead the way the route says.
+
+While the robot nears the junction's square it keeps following the wall; within ``approach_m``
+the manoeuvre takes over: plan the path for the step's action from the map (hallway widths, the
+square's size), drive it point by point with turns in place measured by the odometry pose, then
+hand back to wall follow and move the route on to the next leg. The manoeuvre in progress lives
+on the blackboard, so a collision recovery that preempts it resumes from the point it reached.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import replace
+
+import py_trees
+from py_trees.common import Status
+
+from mailbot.messages import DriveCommand
+from mailbot.perception.localiser import MapPose
+from mapping.planner import Action, Route
+from trees import keys
+from trees.context import TreeContext
+from trees.manoeuvres import Manoeuvre, plan
+from trees.motion import drive_to, limit, turn_towards
+
+#: A point counts as reached this close; a turn is done within this many radians.
+REACHED_M = 0.04
+TURNED_RAD = math.radians(2.0)
+
+
+def current_step(route: Route | None, leg: int | None) -> tuple[str, str, str | None, Action] | None:
+    """(previous junction, junction ahead, the one after, action there) for the current leg."""
+    if route is None or leg is None or leg >= len(route.steps):
+        return None
+    step = route.steps[leg]
+    index = route.path.index(step.junction, leg)
+    previous = route.path[index - 1] if index > 0 else None
+    following = route.path[index + 1] if index + 1 < len(route.path) else None
+    if previous is None:
+        return None
+    return previous, step.junction, following, step.action
+
+
+class IsJunctionAhead(py_trees.behaviour.Behaviour):
+    """Is a junction (not the destination) within reach, or its manoeuvre under way?"""
+
+    def __init__(self, ctx: TreeContext, name: str = "IsJunctionAhead?") -> None:
+        super().__init__(name)
+        self.ctx = ctx
+        self.bb = keys.client(name, read=(keys.ROUTE, keys.LEG, keys.POSE, keys.MANOEUVRE))
+
+    def update(self) -> Status:
+        if keys.get(self.bb, keys.MANOEUVRE) is not None:
+            return Status.SUCCESS
+        step = current_step(keys.get(self.bb, keys.ROUTE), keys.get(self.bb, keys.LEG))
+        pose: MapPose | None = keys.get(self.bb, keys.POSE)
+        if step is None or pose is None or step[3] is Action.ARRIVE or pose.hallway is None:
+            return Status.FAILURE
+        trigger = pose.length_m - self.ctx.square_m(step[1]) / 2 - self.ctx.approach_m
+        return Status.SUCCESS if pose.along_m >= trigger else Status.FAILURE
+
+
+class PlanManoeuvre(py_trees.behaviour.Behaviour):
+    """Put the junction's path on the blackboard (once: a resumed manoeuvre keeps its own)."""
+
+    def __init__(self, ctx: TreeContext, name: str = "PlanManoeuvre") -> None:
+        super().__init__(name)
+        self.ctx = ctx
+        self.bb = keys.client(name, read=(keys.ROUTE, keys.LEG), write=(keys.MANOEUVRE,))
+
+    def update(self) -> Status:
+        if keys.get(self.bb, keys.MANOEUVRE) is not None:
+            return Status.SUCCESS
+        step = current_step(keys.get(self.bb, keys.ROUTE), keys.get(self.bb, keys.LEG))
+        if step is None:
+            return Status.FAILURE
+        previous, junction, following, action = step
+        ctx = self.ctx
+        manoeuvre = plan(
+            ctx.map,
+            ctx.geometry.widths,
+            previous=previous,
+            junction=junction,
+            following=following,
+            action=action,
+            lane_offset_m=ctx.lane_offset_m,
+            square_m=ctx.square_m(junction),
+        )
+        keys.put(self.bb, keys.MANOEUVRE, manoeuvre)
+        self.feedback_message = f"{action} at {junction}: {len(manoeuvre.points)} points"
+        return Status.SUCCESS
+
+
+class DriveManoeuvre(py_trees.behaviour.Behaviour):
+    """Drive the planned points: turn in place to face each, drive to it; then face the exit."""
+
+    def __init__(self, ctx: TreeContext, name: str = "DriveManoeuvre") -> None:
+        super().__init__(name)
+        self.ctx = ctx
+        self.bb = keys.client(name, read=(keys.POSE, keys.MAX_SPEED), write=(keys.MANOEUVRE, keys.COMMAND))
+
+    def update(self) -> Status:
+        manoeuvre: Manoeuvre | None = keys.get(self.bb, keys.MANOEUVRE)
+        pose: MapPose | None = keys.get(self.bb, keys.POSE)
+        if manoeuvre is None or pose is None:
+            return Status.FAILURE
+        speed = min(self.ctx.junction_speed_mps, float(keys.get(self.bb, keys.MAX_SPEED, 0.35)))
+        while True:
+            if manoeuvre.done:
+                command, error = turn_towards(pose.heading, manoeuvre.final_heading)
+                if abs(error) <= TURNED_RAD:
+                    keys.put(self.bb, keys.COMMAND, DriveCommand())
+                    return Status.SUCCESS
+                keys.put(self.bb, keys.COMMAND, command)
+                return Status.RUNNING
+            x, y = manoeuvre.points[manoeuvre.index]
+            distance = math.hypot(x - pose.x, y - pose.y)
+            if distance <= REACHED_M:
+                manoeuvre = manoeuvre.advanced()
+                keys.put(self.bb, keys.MANOEUVRE, manoeuvre)
+                continue
+            bearing = math.atan2(y - pose.y, x - pose.x)
+            if manoeuvre.turning:
+                command, error = turn_towards(pose.heading, bearing)
+                if abs(error) > TURNED_RAD:
+                    keys.put(self.bb, keys.COMMAND, command)
+                    self.feedback_message = f"turning to point {manoeuvre.index}"
+                    return Status.RUNNING
+                manoeuvre = replace(manoeuvre, turning=False)
+                keys.put(self.bb, keys.MANOEUVRE, manoeuvre)
+            command, along, error = drive_to(pose, x, y, speed)
+            if along <= REACHED_M or abs(error) > math.radians(60):
+                # Passed it, or pushed off the line (a bump): count it reached / turn again.
+                manoeuvre = manoeuvre.advanced() if along <= REACHED_M else replace(manoeuvre, turning=True)
+                keys.put(self.bb, keys.MANOEUVRE, manoeuvre)
+                continue
+            keys.put(self.bb, keys.COMMAND, limit(command, speed))
+            self.feedback_message = f"driving to point {manoeuvre.index}, {distance:.2f} m"
+            return Status.RUNNING
+
+
+class CompleteJunction(py_trees.behaviour.Behaviour):
+    """The junction is behind: report it, clear the manoeuvre, and move to the next leg."""
+
+    def __init__(self, name: str = "CompleteJunction") -> None:
+        super().__init__(name)
+        self.bb = keys.client(name, read=(keys.ROUTE,), write=(keys.LEG, keys.MANOEUVRE, keys.JUNCTIONS))
+
+    def update(self) -> Status:
+        manoeuvre: Manoeuvre | None = keys.get(self.bb, keys.MANOEUVRE)
+        leg = int(keys.get(self.bb, keys.LEG, 0))
+        reports = list(keys.get(self.bb, keys.JUNCTIONS, []))
+        if manoeuvre is not None:
+            reports.append({"junction": manoeuvre.junction, "action": str(manoeuvre.action), "ok": True})
+        keys.put(self.bb, keys.JUNCTIONS, reports)
+        keys.put(self.bb, keys.MANOEUVRE, None)
+        keys.put(self.bb, keys.LEG, leg + 1)
+        return Status.SUCCESS
+
+
+def create_intersection(ctx: TreeContext) -> py_trees.composites.Sequence:
+    """Plan, drive and complete the junction ahead (memory: it resumes mid-manoeuvre)."""
+    root = py_trees.composites.Sequence("Intersection", memory=True)
+    root.add_children([PlanManoeuvre(ctx), DriveManoeuvre(ctx), CompleteJunction()])
+    return root

@@ -1,0 +1,113 @@
+"""Paths through junctions, from the map: where to turn, by how much, and where to hand back.
+
+A robot following the right wall runs in a *lane* a fixed distance from that wall. Every
+junction action is a short polyline from the entry lane to the exit lane, driven point to point
+with turns in place between segments, by the odometry pose: so left turns and u-turns cross open
+floor without needing to see a wall, which is where the lineage's robots failed.
+
+* right / left: to where the entry lane meets the exit lane, turn, drive out of the junction;
+* straight: across to the exit lane beyond the junction;
+* u-turn: into the junction, turn left, cross to the opposite lane, turn left again;
+* arrive: to the lane point level with the junction's centre.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, replace
+
+import numpy as np
+
+from mapping.model import TunnelMap
+from mapping.planner import Action
+
+#: The exit point lies this far beyond the junction's square, inside the exit hallway.
+EXIT_MARGIN_M = 0.6
+
+
+@dataclass(frozen=True, slots=True)
+class Manoeuvre:
+    junction: str
+    action: Action
+    points: tuple[tuple[float, float], ...]
+    final_heading: float
+    index: int = 0  # the point being driven to
+    turning: bool = True  # turning in place towards it (else driving)
+
+    @property
+    def done(self) -> bool:
+        return self.index >= len(self.points)
+
+    def advanced(self) -> Manoeuvre:
+        return replace(self, index=self.index + 1, turning=True)
+
+
+def _unit(a: tuple[float, float], b: tuple[float, float]) -> np.ndarray:
+    v = np.array(b, dtype=float) - np.array(a, dtype=float)
+    unit: np.ndarray = v / np.linalg.norm(v)
+    return unit
+
+
+def _right(u: np.ndarray) -> np.ndarray:
+    return np.array([u[1], -u[0]])
+
+
+def _intersect(p: np.ndarray, u: np.ndarray, q: np.ndarray, v: np.ndarray) -> np.ndarray | None:
+    m = np.column_stack([u, -v])
+    if abs(np.linalg.det(m)) < math.sin(math.radians(20)):
+        return None
+    t = np.linalg.solve(m, q - p)
+    point: np.ndarray = p + u * t[0]
+    return point
+
+
+def plan(
+    tmap: TunnelMap,
+    widths: dict[tuple[str, str], float],
+    *,
+    previous: str,
+    junction: str,
+    following: str | None,
+    action: Action,
+    lane_offset_m: float,
+    square_m: float,
+) -> Manoeuvre:
+    """The path at ``junction`` for a robot coming from ``previous`` and going to ``following``.
+
+    ``lane_offset_m`` is the distance from the right wall to the robot's centre; ``square_m`` the
+    size of the junction's square.
+    """
+
+    def width(a: str, b: str) -> float:
+        return widths.get((a, b), widths.get((b, a), 2.0))
+
+    centre = np.array(tmap.junctions[junction].position)
+    prev_pos = tmap.junctions[previous].position
+    assert prev_pos is not None
+    u_in = _unit(prev_pos, tuple(centre))
+    w_in = width(previous, junction)
+    lane_in = centre + _right(u_in) * (w_in / 2 - lane_offset_m)
+    half = square_m / 2
+    if action is Action.ARRIVE or following is None:
+        return Manoeuvre(junction, Action.ARRIVE, (tuple(lane_in),), math.atan2(u_in[1], u_in[0]))
+    if action is Action.U_TURN:
+        across = w_in - 2 * lane_offset_m
+        turn_at = lane_in + u_in * max(half - lane_offset_m - 0.25, 0.0)
+        back = turn_at - _right(u_in) * across
+        u_out = -u_in
+        points = (tuple(turn_at), tuple(back), tuple(back + u_out * 0.3))
+        return Manoeuvre(junction, action, points, math.atan2(u_out[1], u_out[0]))
+    next_pos = tmap.junctions[following].position
+    assert next_pos is not None
+    u_out = _unit(tuple(centre), next_pos)
+    w_out = width(junction, following)
+    lane_out = centre + _right(u_out) * (w_out / 2 - lane_offset_m)
+    exit_point = lane_out + u_out * (half + EXIT_MARGIN_M)
+    corner = _intersect(lane_in, u_in, lane_out, u_out)
+    heading_out = math.atan2(u_out[1], u_out[0])
+    if corner is None:
+        # Straight on, or nearly: across the junction onto the exit lane (offset where widths differ).
+        return Manoeuvre(junction, action, (tuple(lane_in), tuple(exit_point)), heading_out)
+    # Any bend (a "straight" through a junction whose hallways meet at an angle too): turn where
+    # the lanes meet.
+    return Manoeuvre(junction, action, (tuple(corner), tuple(exit_point)), heading_out)

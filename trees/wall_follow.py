@@ -1,0 +1,114 @@
+"""Wall follow: keep the right wall at the setpoint, as fast as the situation allows.
+
+On the wall estimate while the wall is seen; when it is not (a doorway, a wide junction, a
+start away from the wall), on the map pose: the same law steers towards the lane a wall's
+setpoint in from the map's right wall, which is the search pattern that finds it again.
+Speed: the configured cruise on a clean straight wall; slower near a junction, when the estimate
+is uncertain, and for light-bumper returns ahead (people, carts), stopping for close ones.
+"""
+
+from __future__ import annotations
+
+import math
+
+import py_trees
+from py_trees.common import Status
+
+from mailbot.messages import DriveCommand, PerceptionState
+from mailbot.perception.localiser import MapPose
+from trees import keys
+from trees.context import TreeContext
+from trees.motion import limit, wall_follow, wrap
+
+#: Light-bumper centre channels (CL, CR): slow above the first, stop above the second.
+AHEAD_SLOW, AHEAD_STOP = 45, 110
+#: The estimate's distance 1σ above which speed is cut in proportion.
+CONFIDENT_STD_M = 0.01
+
+
+class IsWallVisible(py_trees.behaviour.Behaviour):
+    """Does the wall estimate say the right wall is there?"""
+
+    def __init__(self, name: str = "IsWallVisible?") -> None:
+        super().__init__(name)
+        self.bb = keys.client(name, read=(keys.PERCEPTION,))
+
+    def update(self) -> Status:
+        state = keys.get(self.bb, keys.PERCEPTION)
+        return Status.SUCCESS if state is not None and state.wall.visible else Status.FAILURE
+
+
+class FollowWall(py_trees.behaviour.Behaviour):
+    """The curvature law on the wall estimate (``on_map=False``) or on the map pose."""
+
+    def __init__(self, ctx: TreeContext, *, on_map: bool, name: str | None = None) -> None:
+        super().__init__(name or ("FollowLane" if on_map else "FollowWall"))
+        self.ctx = ctx
+        self.on_map = on_map
+        self.bb = keys.client(
+            self.name, read=(keys.PERCEPTION, keys.POSE, keys.MAX_SPEED, keys.FRAME), write=(keys.COMMAND,)
+        )
+
+    def update(self) -> Status:
+        state: PerceptionState | None = keys.get(self.bb, keys.PERCEPTION)
+        pose: MapPose | None = keys.get(self.bb, keys.POSE)
+        if state is None or pose is None:
+            keys.put(self.bb, keys.COMMAND, DriveCommand())
+            return Status.RUNNING
+        frame = keys.get(self.bb, keys.FRAME)
+        light = frame.base.light_bumper if frame is not None else (0,) * 6
+        cruise = float(keys.get(self.bb, keys.MAX_SPEED, 0.35))
+        speed = _speed_with_light(self.ctx, state, pose, cruise, (light[2], light[3]))
+        if self.on_map or not state.wall.visible:
+            distance, angle = lane_error(self.ctx, pose)
+        else:
+            distance, angle = state.wall.distance_m, state.wall.angle_rad
+        command = wall_follow(distance, angle, max(speed, 0.0), self.ctx.gains)
+        if speed <= 0.0:
+            command = DriveCommand()
+        keys.put(self.bb, keys.COMMAND, limit(command, cruise))
+        self.feedback_message = f"d={distance:.3f} a={math.degrees(angle):.1f}° v={speed:.2f}"
+        return Status.RUNNING
+
+
+def _speed_with_light(
+    ctx: TreeContext, state: PerceptionState, pose: MapPose, cruise: float, ahead: tuple[int, int]
+) -> float:
+    if max(ahead) >= AHEAD_STOP:
+        return 0.0
+    speed = cruise
+    if max(ahead) >= AHEAD_SLOW:
+        speed = min(speed, ctx.junction_speed_mps)
+    if pose.hallway is not None:
+        to_square = pose.length_m - pose.along_m - ctx.square_m(pose.hallway[1]) / 2
+        if to_square < ctx.slow_zone_m:
+            speed = min(speed, max(ctx.junction_speed_mps, cruise * max(to_square, 0.0) / ctx.slow_zone_m))
+    wall = state.wall
+    if wall.visible and wall.distance_std_m > CONFIDENT_STD_M:
+        speed *= max(0.4, CONFIDENT_STD_M / wall.distance_std_m)
+    return speed
+
+
+def lane_error(ctx: TreeContext, pose: MapPose) -> tuple[float, float]:
+    """The wall distance and angle the map pose implies, for steering where no wall is seen."""
+    if pose.hallway is None:
+        return ctx.gains.setpoint_m, 0.0
+    a, b = pose.hallway
+    pa, pb = ctx.map.junctions[a].position, ctx.map.junctions[b].position
+    assert pa is not None and pb is not None
+    ux, uy = pb[0] - pa[0], pb[1] - pa[1]
+    norm = math.hypot(ux, uy)
+    ux, uy = ux / norm, uy / norm
+    offset = (pose.x - pa[0]) * uy - (pose.y - pa[1]) * ux  # to the right of the centreline
+    distance = ctx.width(a, b) / 2 - offset - ctx.body_radius_m
+    angle = wrap(math.atan2(uy, ux) - pose.heading)
+    return distance, angle
+
+
+def create_wall_follow(ctx: TreeContext) -> py_trees.composites.Selector:
+    """Follow the seen wall; else steer on the map to where the wall should be."""
+    root = py_trees.composites.Selector("WallFollow", memory=False)
+    seen = py_trees.composites.Sequence("OnTheWall", memory=False)
+    seen.add_children([IsWallVisible(), FollowWall(ctx, on_map=False)])
+    root.add_children([seen, FollowWall(ctx, on_map=True, name="SearchWall")])
+    return root
