@@ -13,13 +13,10 @@ $(STAMP): pyproject.toml
 	$(BIN)/python -m pip install --quiet --disable-pip-version-check -e '.[dev]'
 	@touch $(STAMP)
 
-# Until the simulator lands: validate, plan and render a route on the bundled carleton map.
+# One simulated delivery on the bundled carleton map, drawn to $(OUT)/sim.png.
 sim: $(STAMP)
 	@mkdir -p $(OUT)
-	$(BIN)/mailbot-map validate carleton
-	$(BIN)/mailbot-map route carleton UC Mackenzie/Minto
-	$(BIN)/mailbot-map render carleton --route UC Mackenzie/Minto -o $(OUT)/carleton-route.svg
-	$(BIN)/mailbot-map show carleton --route UC Mackenzie/Minto
+	$(BIN)/mailbot sim --map carleton --from UC --to Canal --seed 1 --plot $(OUT)/sim.png
 
 # pytest exits 5 when it collects nothing; that must fail loudly, not look like a pass.
 test: $(STAMP)

@@ -13,7 +13,7 @@ import sys
 from collections.abc import Sequence
 
 from mailbot import __version__
-from mailbot.commands import calibrate, probe
+from mailbot.commands import bench, calibrate, probe, sim
 from mailbot.errors import MailbotError
 from mapping.errors import MapError
 
@@ -24,6 +24,8 @@ def build_parser() -> argparse.ArgumentParser:
     verbs = parser.add_subparsers(dest="verb", required=True, metavar="VERB")
     verbs.add_parser("map", help="the map tools (same as mailbot-map)", add_help=False)
     probe.register(verbs)
+    sim.register(verbs)
+    bench.register(verbs)
     calibrate.register(verbs)
     return parser
 

@@ -178,10 +178,12 @@ class Runner:
         self._hallway()
         self.localiser.predict(frame.t, *self.perception.last_motion)
         if self._in_hallway():
+            # Only between junctions: inside one, the wall seen is not the hallway's, and moving
+            # the pose under a manoeuvre's feet would throw it off its path.
             self.localiser.correct_wall(state.wall)
-        for event in state.events:
-            if event.peak_t is not None and event.beacon in self._beacon_junction:
-                self.localiser.correct_beacon(event.peak_t, self._beacon_junction[event.beacon])
+            for event in state.events:
+                if event.peak_t is not None and event.beacon in self._beacon_junction:
+                    self.localiser.correct_beacon(event.peak_t, self._beacon_junction[event.beacon])
         keys.put(self._bb, keys.FRAME, frame)
         keys.put(self._bb, keys.PERCEPTION, state)
         keys.put(self._bb, keys.POSE, self.localiser.pose)

@@ -27,7 +27,7 @@ from mailbot.sim.crowd import Crowd
 from mailbot.sim.robot import RobotParams, SensorNoise, SimRobot, TruePose
 from mailbot.sim.world import World
 from mapping.model import TunnelMap
-from mapping.planner import plan
+from mapping.planner import Route, plan
 from trees.context import TreeContext
 from trees.root import create_root
 
@@ -63,9 +63,13 @@ def simulate(
     progress: Callable[[float, float], None] | None = None,
     trace: Trace | None = None,
     max_sim_s: float | None = None,
+    start: TruePose | None = None,
+    route: Route | None = None,
 ) -> dict[str, Any]:
+    """``start`` and ``route`` override the station start and the shortest route (benchmarks
+    start mid-hallway and drive routes no planner would choose, such as a u-turn and back)."""
     config = config or Config()
-    route = plan(tmap, origin, destination)
+    route = route or plan(tmap, origin, destination)
     rng = np.random.default_rng(seed)
     world = World(
         tmap, fading_rng=np.random.default_rng(seed + 10_000) if noise is not SensorNoise.NONE else None
@@ -77,7 +81,7 @@ def simulate(
     )
     ctx = TreeContext(tmap, world.geometry)
     clock = SimClock()
-    start = start_pose(world, ctx, route.path[0], route.path[1])
+    start = start or start_pose(world, ctx, route.path[0], route.path[1])
     robot = SimRobot(
         world, clock, rng, start=start, config=config, noise=noise, crowd=crowd, params=RobotParams()
     )

@@ -106,8 +106,11 @@ def plan(
     corner = _intersect(lane_in, u_in, lane_out, u_out)
     heading_out = math.atan2(u_out[1], u_out[0])
     if corner is None:
-        # Straight on, or nearly: across the junction onto the exit lane (offset where widths differ).
-        return Manoeuvre(junction, action, (tuple(lane_in), tuple(exit_point)), heading_out)
+        # Straight on, or nearly: shift to the exit lane inside the square (the lanes are offset
+        # where the widths differ), then out along it, clear of the narrower hallway's corner.
+        shift = min(0.3, half / 2)
+        points = (tuple(lane_in - u_in * shift), tuple(lane_out + u_out * shift), tuple(exit_point))
+        return Manoeuvre(junction, action, points, heading_out)
     # Any bend (a "straight" through a junction whose hallways meet at an angle too): turn where
     # the lanes meet.
     return Manoeuvre(junction, action, (tuple(corner), tuple(exit_point)), heading_out)

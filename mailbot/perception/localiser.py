@@ -46,6 +46,10 @@ class LocaliserGains:
     max_heading_error_rad: float = math.radians(25)
 
 
+#: A beacon peak further than this from where the pose puts the junction is not believed.
+MAX_BEACON_SHIFT_M = 1.0
+
+
 def _wrap(a: float) -> float:
     return (a + math.pi) % (2 * math.pi) - math.pi
 
@@ -131,7 +135,7 @@ class Localiser:
         if was is None:
             return
         target = length if junction == self._hallway[1] else 0.0
-        if abs(target - was) < 3.0:
+        if abs(target - was) < MAX_BEACON_SHIFT_M:
             self._shift_along(target - was, self.gains.beacon, u)
 
     @property

@@ -1,0 +1,255 @@
+"""``mailbot sim``: one simulated delivery between two junctions of a map.
+
+On a terminal a progress bar follows the run and a table sums it up; ``--json`` prints the summary
+``simulate()`` returns, and nothing else, on stdout. Exit 0 when the mail was delivered, 1 when the
+delivery failed (the reason goes to stderr) or the arguments name something that does not exist,
+2 for malformed arguments.
+"""
+
+from __future__ import annotations
+
+import argparse
+import itertools
+import json
+import math
+import sys
+from collections.abc import Callable, Mapping, Sequence
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
+
+from mailbot.errors import MailbotError
+
+if TYPE_CHECKING:
+    from rich.console import Console
+    from rich.table import Table
+
+    from mailbot.sim.robot import SensorNoise
+    from mapping.model import TunnelMap
+
+#: The ``progress`` callback of ``simulate()``: (distance driven, route length), metres.
+Progress = Callable[[float, float], None]
+
+DEFAULT_MAP = "carleton"
+MAX_SPEED_LIMIT = 0.5  # the Create 2's top wheel speed
+#: SensorNoise's values, spelled out so that parsing arguments does not import the simulator.
+NOISE_CHOICES = ("none", "nominal", "lineage")
+
+
+def non_negative_int(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"not a whole number: {text!r}") from None
+    if value < 0:
+        raise argparse.ArgumentTypeError(f"must be 0 or more, not {value}")
+    return value
+
+
+def positive_int(text: str) -> int:
+    value = non_negative_int(text)
+    if value == 0:
+        raise argparse.ArgumentTypeError("must be 1 or more, not 0")
+    return value
+
+
+def speed(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"not a number: {text!r}") from None
+    if not 0 < value <= MAX_SPEED_LIMIT:
+        raise argparse.ArgumentTypeError(f"must be above 0 and at most {MAX_SPEED_LIMIT} m/s, not {value}")
+    return value
+
+
+def add_noise_option(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument(
+        "--noise",
+        choices=NOISE_CHOICES,
+        default="nominal",
+        help="sensor models: none (ideal), nominal (default) or lineage (its IR profile and wheel slip)",
+    )
+
+
+def noise_of(args: argparse.Namespace) -> SensorNoise:
+    from mailbot.sim.robot import SensorNoise
+
+    return SensorNoise(args.noise)
+
+
+def register(verbs: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
+    sim = verbs.add_parser(
+        "sim",
+        help="simulate one delivery",
+        description="Simulate one delivery between two junctions of a map (default: its first two "
+        "stations). Exit 0 when delivered, 1 when the delivery failed.",
+    )
+    sim.add_argument("--map", default=DEFAULT_MAP, metavar="MAP", help="map directory, CSV or bundled name")
+    sim.add_argument("--from", dest="origin", metavar="A", help="start junction (id or name)")
+    sim.add_argument("--to", dest="destination", metavar="B", help="destination junction (id or name)")
+    sim.add_argument("--seed", type=int, default=0)
+    add_noise_option(sim)
+    sim.add_argument("--pedestrians", type=non_negative_int, default=0, metavar="K")
+    sim.add_argument("--max-speed", type=speed, default=0.45, metavar="V", help="m/s (default 0.45)")
+    sim.add_argument("--json", action="store_true", help="print the summary as one JSON object")
+    sim.add_argument("--plot", metavar="FILE", help="draw the run to FILE.png or FILE.svg")
+    sim.add_argument("--record", metavar="FILE", help="write every tick to FILE.jsonl")
+    sim.set_defaults(handler=_sim)
+
+
+def endpoints(tmap: TunnelMap, origin: str | None, destination: str | None) -> tuple[str, str]:
+    """Junction ids for --from/--to; a missing one is the map's first station (in file order) not
+    already taken."""
+    a = tmap.junction(origin).id if origin is not None else None
+    b = tmap.junction(destination).id if destination is not None else None
+    stations = [j.id for j in tmap.junctions.values() if j.station]
+    if a is None:
+        a = next((s for s in stations if s != b), None)
+    if b is None:
+        b = next((s for s in stations if s != a), None)
+    if a is None or b is None:
+        raise MailbotError("the map has fewer than two stations: give --from and --to")
+    if a == b:
+        raise MailbotError(f"--from and --to are both {a!r}: nothing to deliver")
+    return a, b
+
+
+def check_simulable(tmap: TunnelMap, path: tuple[str, ...]) -> None:
+    unplaced = [jid for jid in path if tmap.junctions[jid].position is None]
+    if unplaced:
+        raise MailbotError(
+            f"junction {unplaced[0]!r} has no position: the simulator needs a map drawn to scale "
+            "(X and Y for every junction on the route)"
+        )
+
+
+def _writable(path: Path, what: str) -> Path:
+    if path.is_dir():
+        raise MailbotError(f"{path}: cannot write the {what}: it is a directory")
+    if not path.parent.is_dir():
+        raise MailbotError(f"{path}: cannot write the {what}: directory {path.parent} does not exist")
+    return path
+
+
+def _sim(args: argparse.Namespace) -> int:
+    from rich.console import Console
+
+    from mailbot.simulation import Trace, simulate
+    from mapping import store
+    from mapping.planner import plan
+
+    plot_path = Path(args.plot) if args.plot else None
+    if plot_path is not None:
+        from mailbot.plot import check_plot_path
+
+        check_plot_path(plot_path)
+    record = _writable(Path(args.record), "record") if args.record else None
+    tmap = store.load(args.map).require_valid()
+    origin, destination = endpoints(tmap, args.origin, args.destination)
+    route = plan(tmap, origin, destination)
+    check_simulable(tmap, route.path)
+    trace = Trace() if plot_path is not None else None
+    console = Console()
+
+    def run(progress: Progress | None) -> dict[str, Any]:
+        return simulate(
+            tmap,
+            origin,
+            destination,
+            seed=args.seed,
+            noise=noise_of(args),
+            pedestrians=args.pedestrians,
+            max_speed=args.max_speed,
+            record=record,
+            progress=progress,
+            trace=trace,
+        )
+
+    if args.json:
+        summary = run(None)
+    else:
+        summary = _with_bar(
+            console, f"delivering {origin} → {destination}", route_length(tmap, route.path), run
+        )
+    if plot_path is not None and trace is not None:
+        from mailbot.plot import plot_run
+
+        plot_run(tmap, summary, trace, plot_path)
+    if args.json:
+        print(json.dumps(summary))
+    else:
+        console.print(summary_table(summary))
+        if plot_path is not None:
+            console.print(f"plot: {plot_path}")
+        if record is not None:
+            console.print(f"record: {record}")
+    if summary["outcome"] != "delivered":
+        print(f"mailbot sim: delivery failed: {summary['reason']}", file=sys.stderr)
+        return 1
+    return 0
+
+
+def route_length(tmap: TunnelMap, path: Sequence[str]) -> float:
+    """The route's length from the map's hallway lengths, else from junction positions."""
+    total = 0.0
+    for a, b in itertools.pairwise(path):
+        hallway = tmap.hallway(a, b)
+        pa, pb = tmap.junctions[a].position, tmap.junctions[b].position
+        if hallway is not None and hallway.length_m is not None:
+            total += hallway.length_m
+        elif pa is not None and pb is not None:
+            total += math.dist(pa, pb)
+    return total
+
+
+def _with_bar(
+    console: Console, description: str, length: float, run: Callable[[Progress | None], dict[str, Any]]
+) -> dict[str, Any]:
+    """Run with a progress bar of distance driven against route length (none off a terminal)."""
+    from rich import progress as rp
+
+    with rp.Progress(
+        rp.TextColumn("{task.description}"),
+        rp.BarColumn(),
+        rp.TextColumn("{task.fields[driven]:.0f} / {task.total:.0f} m"),
+        rp.TimeRemainingColumn(),
+        console=console,
+        disable=not console.is_terminal,
+    ) as bar:
+        task = bar.add_task(description, total=max(length, 1.0), driven=0.0)
+
+        def progress(travelled: float, length: float) -> None:
+            bar.update(task, total=length, completed=min(travelled, length), driven=travelled)
+
+        summary = run(progress)
+        bar.update(task, driven=summary["distance_m"])
+        if summary["outcome"] == "delivered":
+            bar.update(task, completed=bar.tasks[0].total)
+    return summary
+
+
+def summary_table(summary: Mapping[str, Any]) -> Table:
+    from rich.table import Table
+
+    delivered = summary["outcome"] == "delivered"
+    table = Table(title=f"{summary['from']} → {summary['to']}", show_header=False)
+    table.add_column("", style="bold")
+    table.add_column("")
+    clearance = summary["min_clearance_m"]
+    rows = [
+        ("outcome", f"[green]{summary['outcome']}[/]" if delivered else f"[red]{summary['outcome']}[/]"),
+        ("reason", str(summary["reason"])),
+        ("path", " → ".join(summary["path"])),
+        ("sim time", f"{summary['sim_time_s']:.1f} s"),
+        ("wall time", f"{summary['wall_time_s']:.2f} s"),
+        ("distance", f"{summary['distance_m']:.1f} m"),
+        ("mean speed", f"{summary['mean_speed_mps']:.3f} m/s"),
+        ("collisions", str(summary["collisions"])),
+        ("min clearance", "–" if clearance is None else f"{clearance:.3f} m"),
+    ]
+    for report in summary["junctions"]:
+        ok = "[green]ok[/]" if report.get("ok") else "[red]not ok[/]"
+        rows.append((f"junction {report.get('junction')}", f"{report.get('action')}, {ok}"))
+    for key, value in rows:
+        table.add_row(key, value)
+    return table

@@ -1,0 +1,178 @@
+"""``mailbot sim`` and ``mailbot bench``: the summary, plots, and how they fail.
+
+The two deliveries (UC → Canal on carleton, same seed, one plotted to PNG and one to SVG) run once
+for the module: each takes a few seconds, and every test below reads one of them.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import io
+import json
+import os
+import subprocess
+import sys
+import xml.etree.ElementTree as ET
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import pytest
+
+from mailbot import config
+from mailbot.cli import main
+
+SUMMARY_KEYS = {
+    "outcome",
+    "reason",
+    "from",
+    "to",
+    "path",
+    "sim_time_s",
+    "wall_time_s",
+    "distance_m",
+    "mean_speed_mps",
+    "collisions",
+    "min_clearance_m",
+    "junctions",
+}
+ACTIONS = ("straight", "left", "right", "u-turn")
+PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
+
+
+@pytest.fixture(autouse=True)
+def no_user_config(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.setenv(config.CONFIG_ENV, str(tmp_path / "absent.toml"))
+
+
+def run(capsys: pytest.CaptureFixture[str], *argv: str) -> tuple[int, str, str]:
+    code = main(list(argv))
+    out, err = capsys.readouterr()
+    return code, out, err
+
+
+@dataclass(frozen=True)
+class Delivery:
+    code: int
+    summary: dict[str, Any]
+    plot: Path
+
+
+def _deliver(plot: Path) -> Delivery:
+    out, err = io.StringIO(), io.StringIO()
+    with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
+        code = main(["sim", "--from", "UC", "--to", "Canal", "--seed", "1", "--json", "--plot", str(plot)])
+    return Delivery(code, json.loads(out.getvalue()), plot)
+
+
+@pytest.fixture(scope="module")
+def deliveries(tmp_path_factory: pytest.TempPathFactory) -> tuple[Delivery, Delivery]:
+    folder = tmp_path_factory.mktemp("sim")
+    with pytest.MonkeyPatch.context() as patch:
+        patch.setenv(config.CONFIG_ENV, str(folder / "absent.toml"))
+        return _deliver(folder / "run.png"), _deliver(folder / "run.svg")
+
+
+def test_sim_json_delivers_uc_to_canal(deliveries: tuple[Delivery, Delivery]) -> None:
+    first, _ = deliveries
+    summary = first.summary
+    assert set(summary) == SUMMARY_KEYS
+    assert summary["outcome"] == "delivered", summary["reason"]
+    assert first.code == 0
+    assert summary["from"] == "UC" and summary["to"] == "Canal"
+    assert summary["path"] == ["UC", "Canal"]
+    assert summary["collisions"] == 0
+    assert summary["junctions"][-1] == {"junction": "Canal", "action": "arrive", "ok": True}
+
+
+def test_sim_same_seed_same_summary(deliveries: tuple[Delivery, Delivery]) -> None:
+    first, second = deliveries
+    a = {k: v for k, v in first.summary.items() if k != "wall_time_s"}
+    b = {k: v for k, v in second.summary.items() if k != "wall_time_s"}
+    assert a == b
+
+
+def test_sim_plot_png_and_svg(deliveries: tuple[Delivery, Delivery]) -> None:
+    png, svg = deliveries
+    assert png.plot.read_bytes().startswith(PNG_SIGNATURE)
+    root = ET.fromstring(svg.plot.read_bytes())
+    assert root.tag.endswith("svg")
+    assert "UC → Canal: delivered" in svg.plot.read_text(encoding="utf-8")
+    assert not [p for p in png.plot.parent.iterdir() if p.name.startswith(".")], "temporary files left"
+
+
+def test_sim_bad_plot_suffix_is_one_line_and_writes_nothing(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    code, out, err = run(capsys, "sim", "--from", "UC", "--to", "Canal", "--plot", str(tmp_path / "run.pdf"))
+    assert code == 1 and out == ""
+    assert err.count("\n") == 1 and ".pdf" in err
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_sim_unknown_junction_is_one_line(capsys: pytest.CaptureFixture[str]) -> None:
+    code, out, err = run(capsys, "sim", "--from", "Nowhere", "--to", "Canal", "--json")
+    assert code == 1 and out == ""
+    assert err == "no junction 'Nowhere' in the map\n"
+
+
+def test_sim_unknown_junction_prints_no_traceback(tmp_path: Path) -> None:
+    without_debug = {k: v for k, v in os.environ.items() if k != "MAILBOT_DEBUG"}
+    result = subprocess.run(
+        [sys.executable, "-m", "mailbot.cli", "sim", "--from", "UC", "--to", "Nowhere"],
+        capture_output=True,
+        text=True,
+        env={**without_debug, config.CONFIG_ENV: str(tmp_path / "absent.toml")},
+        timeout=60,
+    )
+    assert result.returncode == 1
+    assert "Traceback" not in result.stderr
+    assert result.stderr.strip().splitlines() == ["no junction 'Nowhere' in the map"]
+
+
+def test_sim_usage_errors_exit_2(capsys: pytest.CaptureFixture[str]) -> None:
+    for argv in (["--noise", "loud"], ["--max-speed", "0"], ["--pedestrians", "-1"]):
+        with pytest.raises(SystemExit) as exited:
+            main(["sim", *argv])
+        assert exited.value.code == 2
+    capsys.readouterr()
+
+
+def test_sim_same_junction_twice_is_one_line(capsys: pytest.CaptureFixture[str]) -> None:
+    code, _, err = run(capsys, "sim", "--from", "UC", "--to", "University Centre")
+    assert code == 1 and err.count("\n") == 1
+
+
+def test_bench_intersections_json_shape(capsys: pytest.CaptureFixture[str]) -> None:
+    code, out, _ = run(capsys, "bench", "intersections", "--trials", "8", "--json")
+    assert code == 0
+    report = json.loads(out)
+    assert set(report) == {"trials", "by_action"} and report["trials"] == 8
+    assert list(report["by_action"]) == list(ACTIONS)
+    for entry in report["by_action"].values():
+        assert set(entry) == {"trials", "success"}
+        assert 0 <= entry["success"] <= entry["trials"]
+    assert sum(e["trials"] for e in report["by_action"].values()) == 8
+    assert [e["trials"] for e in report["by_action"].values()] == [2, 2, 2, 2]
+
+
+def test_bench_trials_depend_on_seed_and_index_only() -> None:
+    from mailbot.commands.bench import draw_trials, trial_map, trial_route
+
+    trials = draw_trials(10, 7)
+    assert [t.action.value for t in trials] == ["straight"] * 3 + ["left"] * 3 + ["right"] * 2 + [
+        "u-turn"
+    ] * 2
+    assert draw_trials(10, 7) == trials and draw_trials(10, 8) != trials
+    for trial in trials:
+        assert 1.0 <= trial.width_in_m <= 4.0 and 1.0 <= trial.width_out_m <= 4.0
+        route = trial_route(trial_map(trial), trial)
+        assert route.steps[0].junction == "J" and route.steps[0].action is trial.action
+        assert route.destination == ("E" if trial.action.value == "u-turn" else "X")
+
+
+def test_noise_choices_are_the_simulators() -> None:
+    from mailbot.commands.sim import NOISE_CHOICES
+    from mailbot.sim.robot import SensorNoise
+
+    assert tuple(n.value for n in SensorNoise) == NOISE_CHOICES

@@ -1,0 +1,126 @@
+"""The runner's safety filter, and whole deliveries through ``mailbot.simulation.simulate``."""
+
+from __future__ import annotations
+
+from typing import Any
+
+import pytest
+
+from mailbot.messages import DriveCommand
+from mailbot.runner import SafetyFilter
+from mailbot.simulation import simulate
+from mapping.model import Junction, Side, TunnelMap
+from tests.trees.conftest import sensor_frame
+
+ZERO = DriveCommand(0.0, 0.0)
+FORWARD = DriveCommand(0.3, 0.4)
+REVERSE = DriveCommand(-0.1, 0.0)
+TURN = DriveCommand(0.0, -1.2)
+
+
+@pytest.fixture
+def safety() -> SafetyFilter:
+    return SafetyFilter(max_speed_mps=0.5)
+
+
+# ----------------------------------------------------------------------------------- SafetyFilter
+
+
+def test_passes_a_clean_command(safety: SafetyFilter) -> None:
+    for cmd in (FORWARD, REVERSE, TURN, ZERO):
+        assert safety(cmd, sensor_frame(), False, False) == cmd
+
+
+@pytest.mark.parametrize("side", ["bump_left", "bump_right"])
+@pytest.mark.parametrize("cmd", [FORWARD, REVERSE, TURN])
+def test_zero_in_the_tick_a_bumper_closes(safety: SafetyFilter, side: str, cmd: DriveCommand) -> None:
+    assert safety(cmd, sensor_frame(**{side: True}), False, False) == ZERO
+
+
+@pytest.mark.parametrize("side", ["bump_left", "bump_right"])
+def test_while_closed_no_forward_but_reverse_and_turning(safety: SafetyFilter, side: str) -> None:
+    frame = sensor_frame(**{side: True})
+    assert safety(FORWARD, frame, True, False) == DriveCommand(0.0, 0.4)
+    assert safety(REVERSE, frame, True, False) == REVERSE
+    assert safety(TURN, frame, True, False) == TURN
+
+
+def test_tick_sequence_as_the_runner_tracks_the_bumper(safety: SafetyFilter) -> None:
+    """Runner.tick passes the previous frame's bumper as ``bumped_before``."""
+    bumped_before = False
+    out = []
+    for bumped, cmd in [
+        (False, FORWARD),
+        (True, REVERSE),
+        (True, REVERSE),
+        (True, FORWARD),
+        (False, FORWARD),
+    ]:
+        frame = sensor_frame(bump_left=bumped)
+        out.append(safety(cmd, frame, bumped_before, False))
+        bumped_before = frame.base.bumped
+    assert out == [FORWARD, ZERO, REVERSE, DriveCommand(0.0, 0.4), FORWARD]
+
+
+HAZARDS: list[tuple[dict[str, Any], bool]] = [
+    ({"cliff": True}, False),
+    ({"wheel_drop_left": True}, False),
+    ({"wheel_drop_right": True}, False),
+    ({}, True),
+    ({"cliff": True, "bump_left": True}, False),
+]
+
+
+@pytest.mark.parametrize(("frame", "estop"), HAZARDS)
+@pytest.mark.parametrize("bumped_before", [False, True])
+@pytest.mark.parametrize("cmd", [FORWARD, REVERSE, TURN])
+def test_hazards_stop_everything(
+    safety: SafetyFilter, frame: dict[str, Any], estop: bool, bumped_before: bool, cmd: DriveCommand
+) -> None:
+    assert safety(cmd, sensor_frame(**frame), bumped_before, estop) == ZERO
+
+
+@pytest.mark.parametrize(
+    ("cmd", "expected"),
+    [
+        (DriveCommand(0.9, 0.1), DriveCommand(0.5, 0.1)),
+        (DriveCommand(-0.9, 0.0), DriveCommand(-0.5, 0.0)),
+        (DriveCommand(0.5, 0.0), DriveCommand(0.5, 0.0)),
+    ],
+)
+def test_linear_speed_is_held_to_the_limit(
+    safety: SafetyFilter, cmd: DriveCommand, expected: DriveCommand
+) -> None:
+    assert safety(cmd, sensor_frame(), False, False) == expected
+
+
+# --------------------------------------------------------------------------------- whole deliveries
+
+
+# (The bundled carleton map's UC → Canal delivers too, but takes ~5 s of wall time with no junction
+# to turn at; the L map below drives a right and a left turn in ~1.2 s each.)
+
+
+def l_map() -> TunnelMap:
+    """A (0, 0) ─E─ J (8, 0) ─S─ B (8, −8): two 8 m hallways, 2 m wide, one right-angle junction."""
+    tmap = TunnelMap()
+    for jid, position in (("A", (0.0, 0.0)), ("J", (8.0, 0.0)), ("B", (8.0, -8.0))):
+        tmap.add_junction(Junction(jid, position=position))
+    tmap.link("A", Side.E, "J", length_m=8.0, width_m=2.0)
+    tmap.link("J", Side.S, "B", length_m=8.0, width_m=2.0)
+    return tmap
+
+
+@pytest.mark.parametrize(("origin", "destination", "action"), [("A", "B", "right"), ("B", "A", "left")])
+def test_simulated_delivery_through_a_junction(origin: str, destination: str, action: str) -> None:
+    summary = simulate(l_map(), origin, destination, seed=0, max_sim_s=120.0)
+    assert summary["outcome"] == "delivered", summary
+    assert summary["reason"] == "delivered"
+    assert summary["collisions"] == 0
+    assert summary["path"] == [origin, "J", destination]
+    assert summary["junctions"] == [
+        {"junction": "J", "action": action, "ok": True},
+        {"junction": destination, "action": "arrive", "ok": True},
+    ]
+    assert summary["min_clearance_m"] > 0.05
+    assert 0.1 < summary["mean_speed_mps"] <= 0.45
