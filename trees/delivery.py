@@ -20,6 +20,17 @@ from trees.manoeuvres import plan
 from trees.wall_follow import create_wall_follow
 
 
+class HasMission(py_trees.behaviour.Behaviour):
+    """Is there a route to drive? Without one the delivery fails and the root idles."""
+
+    def __init__(self, name: str = "HasMission?") -> None:
+        super().__init__(name)
+        self.bb = keys.client(name, read=(keys.ROUTE,))
+
+    def update(self) -> Status:
+        return Status.SUCCESS if keys.get(self.bb, keys.ROUTE) is not None else Status.FAILURE
+
+
 class IsMissionOver(py_trees.behaviour.Behaviour):
     def __init__(self, name: str = "IsMissionOver?") -> None:
         super().__init__(name)
@@ -95,10 +106,11 @@ def create_arrival(ctx: TreeContext) -> py_trees.composites.Sequence:
     return root
 
 
-def create_delivery(ctx: TreeContext) -> py_trees.composites.Selector:
+def create_delivery(ctx: TreeContext) -> py_trees.composites.Sequence:
     from trees.intersection import create_intersection
 
-    root = py_trees.composites.Selector("Delivery", memory=False)
+    mission = py_trees.composites.Sequence("Delivery", memory=False)
+    root = py_trees.composites.Selector("Deliver", memory=False)
     over = py_trees.composites.Sequence("MissionOver", memory=False)
     over.add_children([IsMissionOver(), Halt("Hold")])
     arrive = py_trees.composites.Sequence("AtDestination", memory=False)
@@ -106,4 +118,5 @@ def create_delivery(ctx: TreeContext) -> py_trees.composites.Selector:
     junction = py_trees.composites.Sequence("AtJunction", memory=False)
     junction.add_children([IsJunctionAhead(ctx), create_intersection(ctx)])
     root.add_children([over, arrive, junction, create_wall_follow(ctx)])
-    return root
+    mission.add_children([HasMission(), root])
+    return mission

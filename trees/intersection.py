@@ -129,9 +129,14 @@ class DriveManoeuvre(py_trees.behaviour.Behaviour):
                 manoeuvre = replace(manoeuvre, turning=False)
                 keys.put(self.bb, keys.MANOEUVRE, manoeuvre)
             command, along, error = drive_to(pose, x, y, speed)
-            if along <= REACHED_M or abs(error) > math.radians(60):
-                # Passed it, or pushed off the line (a bump): count it reached / turn again.
-                manoeuvre = manoeuvre.advanced() if along <= REACHED_M else replace(manoeuvre, turning=True)
+            if abs(error) > math.radians(60):
+                # Pushed off the line (a bump, a recovery): face the point again. Only a point
+                # driven towards and passed counts as reached, never one behind the robot.
+                manoeuvre = replace(manoeuvre, turning=True)
+                keys.put(self.bb, keys.MANOEUVRE, manoeuvre)
+                continue
+            if along <= REACHED_M:
+                manoeuvre = manoeuvre.advanced()
                 keys.put(self.bb, keys.MANOEUVRE, manoeuvre)
                 continue
             keys.put(self.bb, keys.COMMAND, limit(command, speed))

@@ -348,12 +348,6 @@ def test_drive_manoeuvre_re_aims_when_pushed_off_the_line(ctx: TreeContext) -> N
     assert cmd.linear_mps == 0.0 and cmd.angular_radps < 0
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="DriveManoeuvre counts a point 'reached' whenever along <= REACHED_M, which is also true when "
-    "the robot faces more than ~88° away from it: pushed round, it skips the corner 1.3 m ahead and "
-    "cuts towards the exit point (through the wall corner on a right turn) instead of turning again",
-)
 @pytest.mark.parametrize("heading_error_deg", [100.0, 180.0])
 def test_drive_manoeuvre_does_not_skip_a_point_it_faces_away_from(
     ctx: TreeContext, heading_error_deg: float

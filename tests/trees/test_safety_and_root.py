@@ -260,12 +260,6 @@ def statuses_idle(rig: Rig) -> Status:
     return next(node.status for node in rig.root.iterate() if node.name == "Idle")
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="Idle is unreachable: Delivery's last child WallFollow never fails (FollowWall/SearchWall "
-    "always return RUNNING), so with no route at all the root runs Delivery and wall-follows at "
-    "cruise speed instead of idling",
-)
 def test_root_idles_with_no_mission(ctx: TreeContext) -> None:
     rig = Rig(ctx, mission=False)  # no route, no outcome, no hazard, no bump
     for _ in range(3):
