@@ -2,7 +2,8 @@
 
 Each walks a hallway from end to end along a lane of its own, then picks another hallway at the
 junction it reached (never the one it came by, unless it is a dead end). People do not dodge:
-they stop while the robot stands in their way, as people in a tunnel wait for a robot to pass.
+they stop while the robot stands in their way and, after a moment, step round it to the far side
+of the hallway, as people in a tunnel do.
 """
 
 from __future__ import annotations
@@ -16,8 +17,10 @@ from mapping.model import TunnelMap
 
 PERSON_RADIUS_M = 0.25
 SPEED_RANGE_MPS = (1.0, 1.4)
-#: A person waits while the robot is within this distance ahead of them.
+#: A person waits while the robot is within this distance ahead of them, and steps round it
+#: to the far side of the hallway after waiting this long.
 WAIT_DISTANCE_M = 0.8
+SIDESTEP_AFTER_S = 1.5
 
 
 @dataclass(slots=True)
@@ -28,6 +31,8 @@ class _Walker:
     length_m: float
     lane_m: float
     speed_mps: float
+    waited_s: float = 0.0
+    half_width_m: float = 0.0
 
 
 class Crowd:
@@ -64,6 +69,7 @@ class Crowd:
             self._length(a, b),
             float(self._rng.uniform(-half, half)),
             float(self._rng.uniform(*SPEED_RANGE_MPS)),
+            half_width_m=half,
         )
 
     def positions(self) -> np.ndarray:
@@ -90,8 +96,15 @@ class Crowd:
             (ax, ay), (bx, by) = self._ends(w)
             ux, uy = (bx - ax) / w.length_m, (by - ay) / w.length_m
             ahead = (rx - x) * ux + (ry - y) * uy
-            if 0 < ahead < WAIT_DISTANCE_M and abs((rx - x) * uy - (ry - y) * ux) < 0.6:
+            across = (rx - x) * uy - (ry - y) * ux  # the robot's offset to the person's right
+            if 0 < ahead < WAIT_DISTANCE_M and abs(across) < 0.6:
+                w.waited_s += dt
+                if w.waited_s > SIDESTEP_AFTER_S:
+                    # Step round the robot: to the far side of the hallway from it.
+                    w.lane_m = -w.half_width_m if across > 0 else w.half_width_m
+                    w.waited_s = 0.0
                 continue
+            w.waited_s = 0.0
             w.progress_m += w.speed_mps * dt
             if w.progress_m >= w.length_m:
                 self._walkers[i] = self._next(w)
