@@ -140,11 +140,16 @@ class Runner:
 
     def start(self, route: Route, max_speed: float) -> None:
         keys.put(self._bb, keys.ROUTE, route)
+        keys.put(self._bb, keys.RELOCATE, None)
         keys.put(self._bb, keys.LEG, 0)
         keys.put(self._bb, keys.MANOEUVRE, None)
         keys.put(self._bb, keys.JUNCTIONS, [])
         keys.put(self._bb, keys.OUTCOME, None)
         keys.put(self._bb, keys.BATTERY_STOP, None)
+        keys.put(self._bb, keys.DESTINATION, None)
+        keys.put(self._bb, keys.CHARGE_CHECKED, None)
+        keys.put(self._bb, keys.DOCKING, None)
+        keys.put(self._bb, keys.UNDOCK, None)
         keys.put(self._bb, keys.BUMPS, [])
         keys.put(self._bb, keys.RECOVERY, None)
         keys.put(self._bb, keys.MAX_SPEED, max_speed)
@@ -190,6 +195,10 @@ class Runner:
         keys.put(self._bb, keys.NOW, frame.t)
         keys.put(self._bb, keys.ESTOP, self.estop)
         self.tree.tick()
+        relocation = keys.get(self._bb, keys.RELOCATE)
+        if relocation is not None:
+            self.localiser.relocate(relocation.came_from, relocation.junction, relocation.peak_t)
+            keys.put(self._bb, keys.RELOCATE, None)
         mode = keys.get(self._bb, keys.MODE, OiMode.FULL)
         if mode is not self._mode:
             self.robot.set_mode(mode)
@@ -210,6 +219,12 @@ class Runner:
     @property
     def outcome(self) -> keys.Outcome | None:
         result: keys.Outcome | None = keys.get(self._bb, keys.OUTCOME)
+        return result
+
+    @property
+    def route(self) -> Route | None:
+        """The route being driven now (a charge stop, or a replan, replaces the one started)."""
+        result: Route | None = keys.get(self._bb, keys.ROUTE)
         return result
 
     @property

@@ -1,8 +1,10 @@
 """Delivery: drive the route, junction by junction, and arrive at the destination.
 
-Reactive (no memory): every tick asks, in order, whether the mission is over, whether the
-destination is reached, whether a junction is at hand, and otherwise follows the wall. The
-route's progress is on the blackboard, so any preemption above this subtree loses nothing.
+Reactive (no memory): every tick asks, in order, whether the mission is over, whether the robot
+is leaving a dock (``trees.docking``: undock, then out to the lane), whether the destination is
+reached (docking there when it has a dock), whether a junction is at hand, and otherwise follows
+the wall. The route's progress is on the blackboard, so any preemption above this subtree loses
+nothing.
 """
 
 from __future__ import annotations
@@ -17,6 +19,7 @@ from trees.common import Halt
 from trees.context import TreeContext
 from trees.intersection import DriveManoeuvre, IsJunctionAhead, current_step
 from trees.manoeuvres import plan
+from trees.route import TrackRoute
 from trees.wall_follow import create_wall_follow
 
 
@@ -100,13 +103,25 @@ class Delivered(py_trees.behaviour.Behaviour):
         return Status.SUCCESS
 
 
-def create_arrival(ctx: TreeContext) -> py_trees.composites.Sequence:
-    root = py_trees.composites.Sequence("Arrive", memory=True)
-    root.add_children([PlanArrival(ctx), DriveManoeuvre(ctx, name="DriveToStation"), Delivered()])
+def create_arrival(ctx: TreeContext) -> py_trees.composites.Selector:
+    """Dock where the destination has a dock (``trees.docking``); else drive to the station."""
+    from trees.docking import IsDockDestination, create_docking
+
+    root = py_trees.composites.Selector("Arrival", memory=False)
+    dock = py_trees.composites.Sequence("ArriveAtDock", memory=False)
+    dock.add_children([IsDockDestination(ctx), create_docking(ctx)])
+    # Guarded too, so that a docking that gives up does not fall through to the station's path.
+    no_dock = py_trees.decorators.Inverter("NoDockThere", IsDockDestination(ctx, name="HasDock?"))
+    station = py_trees.composites.Sequence("Arrive", memory=True)
+    station.add_children([PlanArrival(ctx), DriveManoeuvre(ctx, name="DriveToStation"), Delivered()])
+    at_station = py_trees.composites.Sequence("ArriveAtStation", memory=False)
+    at_station.add_children([no_dock, station])
+    root.add_children([dock, at_station])
     return root
 
 
 def create_delivery(ctx: TreeContext) -> py_trees.composites.Sequence:
+    from trees.docking import create_undock
     from trees.intersection import create_intersection
 
     mission = py_trees.composites.Sequence("Delivery", memory=False)
@@ -117,6 +132,6 @@ def create_delivery(ctx: TreeContext) -> py_trees.composites.Sequence:
     arrive.add_children([IsAtDestination(ctx), create_arrival(ctx)])
     junction = py_trees.composites.Sequence("AtJunction", memory=False)
     junction.add_children([IsJunctionAhead(ctx), create_intersection(ctx)])
-    root.add_children([over, arrive, junction, create_wall_follow(ctx)])
-    mission.add_children([HasMission(), root])
+    root.add_children([over, create_undock(ctx), arrive, junction, create_wall_follow(ctx)])
+    mission.add_children([HasMission(), TrackRoute(ctx), root])
     return mission

@@ -3,7 +3,7 @@
 The runner writes what the robot sensed (``FRAME``, ``PERCEPTION``, ``POSE``) before each tick
 and reads ``COMMAND`` after it. Behaviours read and write only through blackboard clients they
 register in ``__init__`` with :func:`client`. State that must survive a preemption (the route
-leg, the junction manoeuvre, recovery attempts) lives here rather than in composites.
+leg, the junction manoeuvre, recovery and docking attempts) lives here rather than in composites.
 """
 
 from __future__ import annotations
@@ -36,12 +36,33 @@ NOW = Key("/clock/now", float, "runner", "seconds, from the injected clock")
 ESTOP = Key("/safety/estop", bool, "runner", "an emergency stop is held (service or dashboard)")
 
 # -- the mission ------------------------------------------------------------------------------
-ROUTE = Key("/route/plan", "Route | None", "runner, route tracking", "the route being driven")
-LEG = Key("/route/leg", int, "route tracking", "index in the route's steps of the junction ahead")
-MANOEUVRE = Key("/route/manoeuvre", "Manoeuvre | None", "intersection", "the junction path in progress")
+ROUTE = Key("/route/plan", "Route | None", "runner, route tracking, battery", "the route being driven")
+LEG = Key("/route/leg", int, "route tracking, battery", "index in the route's steps of the junction ahead")
+MANOEUVRE = Key(
+    "/route/manoeuvre", "Manoeuvre | None", "intersection, docking", "the junction (or dock) path in progress"
+)
 JUNCTIONS = Key("/route/junctions", list, "route tracking", "reports of junctions taken, in order")
-OUTCOME = Key("/mission/outcome", "Outcome | None", "delivery, safety, recovery", "how the mission ended")
+OUTCOME = Key(
+    "/mission/outcome", "Outcome | None", "delivery, docking, safety, recovery", "how the mission ended"
+)
 BATTERY_STOP = Key("/mission/charge_stop", "str | None", "battery", "a dock to charge at before going on")
+DESTINATION = Key(
+    "/mission/destination",
+    "str | None",
+    "battery",
+    "where the mail goes, kept while a charge stop has the route",
+)
+CHARGE_CHECKED = Key(
+    "/battery/checked_t", "float | None", "battery", "when the charge was last held against the route"
+)
+
+# -- docking ----------------------------------------------------------------------------------
+DOCKING = Key(
+    "/docking/state", "Docking | None", "docking", "the docking in progress: attempt, phase, seek start"
+)
+UNDOCK = Key(
+    "/docking/undock", "Undocking | None", "undock", "the undock in progress: where the reverse began"
+)
 
 # -- commands ---------------------------------------------------------------------------------
 COMMAND = Key("/command/drive", "DriveCommand", "behaviours", "the motion wanted this tick")
@@ -49,10 +70,14 @@ MODE = Key("/command/mode", "OiMode", "behaviours", "the OI mode wanted (Full to
 MAX_SPEED = Key("/config/max_speed", float, "runner", "cruise speed limit, m/s")
 
 # -- recovery ---------------------------------------------------------------------------------
+RELOCATE = Key(
+    "/route/relocate", "Relocation | None", "route tracking", "put the map pose at a junction heard"
+)
 BUMPS = Key("/recovery/bumps", list, "collision recovery", "times of recent collisions")
 RECOVERY = Key("/recovery/state", "Recovery | None", "collision recovery", "a back-off in progress")
 
 ALL: tuple[Key, ...] = (
+    RELOCATE,
     FRAME,
     PERCEPTION,
     POSE,
@@ -64,6 +89,10 @@ ALL: tuple[Key, ...] = (
     JUNCTIONS,
     OUTCOME,
     BATTERY_STOP,
+    DESTINATION,
+    CHARGE_CHECKED,
+    DOCKING,
+    UNDOCK,
     COMMAND,
     MODE,
     MAX_SPEED,

@@ -126,6 +126,20 @@ class Localiser:
         self._y += gain * delta * u[1]
         self._trail = deque((t, x + gain * delta * u[0], y + gain * delta * u[1]) for t, x, y in self._trail)
 
+    def relocate(self, came_from: str, junction: str, peak_t: float) -> None:
+        """The robot was at ``junction``, having come from ``came_from``, at ``peak_t``: put the
+        pose there, plus what odometry has driven since (its path, turned onto the hallway)."""
+        self._hallway = (came_from, junction)
+        start, u, n, length, width = self._frame()
+        driven = 0.0
+        previous = None
+        for t, x, y in self._trail:
+            if t >= peak_t and previous is not None:
+                driven += math.hypot(x - previous[0], y - previous[1])
+            previous = (x, y)
+        lane = start + u * (length + driven) + n * (width / 2 - self._radius - 0.15)
+        self.reset(float(lane[0]), float(lane[1]), math.atan2(u[1], u[0]))
+
     def correct_beacon(self, peak_t: float, junction: str) -> None:
         """The robot passed ``junction``'s beacon at ``peak_t``: it was at the junction then."""
         if self._hallway is None or junction not in self._hallway:

@@ -1,0 +1,93 @@
+"""Route tracking, tick by tick: beacon passes held against the plan, replanning from a surprise."""
+
+from __future__ import annotations
+
+from typing import Any
+
+from py_trees.common import Status
+
+from mailbot.messages import BeaconEvent, BeaconEventKind, PerceptionState, Pose
+from mapping.geometry import build_geometry
+from mapping.model import Exit, Junction, Side
+from mapping.planner import Action, plan
+from tests.trees.conftest import junction_map, start_mission, wall
+from trees import keys
+from trees.context import TreeContext
+from trees.route import Relocation, TrackRoute
+
+
+def beacon_map() -> TreeContext:
+    """The cross junction with a beacon at every junction (each named after its junction)."""
+    tmap = junction_map()
+    for junction in list(tmap.junctions.values()):
+        for side, other in junction.neighbours():
+            tmap.update_junction(tmap.junctions[junction.id].with_exit(side, Exit(other, other)))
+    for i, jid in enumerate(tmap.junctions):
+        tmap.beacons[jid] = f"aa:bb:cc:dd:ee:{i:02x}"
+    return TreeContext(tmap, build_geometry(tmap))
+
+
+def heard(beacon: str, kind: BeaconEventKind = BeaconEventKind.CLOSEST, t: float = 10.0) -> PerceptionState:
+    return PerceptionState(t, Pose(), wall(), (), (BeaconEvent(t, beacon, kind, -70.0, t - 1.0),))
+
+
+def tick(behaviour: TrackRoute, bb: Any, state: PerceptionState) -> Status:
+    keys.put(bb, keys.PERCEPTION, state)
+    behaviour.tick_once()
+    return behaviour.status
+
+
+def test_expected_beacons_change_nothing(bb: Any) -> None:
+    ctx = beacon_map()
+    route = plan(ctx.map, "W", "N")  # W → J (left) → N
+    start_mission(bb, route)
+    keys.put(bb, keys.RELOCATE, None)
+    track = TrackRoute(ctx)
+    for beacon in ("J", "W", "J"):
+        assert tick(track, bb, heard(beacon)) is Status.SUCCESS
+        assert keys.get(bb, keys.ROUTE) is route
+        assert keys.get(bb, keys.LEG) == 0
+        assert keys.get(bb, keys.RELOCATE) is None
+
+
+def test_an_unexpected_beacon_replans_from_where_the_robot_is(bb: Any) -> None:
+    ctx = beacon_map()
+    route = plan(ctx.map, "W", "N")
+    start_mission(bb, route)
+    keys.put(bb, keys.LEG, 1)  # past J: on the leg J → N …
+    keys.put(bb, keys.RELOCATE, None)
+    track = TrackRoute(ctx)
+    # … but the beacon heard is S's: the robot turned right at J instead of left.
+    assert tick(track, bb, heard("S")) is Status.SUCCESS
+    mended = keys.get(bb, keys.ROUTE)
+    assert mended.path == ("J", "S", "J", "N")
+    assert [s.junction for s in mended.steps] == ["S", "J", "N"]
+    assert mended.steps[0].action is Action.U_TURN  # S is a dead end: turn round
+    assert keys.get(bb, keys.LEG) == 0 and keys.get(bb, keys.MANOEUVRE) is None
+    assert keys.get(bb, keys.RELOCATE) == Relocation("J", "S", 9.0)
+
+
+def test_leaving_and_approaching_events_do_not_replan(bb: Any) -> None:
+    ctx = beacon_map()
+    route = plan(ctx.map, "W", "N")
+    start_mission(bb, route)
+    keys.put(bb, keys.RELOCATE, None)
+    track = TrackRoute(ctx)
+    for kind in (BeaconEventKind.APPROACHING, BeaconEventKind.LEAVING, BeaconEventKind.LOST):
+        assert tick(track, bb, heard("E", kind)) is Status.SUCCESS
+        assert keys.get(bb, keys.ROUTE) is route
+
+
+def test_a_beacon_not_next_to_the_junction_behind_waits_for_another(bb: Any) -> None:
+    ctx = beacon_map()
+    route = plan(ctx.map, "W", "N")
+    start_mission(bb, route)
+    keys.put(bb, keys.LEG, 1)  # behind: J, ahead: N
+    keys.put(bb, keys.RELOCATE, None)
+    ctx.map.add_junction(Junction("Far", position=(10.0, 10.0)))
+    ctx.map.link("N", Side.E, "Far", beacon="Far")  # next to N, not to J
+    ctx.map.beacons["Far"] = "aa:bb:cc:dd:ee:99"
+    track = TrackRoute(ctx)
+    assert tick(track, bb, heard("Far")) is Status.SUCCESS
+    assert keys.get(bb, keys.ROUTE) is route
+    assert keys.get(bb, keys.RELOCATE) is None

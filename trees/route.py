@@ -1,0 +1,82 @@
+"""Route tracking: hold each beacon pass against the plan, and replan from a surprise.
+
+Junctions are taken by the map pose, so a beacon that goes unheard (a dead battery, a person in
+the way) changes nothing: the next beacon heard decides. A beacon of a junction that is neither
+the one ahead nor the one behind means the robot is not where the plan thinks (a wrong turn, a
+person who carried it): it replans from that junction, entered from the junction it last left,
+and asks the runner to put the map pose there.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import py_trees
+from py_trees.common import Status
+
+from mailbot.messages import BeaconEventKind, PerceptionState
+from mapping.errors import MapError
+from mapping.planner import Route, entry_side, replan
+from trees import keys
+from trees.context import TreeContext
+from trees.intersection import current_step
+
+
+@dataclass(frozen=True, slots=True)
+class Relocation:
+    """Put the pose on hallway ``came_from`` → ``junction``, at the junction when ``peak_t``."""
+
+    came_from: str
+    junction: str
+    peak_t: float
+
+
+class TrackRoute(py_trees.behaviour.Behaviour):
+    """Never blocks: it only watches the beacon events and mends the route."""
+
+    def __init__(self, ctx: TreeContext, name: str = "TrackRoute") -> None:
+        super().__init__(name)
+        self.ctx = ctx
+        self.bb = keys.client(
+            name,
+            read=(keys.PERCEPTION, keys.ROUTE, keys.LEG),
+            write=(keys.ROUTE, keys.LEG, keys.MANOEUVRE, keys.RELOCATE),
+        )
+        self._junction_of = {}
+        for junction in ctx.map.junctions:
+            beacon = ctx.map.junction_beacon(junction)
+            if beacon is not None:
+                self._junction_of[beacon] = junction
+
+    def update(self) -> Status:
+        state: PerceptionState | None = keys.get(self.bb, keys.PERCEPTION)
+        route: Route | None = keys.get(self.bb, keys.ROUTE)
+        if state is None or route is None:
+            return Status.SUCCESS
+        for event in state.events:
+            if event.kind is not BeaconEventKind.CLOSEST or event.beacon not in self._junction_of:
+                continue
+            seen = self._junction_of[event.beacon]
+            step = current_step(route, keys.get(self.bb, keys.LEG))
+            if step is None or seen in (step[0], step[1]):
+                continue  # the plan's own junctions: all is well
+            self._replan(route, step[0], seen, event.peak_t if event.peak_t is not None else event.t)
+            route = keys.get(self.bb, keys.ROUTE)
+        return Status.SUCCESS
+
+    def _replan(self, route: Route, behind: str, seen: str, peak_t: float) -> None:
+        tmap = self.ctx.map
+        if tmap.junctions[seen].side_towards(behind) is None:
+            self.feedback_message = f"heard {seen}, not next to {behind}: waiting for another beacon"
+            return
+        try:
+            ahead = replan(tmap, seen, entry_side(tmap, seen, behind), route.destination)
+        except MapError as exc:
+            self.feedback_message = str(exc)
+            return
+        mended = Route(behind, route.destination, (behind, *ahead.path), ahead.steps, ahead.length_m, None)
+        keys.put(self.bb, keys.ROUTE, mended)
+        keys.put(self.bb, keys.LEG, 0)
+        keys.put(self.bb, keys.MANOEUVRE, None)
+        keys.put(self.bb, keys.RELOCATE, Relocation(behind, seen, peak_t))
+        self.feedback_message = f"unexpected beacon at {seen}: replanned via {' '.join(ahead.path)}"
