@@ -19,20 +19,27 @@ import py_trees
 
 from mailbot.clock import SimClock
 from mailbot.config import Config
-from mailbot.messages import BeaconEventKind
+from mailbot.messages import BeaconEventKind, ChargingState
 from mailbot.perception.localiser import Localiser
 from mailbot.perception.pipeline import Perception
 from mailbot.runner import Recorder, Runner
 from mailbot.sim.crowd import Crowd
 from mailbot.sim.robot import RobotParams, SensorNoise, SimRobot, TruePose
 from mailbot.sim.world import World
+from mapping.geometry import dock_poses
 from mapping.model import TunnelMap
 from mapping.planner import Route, plan
 from trees.context import TreeContext
 from trees.root import create_root
 
-#: A delivery that has not ended after this many simulated seconds per metre of route has failed.
+#: A delivery that has not ended after this many simulated seconds per metre of route has failed
+#: (a route replaced on the way, for a charge stop, adds its own length's worth).
 TIME_PER_METRE_S = 12.0
+#: A robot starting at a dock station starts on the dock's contacts: its centre this far in front.
+DOCK_START_M = 0.19
+
+
+CHARGING = (ChargingState.FULL_CHARGING, ChargingState.TRICKLE_CHARGING)
 
 
 @dataclass(slots=True)
@@ -47,6 +54,22 @@ def start_pose(world: World, ctx: TreeContext, origin: str, towards: str) -> Tru
     along = ctx.square_m(origin) / 2 + 0.3
     x, y, heading = world.hallway_pose(origin, towards, along, ctx.lane_offset_m)
     return TruePose(x, y, heading)
+
+
+def dock_start_pose(world: World, junction: str) -> TruePose | None:
+    """On the contacts of the dock at ``junction`` (None when it has none), facing the dock."""
+    pose = dock_poses(world.map, world.geometry).get(junction)
+    if pose is None:
+        return None
+    x, y, facing = pose
+    heading = (facing + 2 * math.pi) % (2 * math.pi) - math.pi  # facing + π, wrapped
+    return TruePose(x + DOCK_START_M * math.cos(facing), y + DOCK_START_M * math.sin(facing), heading)
+
+
+def _charge_time_s(params: RobotParams, charge_fraction: float) -> float:
+    """Time enough to charge from ``charge_fraction`` to full on a dock, with half again to spare."""
+    net_a = max(params.charge_current_a - params.idle_current_a, 1e-3)
+    return 1.5 * params.battery_capacity_ah * max(1.0 - charge_fraction, 0.0) / net_a * 3600.0
 
 
 def simulate(
@@ -65,9 +88,18 @@ def simulate(
     max_sim_s: float | None = None,
     start: TruePose | None = None,
     route: Route | None = None,
+    charge_fraction: float = 1.0,
+    params: RobotParams | None = None,
 ) -> dict[str, Any]:
     """``start`` and ``route`` override the station start and the shortest route (benchmarks
-    start mid-hallway and drive routes no planner would choose, such as a u-turn and back)."""
+    start mid-hallway and drive routes no planner would choose, such as a u-turn and back).
+
+    Without ``start``, a robot leaving a dock station starts on the dock's contacts, else in the
+    first hallway's lane by the origin. ``charge_fraction`` is the battery's charge at the start;
+    ``params`` the simulated robot's (its battery and charger among them). Time spent charging
+    on a dock does not count against the time limit (it has a limit of its own).
+    """
+    params = params or RobotParams()
     config = config or Config()
     route = route or plan(tmap, origin, destination)
     rng = np.random.default_rng(seed)
@@ -81,9 +113,19 @@ def simulate(
     )
     ctx = TreeContext(tmap, world.geometry)
     clock = SimClock()
-    start = start or start_pose(world, ctx, route.path[0], route.path[1])
+    start = (
+        start or dock_start_pose(world, route.path[0]) or start_pose(world, ctx, route.path[0], route.path[1])
+    )
     robot = SimRobot(
-        world, clock, rng, start=start, config=config, noise=noise, crowd=crowd, params=RobotParams()
+        world,
+        clock,
+        rng,
+        start=start,
+        config=config,
+        noise=noise,
+        crowd=crowd,
+        params=params,
+        charge_fraction=charge_fraction,
     )
     perception = Perception(config, {mac: b for b, mac in tmap.beacons.items()}, profile=robot.ir_profile)
     localiser = Localiser(tmap, World(tmap), config)
@@ -98,12 +140,22 @@ def simulate(
         for a, b in zip(route.path, route.path[1:], strict=False)
     )
     limit_s = max_sim_s or max(120.0, length * TIME_PER_METRE_S)
+    charge_limit_s = _charge_time_s(params, charge_fraction) + 600.0
+    charging_s = 0.0
+    driving = route
     travelled, last = 0.0, (start.x, start.y)
     wall0 = time.perf_counter()
     reason = "timeout"
     delivered = False
-    while clock.now() < limit_s:
+    frame = None
+    while clock.now() - charging_s < limit_s and charging_s < charge_limit_s:
         frame = runner.tick()
+        if frame.base.charging_state in CHARGING:
+            charging_s += runner.period_s
+        current = runner.route
+        if current is not None and current is not driving and max_sim_s is None:
+            limit_s += max(current.length_m or 0.0, 60.0) * TIME_PER_METRE_S
+            driving = current
         pose = robot.truth
         travelled += math.hypot(pose.x - last[0], pose.y - last[1])
         last = (pose.x, pose.y)
@@ -121,7 +173,6 @@ def simulate(
         if outcome is not None:
             delivered, reason = outcome.delivered, outcome.reason
             break
-        del frame
     if recorder is not None:
         recorder.close()
     sim_s = clock.now()
@@ -138,4 +189,6 @@ def simulate(
         "collisions": robot.collisions,
         "min_clearance_m": round(robot.min_clearance_m, 3) if math.isfinite(robot.min_clearance_m) else None,
         "junctions": runner.junctions,
+        "docked": bool(frame is not None and frame.base.home_base),
+        "battery_fraction": round(float(frame.base.battery_fraction), 3) if frame is not None else None,
     }

@@ -7,6 +7,7 @@ junction's bearing, so hallways meet in a room rather than in a notch and dead e
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import shapely
@@ -14,7 +15,7 @@ from shapely import affinity
 from shapely.geometry import LineString, MultiLineString, MultiPolygon, Point, Polygon
 from shapely.geometry.base import BaseGeometry
 
-from mapping.model import TunnelMap
+from mapping.model import SIDES, TunnelMap
 
 #: Width used for a hallway whose width the map does not give (the lineage's tunnels run 1.5–4 m).
 DEFAULT_WIDTH_M = 2.0
@@ -81,3 +82,26 @@ def _walls(free: Polygon | MultiPolygon) -> MultiLineString:
         rings.append(LineString(polygon.exterior.coords))
         rings += [LineString(interior.coords) for interior in polygon.interiors]
     return MultiLineString(rings)
+
+
+def dock_poses(tmap: TunnelMap, geometry: TunnelGeometry) -> dict[str, tuple[float, float, float]]:
+    """Where each dock junction's Home Base stands: junction id → (x, y, facing), map frame.
+
+    The dock stands against the first free side (N, E, S, W order) of the junction's square, at
+    that side's midpoint, and faces into the square (``facing`` counter-clockwise from +x). A dock
+    junction with no free side (a four-way junction has no wall to stand a dock against) or no
+    position has none. The simulator places its docks by this rule and the tree finds them by it.
+    """
+    poses: dict[str, tuple[float, float, float]] = {}
+    for junction in tmap.junctions.values():
+        if not junction.dock or junction.position is None or junction.id not in geometry.junction_areas:
+            continue
+        free = [side for side in SIDES if junction.exit(side).neighbour is None]
+        if not free:
+            continue
+        half = math.sqrt(geometry.junction_areas[junction.id].area) / 2
+        # Compass bearing (clockwise from +y) to a map angle (counter-clockwise from +x).
+        out = math.radians(90.0 - (junction.bearing_deg + free[0].bearing_deg))
+        x, y = junction.position
+        poses[junction.id] = (x + half * math.cos(out), y + half * math.sin(out), out + math.pi)
+    return poses

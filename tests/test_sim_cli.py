@@ -35,6 +35,8 @@ SUMMARY_KEYS = {
     "collisions",
     "min_clearance_m",
     "junctions",
+    "docked",
+    "battery_fraction",
 }
 ACTIONS = ("straight", "left", "right", "u-turn")
 PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
@@ -78,6 +80,8 @@ def test_sim_json_delivers_uc_to_canal(deliveries: tuple[Delivery, Delivery]) ->
     summary = first.summary
     assert set(summary) == SUMMARY_KEYS
     assert summary["outcome"] == "delivered", summary["reason"]
+    assert summary["reason"] == "docked"  # Canal has a dock: the robot ends on its contacts
+    assert summary["docked"] is True
     assert first.code == 0
     assert summary["from"] == "UC" and summary["to"] == "Canal"
     assert summary["path"] == ["UC", "Canal"]

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
-from mapping.geometry import TunnelGeometry
+from mapping.geometry import TunnelGeometry, dock_poses
 from mapping.model import TunnelMap
 from trees.motion import WallFollowGains
 
@@ -18,6 +18,12 @@ class TreeContext:
     junction_speed_mps: float = 0.25
     approach_m: float = 1.5  # start a junction's manoeuvre this far before its square
     slow_zone_m: float = 3.0  # slow down this far before a junction's square
+    #: Each dock's pose (x, y, facing), by junction: filled once from the map, by the rule the
+    #: simulator places its docks by (:func:`mapping.geometry.dock_poses`).
+    docks: dict[str, tuple[float, float, float]] = field(init=False, repr=False, compare=False)
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "docks", dock_poses(self.map, self.geometry))
 
     @property
     def lane_offset_m(self) -> float:
@@ -27,6 +33,10 @@ class TreeContext:
     def square_m(self, junction: str) -> float:
         area = self.geometry.junction_areas.get(junction)
         return float(area.area) ** 0.5 if area is not None else 2.0
+
+    def dock(self, junction: str) -> tuple[float, float, float] | None:
+        """The pose of the dock at ``junction``, or None when it has none."""
+        return self.docks.get(junction)
 
     def width(self, a: str, b: str) -> float:
         widths = self.geometry.widths

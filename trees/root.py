@@ -1,13 +1,14 @@
 """The root: priorities from safety down to idle (DESIGN.md §3, research: behaviour-trees.md §2).
 
-Safety (wheel drop, cliff, e-stop) above collision recovery above the delivery above idle. The
-battery check sits between recovery and delivery when it lands (issue 4's battery subtree).
+Safety (wheel drop, cliff, e-stop) above collision recovery above the battery (the charge held
+against the route; a charge stop on a dock) above the delivery above idle.
 """
 
 from __future__ import annotations
 
 import py_trees
 
+from trees.battery import create_battery
 from trees.collision import RecoveryParams, create_collision_recovery
 from trees.common import Halt
 from trees.context import TreeContext
@@ -18,6 +19,12 @@ from trees.safety import create_safety
 def create_root(ctx: TreeContext, recovery: RecoveryParams | None = None) -> py_trees.composites.Selector:
     root = py_trees.composites.Selector("Mailbot", memory=False)
     root.add_children(
-        [create_safety(), create_collision_recovery(recovery), create_delivery(ctx), Halt("Idle")]
+        [
+            create_safety(),
+            create_collision_recovery(recovery),
+            create_battery(ctx),
+            create_delivery(ctx),
+            Halt("Idle"),
+        ]
     )
     return root

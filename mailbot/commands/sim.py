@@ -246,7 +246,10 @@ def summary_table(summary: Mapping[str, Any]) -> Table:
         ("mean speed", f"{summary['mean_speed_mps']:.3f} m/s"),
         ("collisions", str(summary["collisions"])),
         ("min clearance", "–" if clearance is None else f"{clearance:.3f} m"),
+        ("on a dock", "yes" if summary.get("docked") else "no"),
     ]
+    if summary.get("battery_fraction") is not None:
+        rows.append(("battery", f"{summary['battery_fraction']:.0%}"))
     for report in summary["junctions"]:
         ok = "[green]ok[/]" if report.get("ok") else "[red]not ok[/]"
         rows.append((f"junction {report.get('junction')}", f"{report.get('action')}, {ok}"))

@@ -18,8 +18,8 @@ import shapely
 from shapely.geometry import LineString
 
 from mailbot.sim.radio import Link
-from mapping.geometry import TunnelGeometry, build_geometry
-from mapping.model import SIDES, TunnelMap
+from mapping.geometry import TunnelGeometry, build_geometry, dock_poses
+from mapping.model import TunnelMap
 
 #: Walls farther than this from the robot are not searched: the IR reach (1.5 m) plus the
 #: sensors' offset from the centre (0.2 m), and a little to spare.
@@ -138,20 +138,10 @@ class World:
         return tuple(sites)
 
     def _docks(self) -> tuple[Dock, ...]:
-        docks = []
-        for junction in self.map.junctions.values():
-            if not junction.dock or junction.position is None:
-                continue
-            free = [side for side in SIDES if junction.exit(side).neighbour is None]
-            if not free:
-                continue  # a four-way junction has no wall to put a dock against
-            side = free[0]
-            area = self.geometry.junction_areas[junction.id]
-            half = math.sqrt(area.area) / 2
-            out = map_angle(junction.bearing_deg + side.bearing_deg)
-            x, y = junction.position
-            docks.append(Dock(junction.id, x + half * math.cos(out), y + half * math.sin(out), out + math.pi))
-        return tuple(docks)
+        """A dock against a free side of each dock junction's square (:func:`dock_poses`)."""
+        return tuple(
+            Dock(j, x, y, facing) for j, (x, y, facing) in dock_poses(self.map, self.geometry).items()
+        )
 
     def hallway_pose(self, a: str, b: str, along_m: float, right_gap_m: float) -> tuple[float, float, float]:
         """(x, y, heading) ``along_m`` down the hallway from ``a`` towards ``b``, with the robot's

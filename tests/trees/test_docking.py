@@ -1,0 +1,502 @@
+"""Docking and undocking, tick by tick; and whole deliveries to and from docks.
+
+``Docking = Sequence[BeginDocking, DockPhase = Selector[OnDock = Sequence[IsOnDock?, Docked],
+Staging = Sequence[IsStaging?, DriveToStaging, StagingReached], SeekDock]]``, in the delivery's
+arrival branch when the destination has a dock; ``Undock = Sequence[IsUndocking?, BackOffDock,
+PlanToLane, DriveToLane, Undocked]`` in the delivery before it. The map is ``tests.trees.docks``'s:
+the dock at E stands at (6, 1) facing south, so a robot facing it heads north and the dock's left
+(green) is east of its centre line.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import pytest
+from py_trees.common import Status
+
+from mailbot.messages import DriveCommand, OiMode
+from mailbot.sim import dock as sim_dock
+from mailbot.sim.world import World
+from mailbot.simulation import dock_start_pose, simulate
+from mapping.geometry import dock_poses
+from mapping.planner import Action, plan
+from mapping.store import load
+from tests.trees.conftest import assert_statuses, sign
+from tests.trees.docks import Rig, dock_context, hallway_pose, on_dock, sim_docks, start_mission
+from trees import docking as d
+from trees import keys
+from trees.context import TreeContext
+from trees.docking import Docking, DockPhase, SeekDock, create_docking
+from trees.manoeuvres import Manoeuvre
+from trees.motion import wrap
+from trees.root import create_root
+
+ZERO = DriveCommand(0.0, 0.0)
+NORTH = math.pi / 2  # facing the dock at E
+GREEN, RED, BOTH = 0xA0 | 0x04, 0xA0 | 0x08, 0xA0 | 0x0C
+FF = 0x01
+
+
+@pytest.fixture
+def ctx() -> TreeContext:
+    return dock_context()
+
+
+def seeking(ctx: TreeContext, x: float, y: float, heading: float, *, centred: bool, **state: Any) -> Rig:
+    """The root on a J → E delivery, the seek under way at (x, y) (a pose without error)."""
+    rig = Rig(ctx, create_root(ctx), x, y, heading)
+    start_mission(rig.bb, plan(ctx.map, "J", "E"))
+    docking = Docking(
+        "E", phase=DockPhase.SEEKING, seek_started_t=rig.now, centred_t=rig.now if centred else None, **state
+    )
+    keys.put(rig.bb, keys.DOCKING, docking)
+    return rig
+
+
+SEEKING = {
+    "Battery": Status.FAILURE,
+    "Delivery": Status.RUNNING,
+    "AtDestination": Status.RUNNING,
+    "ArriveAtDock": Status.RUNNING,
+    "Docking": Status.RUNNING,
+    "BeginDocking": Status.SUCCESS,
+    "OnDock": Status.FAILURE,
+    "Staging": Status.FAILURE,
+    "SeekDock": Status.RUNNING,
+    "ArriveAtStation": Status.INVALID,
+    "WallFollow": Status.INVALID,
+}
+
+
+# ------------------------------------------------------------------------------ where docks are
+
+
+def test_dock_poses_are_where_the_simulator_puts_its_docks(ctx: TreeContext) -> None:
+    carleton = load("carleton").map
+    for tmap in (ctx.map, carleton):
+        world = World(tmap)
+        poses = dock_poses(tmap, world.geometry)
+        assert poses == {dk.junction: (dk.x, dk.y, dk.facing_rad) for dk in world.docks}
+    assert set(dock_poses(carleton, World(carleton).geometry)) == {
+        "UC",
+        "Canal",
+        "Mackenzie/Minto",
+        "ResComms",
+    }
+    assert ctx.docks == {"N": pytest.approx((0.0, 11.0, -NORTH % (2 * math.pi))), "E": (6.0, 1.0, 3 * NORTH)}
+    assert ctx.dock("S") is None and ctx.dock("E") == (6.0, 1.0, 3 * NORTH)
+
+
+def test_green_is_the_docks_left_which_is_east_here(ctx: TreeContext) -> None:
+    """The sign the seek's law rests on, from the simulator's dock model: facing the dock (north),
+    east of its centre line is the robot's right and reads green."""
+    dock = sim_docks(ctx)["E"]
+    assert sim_dock.ir_character(dock, 6.3, 0.0) == GREEN  # east: the dock's left
+    assert sim_dock.ir_character(dock, 5.7, 0.0) == RED  # west: its right
+    assert sim_dock.ir_character(dock, 6.0, 0.0) == BOTH  # on the centre line
+    assert sim_dock.ir_character(dock, 6.0, 0.6) == BOTH | FF
+    # Facing north, the robot's right is east: to regain the line from green it must turn left (ω > 0).
+    right_of_north = (math.cos(NORTH - math.pi / 2), math.sin(NORTH - math.pi / 2))
+    assert right_of_north == pytest.approx((1.0, 0.0))
+
+
+# ----------------------------------------------------------------------------------- the seek law
+
+
+@pytest.mark.parametrize(
+    ("code", "turn", "speed"),
+    [
+        pytest.param(GREEN, +1, d.SEEK_SPEED_MPS, id="green-only: turn left, towards the line"),
+        pytest.param(RED, -1, d.SEEK_SPEED_MPS, id="red-only: turn right"),
+        pytest.param(BOTH, 0, d.SEEK_SPEED_MPS, id="both: straight on"),
+        pytest.param(BOTH | FF, 0, d.FORCE_FIELD_SPEED_MPS, id="force field: slower"),
+        pytest.param(GREEN | FF, +1, d.FORCE_FIELD_SPEED_MPS, id="green in the force field"),
+        pytest.param(RED | FF, -1, d.FORCE_FIELD_SPEED_MPS, id="red in the force field"),
+    ],
+)
+def test_seek_steers_by_the_dock_ir(ctx: TreeContext, code: int, turn: int, speed: float) -> None:
+    """Facing the dock, having found its line once: each character's command, tick after tick."""
+    rig = seeking(ctx, 6.0, 0.3, NORTH, centred=True)
+    for _ in range(3):
+        cmd = rig.tick(dock_ir=code, home_base=False)
+        assert rig.tree.status is Status.RUNNING
+        assert_statuses(rig.tree, **SEEKING)
+        assert cmd.linear_mps == pytest.approx(speed)
+        assert sign(cmd.angular_radps, 1e-3) == turn, cmd
+        assert abs(cmd.angular_radps) <= d.MAX_TURN_RADPS
+        assert keys.get(rig.bb, keys.MODE) is OiMode.FULL
+    if turn:  # the aim is STEER_RAD off the dock's heading: the heading error shrinks towards it
+        assert 0 < turn * wrap(rig.heading - NORTH) < d.STEER_RAD
+
+
+def test_seek_crosses_to_the_line_before_it_has_found_it(ctx: TreeContext) -> None:
+    """Green only, no line found yet: turn in place to run along the dock's wall towards the line
+    (west), then drive along it at the crossing speed."""
+    rig = seeking(ctx, 6.0, 0.3, NORTH, centred=False)
+    cmd = rig.tick(dock_ir=GREEN, home_base=False)
+    assert_statuses(rig.tree, **SEEKING)
+    assert cmd.linear_mps == 0.0 and cmd.angular_radps == pytest.approx(d.MAX_TURN_RADPS)
+    for _ in range(400):
+        cmd = rig.tick(dock_ir=GREEN, home_base=False)
+        if cmd.linear_mps > 0:
+            break
+        assert cmd.angular_radps > 0
+    assert cmd.linear_mps == pytest.approx(d.CROSS_SPEED_MPS)
+    assert abs(wrap(rig.heading - (NORTH + d.CROSS_RAD))) <= d.TURN_IN_PLACE_RAD
+
+
+def test_seek_with_nothing_seen_arcs_slowly_towards_the_dock(ctx: TreeContext) -> None:
+    rig = seeking(ctx, 6.0, 0.3, NORTH - 0.5, centred=True)  # turned right of the dock's bearing
+    for _ in range(3):
+        cmd = rig.tick(dock_ir=0, home_base=False)
+        assert_statuses(rig.tree, **SEEKING)
+        assert cmd == DriveCommand(d.SEARCH_SPEED_MPS, d.SEARCH_TURN_RADPS)  # left, towards it
+    rig = seeking(ctx, 6.0, 0.3, NORTH + 0.5, centred=True)
+    assert rig.tick(dock_ir=0, home_base=False) == DriveCommand(d.SEARCH_SPEED_MPS, -d.SEARCH_TURN_RADPS)
+
+
+def test_seek_notes_where_it_found_the_line(ctx: TreeContext) -> None:
+    """First both lobes: the seek's clock restarts and the pose's offset from the line is kept;
+    first force field on the line: its distance out, less the force field's reach."""
+    rig = seeking(ctx, 6.1, 0.2, NORTH, centred=False)
+    started = rig.now
+    rig.tick(dock_ir=BOTH, home_base=False)
+    docking = keys.get(rig.bb, keys.DOCKING)
+    assert docking.centred_t == pytest.approx(started) and not docking.near
+    assert docking.shift == pytest.approx((0.1, 0.0))  # east of the line is the dock's left
+    y = rig.y
+    rig.tick(dock_ir=BOTH | FF, home_base=False)
+    docking = keys.get(rig.bb, keys.DOCKING)
+    assert docking.near
+    assert docking.shift == pytest.approx((0.1, (1.0 - y) - d.FORCE_FIELD_M))  # out = 1 − y here
+    # A retry stages there: on the line as the pose saw it, STAGING_M out from the force field's
+    # edge less its reach.
+    assert d.staging_point(ctx, "E", docking.shift) == pytest.approx((6.1, y - d.STAGING_M + d.FORCE_FIELD_M))
+
+
+# ------------------------------------------------------------------------------------ on the dock
+
+
+def test_on_the_contacts_passive_stopped_and_docked(ctx: TreeContext) -> None:
+    rig = seeking(ctx, *on_dock(ctx, "E"), centred=True)
+    cmd = rig.tick(dock_ir=BOTH | FF, home_base=True)
+    assert rig.tree.status is Status.SUCCESS
+    assert_statuses(
+        rig.tree,
+        Docking=Status.SUCCESS,
+        OnDock=Status.SUCCESS,
+        Docked=Status.SUCCESS,
+        Staging=Status.INVALID,
+        SeekDock=Status.INVALID,
+    )
+    assert cmd == ZERO
+    assert keys.get(rig.bb, keys.MODE) is OiMode.PASSIVE  # the Create charges only in Passive
+    assert keys.get(rig.bb, keys.OUTCOME) == keys.Outcome(True, "docked")
+    assert keys.get(rig.bb, keys.DOCKING) is None and keys.get(rig.bb, keys.MANOEUVRE) is None
+    assert keys.get(rig.bb, keys.JUNCTIONS) == [{"junction": "E", "action": "arrive", "ok": True}]
+    # And it stays there: the mission is over.
+    cmd = rig.tick(dock_ir=BOTH | FF, home_base=True)
+    assert_statuses(rig.tree, MissionOver=Status.RUNNING, Hold=Status.RUNNING, Undock=Status.INVALID)
+    assert cmd == ZERO and keys.get(rig.bb, keys.MODE) is OiMode.PASSIVE
+
+
+def test_a_charge_stop_docks_without_ending_the_mission(ctx: TreeContext) -> None:
+    rig = seeking(ctx, *on_dock(ctx, "E"), centred=True)
+    keys.put(rig.bb, keys.BATTERY_STOP, "E")
+    keys.put(rig.bb, keys.DESTINATION, "S")
+    rig.tick(dock_ir=BOTH | FF, home_base=True)
+    assert_statuses(rig.tree, Docked=Status.SUCCESS)
+    assert keys.get(rig.bb, keys.MODE) is OiMode.PASSIVE
+    assert keys.get(rig.bb, keys.OUTCOME) is None
+    assert keys.get(rig.bb, keys.JUNCTIONS) == []  # the battery's Charge reports the stop, once charged
+
+
+# ------------------------------------------------------------------------------------ whole docking
+
+
+def dock_from_the_hallway(
+    ctx: TreeContext, pose_error: tuple[float, float] = (0.0, 0.0)
+) -> tuple[Rig, list[str]]:
+    """J → E from the lane 3 m before E's centre, through the root, to the contacts; asserting
+    every tick. Returns the rig and the phases run-length compressed."""
+    x, y, heading = hallway_pose(ctx, "J", "E", 3.0)
+    rig = Rig(ctx, create_root(ctx), x - pose_error[0], y - pose_error[1], heading, pose_error=pose_error)
+    start_mission(rig.bb, plan(ctx.map, "J", "E"))
+    phases: list[str] = []
+    for _ in range(6000):
+        before: Docking | None = keys.get(rig.bb, keys.DOCKING)
+        code = rig.ir()
+        cmd = rig.tick()
+        docking: Docking | None = keys.get(rig.bb, keys.DOCKING)
+        assert keys.get(rig.bb, keys.BUMPS) == [], "bumped"
+        if keys.get(rig.bb, keys.OUTCOME) is not None:
+            assert_statuses(rig.tree, Docked=Status.SUCCESS)
+            assert cmd == ZERO
+            phases.append("docked")
+            return rig, phases
+        if before is None and docking is None:
+            phase = "lane"
+            assert_statuses(rig.tree, WallFollow=Status.RUNNING, Docking=Status.INVALID)
+        elif before is None or before.phase is DockPhase.STAGING:
+            phase = "staging"
+            reached = docking is not None and docking.phase is DockPhase.SEEKING
+            assert_statuses(
+                rig.tree,
+                DriveToStaging=Status.SUCCESS if reached else Status.RUNNING,
+                StagingReached=Status.SUCCESS if reached else Status.INVALID,
+                SeekDock=Status.INVALID,
+            )
+            if reached:  # facing the dock at the staging point
+                assert cmd == ZERO
+                assert abs(wrap(rig.heading - NORTH)) <= math.radians(2.5)
+        else:
+            phase = "seek"
+            assert_statuses(rig.tree, **SEEKING)
+            assert cmd.linear_mps in (
+                0.0,
+                d.SEEK_SPEED_MPS,
+                d.FORCE_FIELD_SPEED_MPS,
+                d.CROSS_SPEED_MPS,
+                d.SEARCH_SPEED_MPS,
+            )
+            assert code & 0x0C, "the seek lost the beams"
+        assert docking is None or docking.attempt == 1
+        if not phases or phases[-1] != phase:
+            phases.append(phase)
+    raise AssertionError(f"not docked; phases {phases}")
+
+
+def test_docks_from_the_hallway(ctx: TreeContext) -> None:
+    rig, phases = dock_from_the_hallway(ctx)
+    assert phases == ["lane", "staging", "seek", "docked"]
+    assert keys.get(rig.bb, keys.OUTCOME) == keys.Outcome(True, "docked")
+    assert keys.get(rig.bb, keys.MODE) is OiMode.PASSIVE
+    assert rig.on_contacts()
+    assert abs(rig.x - 6.0) <= sim_dock.CONTACT_LATERAL_M
+
+
+@pytest.mark.parametrize("error", [0.4, -0.4])
+def test_docks_when_the_pose_is_off_along_the_wall(ctx: TreeContext, error: float) -> None:
+    """The map pose 0.4 m east (west) of the truth: staging lands off the line, on the red (green)
+    side, and the seek crosses to it first."""
+    rig, phases = dock_from_the_hallway(ctx, pose_error=(error, 0.0))
+    assert phases == ["lane", "staging", "seek", "docked"]
+    assert rig.on_contacts()
+
+
+# ------------------------------------------------------------------------------------------ retries
+
+
+def test_a_bump_during_the_seek_backs_off_then_stages_again(ctx: TreeContext) -> None:
+    rig = seeking(ctx, 6.0, 0.6, NORTH, centred=True)
+    rig.tick()
+    cmd = rig.tick(bump_left=True, bump_right=True)
+    assert_statuses(
+        rig.tree, CollisionRecovery=Status.RUNNING, Recover=Status.RUNNING, Docking=Status.INVALID
+    )
+    assert cmd == DriveCommand(-0.1, 0.0)
+    for _ in range(400):  # the recovery backs off (and turns away: no manoeuvre is under way)
+        cmd = rig.tick()
+        if rig.tree.status is Status.SUCCESS:
+            assert_statuses(rig.tree, CollisionRecovery=Status.SUCCESS, Delivery=Status.INVALID)
+            break
+        assert keys.get(rig.bb, keys.DOCKING).attempt == 1
+    else:
+        raise AssertionError("the recovery did not finish")
+    # The seek sees the bump: attempt 2, from the staging point, facing the dock.
+    cmd = rig.tick()
+    assert_statuses(rig.tree, **SEEKING)
+    assert cmd == ZERO
+    docking = keys.get(rig.bb, keys.DOCKING)
+    assert (docking.attempt, docking.phase, docking.seek_started_t) == (2, DockPhase.STAGING, None)
+    manoeuvre: Manoeuvre = keys.get(rig.bb, keys.MANOEUVRE)
+    assert manoeuvre.points == (pytest.approx(d.staging_point(ctx, "E", docking.shift)),)
+    assert manoeuvre.final_heading == pytest.approx(NORTH)
+    cmd = rig.tick()
+    assert_statuses(rig.tree, Staging=Status.RUNNING, DriveToStaging=Status.RUNNING, SeekDock=Status.INVALID)
+    assert cmd.linear_mps == 0.0 and cmd.angular_radps != 0.0  # turning to face the staging point
+
+
+@pytest.mark.parametrize("centred", [False, True])
+def test_no_contact_in_time_is_a_failed_attempt(ctx: TreeContext, centred: bool) -> None:
+    """No contact within SEEK_TIMEOUT_S of finding the line, or no line within SEEK_TIMEOUT_S of
+    the seek's start (one lobe only all along): attempt 2, from staging."""
+    code = BOTH if centred else GREEN
+    rig = seeking(ctx, 6.0, 0.5, NORTH, centred=centred)
+    rig.now += d.SEEK_TIMEOUT_S - 0.1
+    rig.tick(dock_ir=code, home_base=False)
+    assert keys.get(rig.bb, keys.DOCKING).attempt == 1
+    rig.now += 0.2
+    cmd = rig.tick(dock_ir=code, home_base=False)
+    assert_statuses(rig.tree, SeekDock=Status.RUNNING)
+    assert cmd == ZERO
+    assert keys.get(rig.bb, keys.DOCKING) == Docking(
+        "E", attempt=2, shift=keys.get(rig.bb, keys.DOCKING).shift
+    )
+
+
+def test_three_failed_attempts_fail_the_mission(ctx: TreeContext) -> None:
+    rig = seeking(ctx, 6.0, 0.5, NORTH, centred=True, attempt=3)
+    rig.tick(bump_left=True)
+    for _ in range(400):
+        rig.tick()
+        if keys.get(rig.bb, keys.RECOVERY) is None:
+            break
+    cmd = rig.tick()
+    assert rig.tree.status is Status.RUNNING
+    assert_statuses(  # held still this tick: no fall-through to the station's path or wall follow
+        rig.tree,
+        SeekDock=Status.RUNNING,
+        ArriveAtStation=Status.INVALID,
+        Arrive=Status.INVALID,
+        WallFollow=Status.INVALID,
+    )
+    assert cmd == ZERO
+    assert keys.get(rig.bb, keys.OUTCOME) == keys.Outcome(False, "could not dock")
+    assert keys.get(rig.bb, keys.DOCKING) is None and keys.get(rig.bb, keys.MANOEUVRE) is None
+    rig.tick()
+    assert_statuses(rig.tree, MissionOver=Status.RUNNING, Hold=Status.RUNNING)
+
+
+def test_seek_outside_a_seek_fails(ctx: TreeContext) -> None:
+    rig = seeking(ctx, 6.0, 0.5, NORTH, centred=True)
+    keys.put(rig.bb, keys.DOCKING, Docking("E"))  # staging
+    node = SeekDock(ctx, name="LoneSeek")
+    node.tick_once()
+    assert node.status is Status.FAILURE
+
+
+def test_a_destination_without_a_dock_arrives_at_the_station(ctx: TreeContext) -> None:
+    rig = Rig(ctx, create_root(ctx), *hallway_pose(ctx, "J", "S", 7.6))
+    start_mission(rig.bb, plan(ctx.map, "J", "S"))
+    rig.tick()
+    assert_statuses(
+        rig.tree,
+        ArriveAtDock=Status.FAILURE,
+        ArriveAtStation=Status.RUNNING,
+        Arrive=Status.RUNNING,
+        Docking=Status.INVALID,
+    )
+    assert keys.get(rig.bb, keys.DOCKING) is None
+
+
+def test_the_docking_subtree_alone_plans_staging_by_the_lane(ctx: TreeContext) -> None:
+    rig = Rig(ctx, create_docking(ctx), *hallway_pose(ctx, "J", "E", 3.6))
+    start_mission(rig.bb, plan(ctx.map, "J", "E"))
+    rig.tick()
+    manoeuvre: Manoeuvre = keys.get(rig.bb, keys.MANOEUVRE)
+    entry_x = 6.0 - 1.0 + d.ENTRY_INSIDE_M
+    assert manoeuvre.points == (
+        pytest.approx((entry_x, -1.0 + ctx.lane_offset_m)),  # on the lane just inside the square
+        pytest.approx((6.0, 1.0 - d.STAGING_M)),
+    )
+    assert (manoeuvre.junction, manoeuvre.action) == ("E", Action.ARRIVE)
+
+
+# ----------------------------------------------------------------------------------------- undock
+
+
+def test_undock_full_mode_then_reverse_half_a_metre_then_out_to_the_lane(ctx: TreeContext) -> None:
+    """On E's contacts with a delivery E → W: Full, reverse 0.5 m by the pose, then the path out to
+    E → J's lane (north side, heading west), and wall follow from there."""
+    rig = Rig(ctx, create_root(ctx), *on_dock(ctx, "E"))
+    start_mission(rig.bb, plan(ctx.map, "E", "W"))
+    keys.put(rig.bb, keys.MODE, OiMode.PASSIVE)  # as it was left, charging
+    assert rig.on_contacts()
+    x0, y0 = rig.x, rig.y
+    backing = {
+        "Undock": Status.RUNNING,
+        "IsUndocking?": Status.SUCCESS,
+        "BackOffDock": Status.RUNNING,
+        "PlanToLane": Status.INVALID,
+        "AtDestination": Status.INVALID,
+        "WallFollow": Status.INVALID,
+    }
+    ticks = 0
+    while math.hypot(rig.x - x0, rig.y - y0) < d.UNDOCK_M - 1e-9:
+        cmd = rig.tick()
+        ticks += 1
+        assert_statuses(rig.tree, **backing)
+        assert keys.get(rig.bb, keys.MODE) is OiMode.FULL  # Safe on a powered dock would trip to Passive
+        assert cmd == DriveCommand(-d.UNDOCK_SPEED_MPS, 0.0)
+        assert keys.get(rig.bb, keys.UNDOCK) is not None
+    assert ticks == pytest.approx(d.UNDOCK_M / d.UNDOCK_SPEED_MPS / 0.015, abs=2)
+    assert not rig.on_contacts()
+    assert math.hypot(rig.x - x0, rig.y - y0) == pytest.approx(d.UNDOCK_M, abs=0.002)
+    # Backed off: the path to the lane, driven by the path driver.
+    cmd = rig.tick()
+    assert_statuses(
+        rig.tree, BackOffDock=Status.SUCCESS, PlanToLane=Status.SUCCESS, DriveToLane=Status.RUNNING
+    )
+    assert cmd.linear_mps > 0 and cmd.angular_radps == pytest.approx(0.0, abs=1e-6)  # the lane is dead ahead
+    lane_y = 1.0 - ctx.lane_offset_m
+    manoeuvre: Manoeuvre = keys.get(rig.bb, keys.MANOEUVRE)
+    assert manoeuvre.points == (pytest.approx((6.0, lane_y)), pytest.approx((6.0 - 1.0 - 0.3, lane_y)))
+    assert manoeuvre.final_heading == pytest.approx(math.pi)
+    for _ in range(3000):
+        cmd = rig.tick()
+        if keys.get(rig.bb, keys.UNDOCK) is None:
+            break
+        assert_statuses(rig.tree, DriveToLane=Status.RUNNING, WallFollow=Status.INVALID)
+    assert_statuses(rig.tree, Undocked=Status.SUCCESS)
+    assert cmd == ZERO and keys.get(rig.bb, keys.MANOEUVRE) is None
+    assert (rig.x, rig.y) == (pytest.approx(4.7, abs=0.05), pytest.approx(lane_y, abs=0.05))
+    assert abs(wrap(rig.heading - math.pi)) <= math.radians(2)
+    # Wall follow takes the first leg on.
+    cmd = rig.tick()
+    assert_statuses(rig.tree, Undock=Status.FAILURE, WallFollow=Status.RUNNING)
+    assert cmd.linear_mps > 0
+
+
+@pytest.mark.parametrize("state", ["outcome", "charge stop", "docking"])
+def test_no_undock_while_the_robot_is_meant_to_stay(ctx: TreeContext, state: str) -> None:
+    rig = Rig(ctx, create_root(ctx), *on_dock(ctx, "E"))
+    start_mission(rig.bb, plan(ctx.map, "E", "W"))
+    key, value = {
+        "outcome": (keys.OUTCOME, keys.Outcome(True, "docked")),
+        "charge stop": (keys.BATTERY_STOP, "E"),
+        "docking": (keys.DOCKING, Docking("E", phase=DockPhase.SEEKING, seek_started_t=rig.now)),
+    }[state]
+    keys.put(rig.bb, key, value)
+    cmd = rig.tick(home_base=True)
+    assert keys.get(rig.bb, keys.UNDOCK) is None
+    assert cmd != DriveCommand(-d.UNDOCK_SPEED_MPS, 0.0)
+    expected = {
+        "outcome": {"MissionOver": Status.RUNNING, "Undock": Status.INVALID},
+        "charge stop": {"Charge": Status.RUNNING, "Delivery": Status.INVALID},  # charging, above
+        "docking": {"IsUndocking?": Status.FAILURE},
+    }[state]
+    assert_statuses(rig.tree, **expected)
+
+
+# ----------------------------------------------------------------------------- whole simulations
+# (UC → Canal, to a dock station, is `mailbot sim`'s own check in tests/test_sim_cli.py: it ends
+# "docked", on the contacts, without a collision.)
+
+
+def test_simulated_delivery_to_a_dock_at_the_side_of_a_square() -> None:
+    summary = simulate(load("carleton").map, "Frontenac", "Mackenzie/Minto", seed=0)
+    assert (summary["outcome"], summary["reason"]) == ("delivered", "docked"), summary
+    assert summary["docked"] is True
+    assert summary["collisions"] == 0
+    assert summary["junctions"] == [{"junction": "Mackenzie/Minto", "action": "arrive", "ok": True}]
+
+
+def test_simulated_delivery_from_a_dock_undocks_and_delivers() -> None:
+    tmap = load("carleton").map
+    world = World(tmap)
+    start = dock_start_pose(world, "Canal")
+    assert start is not None
+    [dock] = [dk for dk in world.docks if dk.junction == "Canal"]
+    assert sim_dock.on_contacts(dock, start.x, start.y, start.heading, BODY_RADIUS)
+    summary = simulate(tmap, "Canal", "UC", seed=0)
+    assert (summary["outcome"], summary["reason"]) == ("delivered", "docked"), summary  # UC has a dock too
+    assert summary["docked"] is True
+    assert summary["collisions"] == 0
+    assert summary["path"] == ["Canal", "UC"]
+    assert summary["distance_m"] > 75  # it left the dock at Canal and drove the hallway
+
+
+BODY_RADIUS = 0.17
