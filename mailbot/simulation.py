@@ -66,10 +66,10 @@ def dock_start_pose(world: World, junction: str) -> TruePose | None:
     return TruePose(x + DOCK_START_M * math.cos(facing), y + DOCK_START_M * math.sin(facing), heading)
 
 
-def _charge_time_s(params: RobotParams, charge_fraction: float) -> float:
-    """Time enough to charge from ``charge_fraction`` to full on a dock, with half again to spare."""
+def _charge_limit_s(params: RobotParams) -> float:
+    """Time enough to charge an empty battery full on a dock, with half again to spare."""
     net_a = max(params.charge_current_a - params.idle_current_a, 1e-3)
-    return 1.5 * params.battery_capacity_ah * max(1.0 - charge_fraction, 0.0) / net_a * 3600.0
+    return 1.5 * params.battery_capacity_ah / net_a * 3600.0 + 600.0
 
 
 def simulate(
@@ -97,7 +97,8 @@ def simulate(
     Without ``start``, a robot leaving a dock station starts on the dock's contacts, else in the
     first hallway's lane by the origin. ``charge_fraction`` is the battery's charge at the start;
     ``params`` the simulated robot's (its battery and charger among them). Time spent charging
-    on a dock does not count against the time limit (it has a limit of its own).
+    on a dock does not count against the time limit (it has a limit of its own: an empty battery's
+    charge, and half again).
     """
     params = params or RobotParams()
     config = config or Config()
@@ -140,7 +141,7 @@ def simulate(
         for a, b in zip(route.path, route.path[1:], strict=False)
     )
     limit_s = max_sim_s or max(120.0, length * TIME_PER_METRE_S)
-    charge_limit_s = _charge_time_s(params, charge_fraction) + 600.0
+    charge_limit_s = _charge_limit_s(params)
     charging_s = 0.0
     driving = route
     travelled, last = 0.0, (start.x, start.y)

@@ -11,10 +11,11 @@
    green only, the robot is right of the centre line and turns left (counter-clockwise, ω > 0)
    to cross back; red only, it turns right; both (on the centre line), it drives straight on,
    holding the dock's heading (by the odometry pose). A turn aims off the dock's heading,
-   towards the line: by ``CROSS_RAD`` until the robot has first been on the line in this attempt
-   (the map pose may put the staging point half a metre along the wall from the line), by
-   ``STEER_RAD`` after it (small corrections); beyond ``TURN_IN_PLACE_RAD`` from the aim it
-   turns in place first. Nothing seen: a slow search arc towards where the map puts the dock.
+   towards the line: by ``CROSS_RAD`` (along the dock's wall, at ``CROSS_SPEED_MPS``) until the
+   robot has first been on the line in this attempt (the map pose may put the staging point a
+   metre along the wall from it), by ``STEER_RAD`` after (small corrections); further than
+   ``TURN_IN_PLACE_RAD`` from the aim it turns in place first. Nothing seen: a slow search arc
+   towards where the map puts the dock.
 3. *On the contacts* (``frame.base.home_base``): Passive (the Create charges only in Passive),
    stopped; the mission ends ``docked`` unless this dock is a charge stop (the battery subtree
    then charges and sends the robot on).
