@@ -1,8 +1,8 @@
 """Route tracking: hold each beacon pass against the plan, and replan from a surprise.
 
 Junctions are taken by the map pose, so a beacon that goes unheard (a dead battery, a person in
-the way) changes nothing: the next beacon heard decides. A beacon of a junction that is neither
-the one ahead nor the one behind means the robot is not where the plan thinks (a wrong turn, a
+the way) changes nothing: the next beacon heard decides. A beacon of a junction that is not on the
+route at all means the robot is not where the plan thinks (a wrong turn, a
 person who carried it): it replans from that junction, entered from the junction it last left,
 and asks the runner to put the map pose there.
 """
@@ -58,8 +58,10 @@ class TrackRoute(py_trees.behaviour.Behaviour):
                 continue
             seen = self._junction_of[event.beacon]
             step = current_step(route, keys.get(self.bb, keys.LEG))
-            if step is None or seen in (step[0], step[1]):
-                continue  # the plan's own junctions: all is well
+            if step is None or seen in route.path:
+                # The plan's own junctions, passed or ahead, are no surprise: a late or spurious
+                # pass of one behind must not move the robot back there.
+                continue
             self._replan(route, step[0], seen, event.peak_t if event.peak_t is not None else event.t)
             route = keys.get(self.bb, keys.ROUTE)
         return Status.SUCCESS

@@ -91,3 +91,15 @@ def test_a_beacon_not_next_to_the_junction_behind_waits_for_another(bb: Any) -> 
     assert tick(track, bb, heard("Far")) is Status.SUCCESS
     assert keys.get(bb, keys.ROUTE) is route
     assert keys.get(bb, keys.RELOCATE) is None
+
+
+def test_a_late_pass_of_a_junction_left_behind_does_not_move_the_robot_back(bb: Any) -> None:
+    ctx = beacon_map()
+    route = plan(ctx.map, "W", "N")
+    start_mission(bb, route)
+    keys.put(bb, keys.LEG, 1)  # past J, on J → N: W is two junctions behind
+    keys.put(bb, keys.RELOCATE, None)
+    track = TrackRoute(ctx)
+    assert tick(track, bb, heard("W")) is Status.SUCCESS
+    assert keys.get(bb, keys.ROUTE) is route and keys.get(bb, keys.LEG) == 1
+    assert keys.get(bb, keys.RELOCATE) is None
