@@ -17,8 +17,7 @@ from mapping.planner import Action
 from trees import keys
 from trees.common import Halt
 from trees.context import TreeContext
-from trees.intersection import DriveManoeuvre, IsJunctionAhead, current_step
-from trees.manoeuvres import plan
+from trees.intersection import DriveManoeuvre, IsJunctionAhead, PlanManoeuvre, current_step
 from trees.route import TrackRoute
 from trees.wall_follow import create_wall_follow
 
@@ -60,34 +59,6 @@ class IsAtDestination(py_trees.behaviour.Behaviour):
         return Status.SUCCESS if pose.along_m >= trigger else Status.FAILURE
 
 
-class PlanArrival(py_trees.behaviour.Behaviour):
-    def __init__(self, ctx: TreeContext, name: str = "PlanArrival") -> None:
-        super().__init__(name)
-        self.ctx = ctx
-        self.bb = keys.client(name, read=(keys.ROUTE, keys.LEG), write=(keys.MANOEUVRE,))
-
-    def update(self) -> Status:
-        if keys.get(self.bb, keys.MANOEUVRE) is not None:
-            return Status.SUCCESS
-        step = current_step(keys.get(self.bb, keys.ROUTE), keys.get(self.bb, keys.LEG))
-        if step is None:
-            return Status.FAILURE
-        previous, junction, _, _ = step
-        ctx = self.ctx
-        manoeuvre = plan(
-            ctx.map,
-            ctx.geometry.widths,
-            previous=previous,
-            junction=junction,
-            following=None,
-            action=Action.ARRIVE,
-            lane_offset_m=ctx.lane_offset_m,
-            square_m=ctx.square_m(junction),
-        )
-        keys.put(self.bb, keys.MANOEUVRE, manoeuvre)
-        return Status.SUCCESS
-
-
 class Delivered(py_trees.behaviour.Behaviour):
     def __init__(self, name: str = "Delivered") -> None:
         super().__init__(name)
@@ -113,7 +84,10 @@ def create_arrival(ctx: TreeContext) -> py_trees.composites.Selector:
     # Guarded too, so that a docking that gives up does not fall through to the station's path.
     no_dock = py_trees.decorators.Inverter("NoDockThere", IsDockDestination(ctx, name="HasDock?"))
     station = py_trees.composites.Sequence("Arrive", memory=True)
-    station.add_children([PlanArrival(ctx), DriveManoeuvre(ctx, name="DriveToStation"), Delivered()])
+    # On the last leg the step's action is arrive, so the junction planner plans the arrival.
+    station.add_children(
+        [PlanManoeuvre(ctx, name="PlanArrival"), DriveManoeuvre(ctx, name="DriveToStation"), Delivered()]
+    )
     at_station = py_trees.composites.Sequence("ArriveAtStation", memory=False)
     at_station.add_children([no_dock, station])
     root.add_children([dock, at_station])
