@@ -7,13 +7,11 @@ SVG hash salt and no date, so one run always gives the same bytes.
 
 from __future__ import annotations
 
-import io
 import math
 from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
-import matplotlib
 import numpy as np
 from matplotlib.axes import Axes
 from matplotlib.figure import Figure
@@ -21,16 +19,13 @@ from matplotlib.figure import Figure
 from mailbot.errors import MailbotError
 from mailbot.simulation import Trace
 from mapping.model import TunnelMap
-from mapping.render import _draw_geometry
-from mapping.store import write_atomically
+from mapping.render import DPI, _draw_geometry, save_figure
 
 FORMATS: dict[str, str] = {".png": "png", ".svg": "svg"}
 FIGSIZE_IN = (10.0, 7.5)
-DPI = 120
 #: Space around the route and the trajectory, metres.
 MARGIN_M = 4.0
 
-_METADATA: dict[str, dict[str, str | None]] = {"svg": {"Date": None}, "png": {}}
 _ROUTE, _DRIVEN, _EVENT, _START, _END = "#d62728", "#1f5fbf", "#e07b00", "#2ca02c", "#7b1fa2"
 
 
@@ -61,19 +56,7 @@ def title(summary: Mapping[str, Any]) -> str:
 def plot_run(tmap: TunnelMap, summary: Mapping[str, Any], trace: Trace, path: Path) -> None:
     """Draw one run of ``simulate()`` to ``path`` (PNG or SVG by suffix), atomically."""
     fmt = check_plot_path(path)
-    with matplotlib.rc_context(
-        {
-            "svg.hashsalt": "mailbot-sim",
-            "svg.fonttype": "none",
-            "font.family": "DejaVu Sans",
-            "savefig.bbox": "standard",
-            "path.simplify": False,
-        }
-    ):
-        figure = _figure(tmap, summary, trace)
-        buffer = io.BytesIO()
-        figure.savefig(buffer, format=fmt, dpi=DPI, metadata=_METADATA[fmt])
-    write_atomically({path: buffer.getvalue()})
+    save_figure(lambda: _figure(tmap, summary, trace), path, fmt, salt="mailbot-sim")
 
 
 def _figure(tmap: TunnelMap, summary: Mapping[str, Any], trace: Trace) -> Figure:

@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import io
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -93,17 +94,25 @@ def render_map(tmap: TunnelMap, path: Path, route: Route | None = None, title: s
         raise MapError(f"{path}: cannot write: directory {path.parent} does not exist")
     if path.is_dir():
         raise MapError(f"{path}: cannot write: it is a directory")
-    # Text stays text in SVG (searchable, selectable); the salt makes clip-path ids reproducible.
+    save_figure(lambda: _figure(tmap, route, title), path, fmt, salt="mailbot-map")
+
+
+def save_figure(build: Callable[[], Figure], path: Path, fmt: str, *, salt: str) -> None:
+    """Build and save a figure so the same drawing always gives the same bytes, atomically.
+
+    Text stays text in SVG (searchable, selectable); the salt makes clip-path ids reproducible
+    and no date is written. The settings hold only while the figure is built and saved.
+    """
     with matplotlib.rc_context(
         {
-            "svg.hashsalt": "mailbot-map",
+            "svg.hashsalt": salt,
             "svg.fonttype": "none",
             "font.family": "DejaVu Sans",
             "savefig.bbox": "standard",
             "path.simplify": False,
         }
     ):
-        figure = _figure(tmap, route, title)
+        figure = build()
         buffer = io.BytesIO()
         figure.savefig(buffer, format=fmt, dpi=DPI, metadata=_METADATA[fmt])
     write_atomically({path: buffer.getvalue()})

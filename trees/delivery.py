@@ -17,7 +17,7 @@ from mapping.planner import Action
 from trees import keys
 from trees.common import Halt
 from trees.context import TreeContext
-from trees.intersection import DriveManoeuvre, IsJunctionAhead, PlanManoeuvre, current_step
+from trees.intersection import DriveManoeuvre, IsJunctionAhead, PlanManoeuvre, current_step, within_approach
 from trees.route import TrackRoute
 from trees.wall_follow import create_wall_follow
 
@@ -53,10 +53,9 @@ class IsAtDestination(py_trees.behaviour.Behaviour):
     def update(self) -> Status:
         step = current_step(keys.get(self.bb, keys.ROUTE), keys.get(self.bb, keys.LEG))
         pose: MapPose | None = keys.get(self.bb, keys.POSE)
-        if step is None or step[3] is not Action.ARRIVE or pose is None:
+        if step is None or step[3] is not Action.ARRIVE:
             return Status.FAILURE
-        trigger = pose.length_m - self.ctx.square_m(step[1]) / 2 - self.ctx.approach_m
-        return Status.SUCCESS if pose.along_m >= trigger else Status.FAILURE
+        return Status.SUCCESS if within_approach(self.ctx, step[1], pose) else Status.FAILURE
 
 
 class Delivered(py_trees.behaviour.Behaviour):

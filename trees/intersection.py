@@ -41,6 +41,13 @@ def current_step(route: Route | None, leg: int | None) -> tuple[str, str, str | 
     return previous, step.junction, following, step.action
 
 
+def within_approach(ctx: TreeContext, junction: str, pose: MapPose | None) -> bool:
+    """Is the robot within ``approach_m`` of ``junction``'s square, on the hallway leading to it?"""
+    if pose is None or pose.hallway is None:
+        return False
+    return pose.along_m >= pose.length_m - ctx.square_m(junction) / 2 - ctx.approach_m
+
+
 class IsJunctionAhead(py_trees.behaviour.Behaviour):
     """Is a junction (not the destination) within reach, or its manoeuvre under way?"""
 
@@ -54,10 +61,9 @@ class IsJunctionAhead(py_trees.behaviour.Behaviour):
             return Status.SUCCESS
         step = current_step(keys.get(self.bb, keys.ROUTE), keys.get(self.bb, keys.LEG))
         pose: MapPose | None = keys.get(self.bb, keys.POSE)
-        if step is None or pose is None or step[3] is Action.ARRIVE or pose.hallway is None:
+        if step is None or step[3] is Action.ARRIVE:
             return Status.FAILURE
-        trigger = pose.length_m - self.ctx.square_m(step[1]) / 2 - self.ctx.approach_m
-        return Status.SUCCESS if pose.along_m >= trigger else Status.FAILURE
+        return Status.SUCCESS if within_approach(self.ctx, step[1], pose) else Status.FAILURE
 
 
 class PlanManoeuvre(py_trees.behaviour.Behaviour):
