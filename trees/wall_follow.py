@@ -24,6 +24,9 @@ from trees.motion import limit, wall_follow, wrap
 AHEAD_SLOW, AHEAD_STOP = 45, 110
 #: The estimate's distance 1σ above which speed is cut in proportion.
 CONFIDENT_STD_M = 0.01
+#: An estimate whose angle is less certain than this steers by the map pose's angle instead
+#: (started from clipped readings, the filter knows how close the wall is but not its angle).
+CONFIDENT_ANGLE_STD_RAD = math.radians(3.0)
 
 
 class IsWallVisible(py_trees.behaviour.Behaviour):
@@ -63,6 +66,8 @@ class FollowWall(py_trees.behaviour.Behaviour):
             distance, angle = lane_error(self.ctx, pose)
         else:
             distance, angle = state.wall.distance_m, state.wall.angle_rad
+            if state.wall.angle_std_rad > CONFIDENT_ANGLE_STD_RAD:
+                angle = lane_error(self.ctx, pose)[1]
         command = wall_follow(distance, angle, max(speed, 0.0), self.ctx.gains)
         if speed <= 0.0:
             command = DriveCommand()

@@ -44,6 +44,10 @@ class LocaliserGains:
     lateral: float = 0.05
     beacon: float = 0.5
     max_heading_error_rad: float = math.radians(25)
+    #: A wall estimate less certain than this corrects nothing (one started from clipped
+    #: readings knows its distance, not its angle; a settled one is good to about 0.5°).
+    max_angle_std_rad: float = math.radians(2.0)
+    max_distance_std_m: float = 0.01
 
 
 #: A beacon peak further than this from where the pose puts the junction is not believed.
@@ -107,6 +111,8 @@ class Localiser:
         if not wall.visible or abs(_wrap(self._heading - direction)) > self.gains.max_heading_error_rad:
             return
         g = self.gains
+        if wall.angle_std_rad > g.max_angle_std_rad or wall.distance_std_m > g.max_distance_std_m:
+            return
         self._heading = _wrap(self._heading + g.heading * _wrap(direction - wall.angle_rad - self._heading))
         # Distance from the centre to the right wall line, as the map has it and as measured.
         offset = float(np.dot(np.array([self._x, self._y]) - start, n))

@@ -8,9 +8,11 @@ the same instant: the expected range of a beam from its mount to the wall line i
 triangle geometry of the 2023 report (§5.4.1) for any mounts, with the beam's range noise growing
 with distance as the sensor profile says.
 
-Readings that disagree with the wall by more than ``gate_sigma`` (Mahalanobis) are discarded: a
-fold-back reading (a wall too close reads far), the lineage sensor's 27 cm saturation, a person's
-leg. A run of discarded or out-of-range readings means the wall is gone (a junction opening);
+Readings beyond the profile's far limit are no measurement at all: where the lineage chain
+clamps, a wall at 40 cm and one at 76 cm both read 27 cm, and believing them put the robot on its
+lane when it was half a metre off it. Readings that disagree with the wall by more than
+``gate_sigma`` (Mahalanobis) are discarded: a fold-back reading (a wall too close reads far), a
+person's leg. A run of discarded or out-of-range readings means the wall is gone (a junction opening);
 a run of accepted ones after that means it is back. The two thresholds give the hysteresis.
 """
 
@@ -24,7 +26,7 @@ from filterpy.kalman import ExtendedKalmanFilter
 
 from mailbot.config import IrMount, RobotGeometry
 from mailbot.messages import IrSample, WallEstimate
-from mailbot.sim.ir import IrProfile, range_sigma_m
+from mailbot.sim.ir import IrProfile, far_limit_m, near_limit_m, range_sigma_m
 
 _SIGMA_STEP_M = 0.001
 
@@ -40,6 +42,7 @@ class WallParams:
     q_angle_per_rad: float = 1e-3  # rad² per radian turned: odometry heading error
     init_distance_std_m: float = 0.02
     init_angle_std_rad: float = 0.15
+    clipped_angle_std_rad: float = 0.35  # the angle's 1σ while a beam reads the ADC's full scale
     pair_window_s: float = 0.12  # two beams' readings this close in time may start the filter
     min_incidence_cos: float = 0.2  # a beam this close to parallel with the wall tells little
 
@@ -100,6 +103,8 @@ class WallEstimator:
             for m in (front, rear)
         ]
         self._profile = profile
+        self._far_m = far_limit_m(profile)
+        self._near_m = near_limit_m(profile) + 0.003
         steps = int((profile.max_range_m - profile.min_range_m) / _SIGMA_STEP_M) + 1
         self._variances = [
             range_sigma_m(profile, profile.min_range_m + i * _SIGMA_STEP_M) ** 2 for i in range(steps)
@@ -158,7 +163,7 @@ class WallEstimator:
     def update(self, sample: IrSample) -> bool:
         """Take one IR reading; True when it was used."""
         self._t = max(self._t, sample.t)
-        if sample.distance_m is None:
+        if sample.distance_m is None or sample.distance_m > self._far_m:
             self._latest[sample.sensor] = None
             return self._reject()
         self._latest[sample.sensor] = (sample.t, sample.distance_m)
@@ -169,6 +174,14 @@ class WallEstimator:
         if facing < self.params.min_incidence_cos:
             return self._reject()
         variance = self._variance(sample.distance_m)
+        if sample.distance_m <= self._near_m:
+            # The ADC at full scale: the wall is at most this far, so only an estimate that puts
+            # it farther learns from the reading, and only its distance (pulled in to the limit):
+            # two clipped beams say nothing of the angle.
+            if r > self._near_m:
+                self._kf.update_scalar(self._near_m - r, (dr_dd, 0.0), variance)
+            self._forget_angle()
+            return self._accept()
         (p00, p01), (_, p11) = self._kf.P.tolist()
         s = dr_dd * dr_dd * p00 + 2 * dr_dd * dr_da * p01 + dr_da * dr_da * p11 + variance
         innovation = sample.distance_m - r
@@ -176,6 +189,15 @@ class WallEstimator:
             self.outliers += 1
             return self._reject()
         self._kf.update_scalar(innovation, (dr_dd, dr_da), variance)
+        return self._accept()
+
+    def _forget_angle(self) -> None:
+        """Reset the angle's variance to the clipped prior: with a beam clipped, what the other
+        beam says of the angle rests on a distance known only as an upper bound."""
+        (p00, _), (_, p11) = self._kf.P.tolist()
+        self._kf.P = np.array([[p00, 0.0], [0.0, max(p11, self.params.clipped_angle_std_rad**2)]])
+
+    def _accept(self) -> bool:
         self._accepted += 1
         self._rejected = 0
         if self._accepted >= self.params.found_after and self._distance_ok():
@@ -210,6 +232,8 @@ class WallEstimator:
             return False
         self._kf.x = np.array([[d], [a]])
         self._kf.P = np.diag([self.params.init_distance_std_m**2, self.params.init_angle_std_rad**2])
+        if min(front[1], rear[1]) <= self._near_m:
+            self._forget_angle()
         self._running = self._ever_ran = True
         self._accepted, self._rejected = 1, 0
         return True

@@ -211,6 +211,28 @@ def range_sigma_m(profile: IrProfile, distance_m: float, incidence_rad: float = 
     return float(abs(profile.convert_b) * reading_m * sigma_v / v)
 
 
+def near_limit_m(profile: IrProfile) -> float:
+    """The reading of a full-scale ADC code: at or below it a reading says only "this close or
+    closer" (``lineage``'s 2.048 V range reads 10.2 cm for every wall from 5 to 10 cm). Zero when
+    the profile's range ends before the ADC's does."""
+    full_scale = distance_from_counts(profile, ADC_MAX_COUNTS)
+    return full_scale if full_scale >= profile.min_range_m else 0.0
+
+
+def far_limit_m(profile: IrProfile, clamp_sigmas: float = 2.5) -> float:
+    """The farthest reading that measures a range.
+
+    Where the chain clamps (``lineage`` never reads below ``clamp_v``, about 27 cm), a reading near
+    the clamp says only "this far or further": a wall at 40 cm and one at 76 cm both read 27 cm.
+    Readings beyond the clamp's level plus ``clamp_sigmas`` of its noise are taken as that, and a
+    profile without a clamp measures out to ``max_range_m``.
+    """
+    if profile.clamp_v <= 0:
+        return profile.max_range_m
+    v = profile.clamp_v + clamp_sigmas * profile.clamp_noise_v
+    return min(profile.max_range_m, float(profile.convert_k_cm * (v / profile.lsb_v) ** profile.convert_b / 100))
+
+
 class IrSensor:
     """One simulated sensor; every random draw comes from the injected generator."""
 

@@ -145,3 +145,35 @@ def test_hand_written_filter_steps_match_filterpys() -> None:
     )
     assert np.allclose(mine.x, ref.x, rtol=1e-12, atol=1e-15)
     assert np.allclose(mine.P, ref.P, rtol=1e-9, atol=1e-15)
+
+
+def test_lineage_readings_beyond_the_clamp_are_no_wall() -> None:
+    # 40 cm from the wall the lineage chain reads about 27 cm: believed, that is a wall 25 cm
+    # away, and the robot would think itself on its lane. It is no measurement at all.
+    robot, clock, perception = setup("lineage", y=-1.0 + RADIUS + 0.40)
+    trace = drive(robot, clock, perception, 4.0, DriveCommand(0.3, 0.0))
+    assert not any(row[4] for row in trace)
+
+
+def test_lineage_wall_at_the_setpoint_is_tracked() -> None:
+    robot, clock, perception = setup("lineage", y=-1.0 + RADIUS + 0.15)
+    trace = drive(robot, clock, perception, 4.0, DriveCommand(0.3, 0.0))
+    settled = [row for row in trace[60:] if row[4]]
+    assert len(settled) > 0.9 * len(trace[60:])
+    assert all(abs(r[2] - r[0]) < 0.02 for r in settled)
+    assert all(abs(r[3] - r[1]) < math.radians(3) for r in settled)
+
+
+def test_clipped_beams_report_the_angle_as_unknown() -> None:
+    # 5 cm from the wall, heading 10° into it: both lineage beams read the ADC's full scale
+    # (10.2 cm), which bounds the distance and says nothing of the angle.
+    robot, clock, perception = setup("lineage", y=-1.0 + RADIUS + 0.05, heading=math.radians(-10))
+    robot.drive(DriveCommand(0.03, 0.0))
+    stds = []
+    for _ in range(40):
+        clock.advance(0.015)  # type: ignore[attr-defined]
+        wall = perception.update(robot.read()).wall
+        if wall.visible:
+            stds.append(wall.angle_std_rad)
+            assert wall.distance_m < 0.10
+    assert stds and min(stds) > math.radians(15)

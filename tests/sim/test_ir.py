@@ -223,3 +223,14 @@ def test_profiles_are_read_only_and_carry_their_timing() -> None:
     assert (A41.min_range_m, A41.max_range_m, A21.min_range_m, A21.max_range_m) == (0.04, 0.30, 0.10, 0.80)
     assert A41.full_scale_v == A21.full_scale_v == 4.096
     assert LINEAGE.full_scale_v == 2.048
+
+
+def test_limits_of_what_a_reading_measures() -> None:
+    from mailbot.sim.ir import PROFILES, far_limit_m, near_limit_m
+
+    lineage = PROFILES["lineage"]
+    assert 0.20 < far_limit_m(lineage) < 0.25  # the clamp reads ~27 cm; its noise reaches down to ~23
+    assert near_limit_m(lineage) == pytest.approx(0.102, abs=0.001)  # 2.048 V full scale
+    for name in ("gp2y0a41", "gp2y0a21"):
+        assert far_limit_m(PROFILES[name]) == PROFILES[name].max_range_m
+        assert near_limit_m(PROFILES[name]) == 0.0

@@ -120,9 +120,10 @@ def wall(
     *,
     visible: bool = True,
     std_m: float = 0.005,
+    angle_std_rad: float = 0.01,
     t: float = 0.0,
 ) -> WallEstimate:
-    return WallEstimate(t, distance_m, angle_rad, std_m, 0.01, visible)
+    return WallEstimate(t, distance_m, angle_rad, std_m, angle_std_rad, visible)
 
 
 def perception(estimate: WallEstimate | None = None, t: float = 0.0) -> PerceptionState:

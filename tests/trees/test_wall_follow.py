@@ -137,6 +137,24 @@ def test_follow_wall_steers_on_the_estimate_at_cruise(
     assert cmd.angular_radps == pytest.approx(expected_angular(ctx, CRUISE, distance, angle))
 
 
+def test_an_estimate_unsure_of_its_angle_steers_by_the_map_poses(ctx: TreeContext, scripted: Any) -> None:
+    """Too near (clipped beams): the estimate's distance is used, its angle (σ 20°) is not; the
+    map pose heading 10° into the wall supplies it, tick by tick as it changes."""
+    tree = create_wall_follow(ctx)
+    for heading_deg in (-10.0, -5.0, 0.0):
+        heading = math.radians(heading_deg)
+        script(
+            scripted,
+            pose=far_pose(ctx, heading=heading),
+            state=perception(wall(0.08, math.radians(-3), angle_std_rad=math.radians(20))),
+        )
+        tree.tick_once()
+        assert_statuses(tree, **ON_WALL)
+        assert command(scripted).angular_radps == pytest.approx(
+            expected_angular(ctx, CRUISE, 0.08, -heading)
+        )
+
+
 def test_too_far_commands_the_exact_law(ctx: TreeContext, scripted: Any) -> None:
     """0.10 m beyond the setpoint: κ = −6 · 0.10 = −0.6 /m, ω = 0.35 · −0.6 = −0.21 rad/s."""
     tree = create_wall_follow(ctx)
