@@ -230,7 +230,8 @@ def far_limit_m(profile: IrProfile, clamp_sigmas: float = 2.5) -> float:
     if profile.clamp_v <= 0:
         return profile.max_range_m
     v = profile.clamp_v + clamp_sigmas * profile.clamp_noise_v
-    return min(profile.max_range_m, float(profile.convert_k_cm * (v / profile.lsb_v) ** profile.convert_b / 100))
+    reading_m = float(profile.convert_k_cm * (v / profile.lsb_v) ** profile.convert_b / 100)
+    return min(profile.max_range_m, reading_m)
 
 
 class IrSensor:

@@ -23,7 +23,9 @@ def localiser_at(x: float, y: float, heading: float) -> Localiser:
     return localiser
 
 
-def wall(distance: float, angle: float, distance_std: float = 0.002, angle_std: float = 0.008) -> WallEstimate:
+def wall(
+    distance: float, angle: float, distance_std: float = 0.002, angle_std: float = 0.008
+) -> WallEstimate:
     return WallEstimate(0.0, distance, angle, distance_std, angle_std, True)
 
 

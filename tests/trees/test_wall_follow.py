@@ -150,9 +150,7 @@ def test_an_estimate_unsure_of_its_angle_steers_by_the_map_poses(ctx: TreeContex
         )
         tree.tick_once()
         assert_statuses(tree, **ON_WALL)
-        assert command(scripted).angular_radps == pytest.approx(
-            expected_angular(ctx, CRUISE, 0.08, -heading)
-        )
+        assert command(scripted).angular_radps == pytest.approx(expected_angular(ctx, CRUISE, 0.08, -heading))
 
 
 def test_too_far_commands_the_exact_law(ctx: TreeContext, scripted: Any) -> None:
