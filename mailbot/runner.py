@@ -194,7 +194,7 @@ class Runner:
         keys.put(self._bb, keys.POSE, self.localiser.pose)
         keys.put(self._bb, keys.NOW, frame.t)
         keys.put(self._bb, keys.ESTOP, self.estop)
-        self.tree.tick()
+        self._tick_tree()
         relocation = keys.get(self._bb, keys.RELOCATE)
         if relocation is not None:
             self.localiser.relocate(relocation.came_from, relocation.junction, relocation.peak_t)
@@ -215,6 +215,16 @@ class Runner:
         self.ticks += 1
         self.clock.sleep_until(frame.t + self.period_s)
         return frame
+
+    def _tick_tree(self) -> None:
+        """``BehaviourTree.tick()``, less its second walk over every node for visitors when none
+        is attached (the loop's case): that walk was a tenth of the simulator's time."""
+        tree = self.tree
+        if tree.visitors or tree.pre_tick_handlers or tree.post_tick_handlers:
+            tree.tick()
+            return
+        tree.root.tick_once()
+        tree.count += 1
 
     @property
     def outcome(self) -> keys.Outcome | None:
