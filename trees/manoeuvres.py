@@ -5,7 +5,8 @@ junction action is a short polyline from the entry lane to the exit lane, driven
 with turns in place between segments, by the odometry pose: so left turns and u-turns cross open
 floor without needing to see a wall, which is where the lineage's robots failed.
 
-* right / left: to where the entry lane meets the exit lane, turn, drive out of the junction;
+* right / left: to where the entry lane meets the exit lane (set in by ``TURN_MARGIN_M``), turn,
+  drive out of the junction;
 * straight: across to the exit lane beyond the junction;
 * u-turn: into the junction, turn left, cross to the opposite lane, turn left again;
 * arrive: to the lane point level with the junction's centre.
@@ -23,6 +24,11 @@ from mapping.planner import Action
 
 #: The exit point lies this far beyond the junction's square, inside the exit hallway.
 EXIT_MARGIN_M = 0.6
+#: A turn leaves on a line this much further from the exit's right wall than the lane (never past
+#: the centreline). A turn taken early or late by the pose's along error at a junction (beacon
+#: peaks are good to a few tenths of a metre) moves the robot across the exit by as much; on the
+#: lane itself 0.15 m of that put it on the corner where a narrower hallway meets the square.
+TURN_MARGIN_M = 0.25
 
 
 @dataclass(frozen=True, slots=True)
@@ -102,15 +108,18 @@ def plan(
     u_out = _unit(tuple(centre), next_pos)
     w_out = width(junction, following)
     lane_out = centre + _right(u_out) * (w_out / 2 - lane_offset_m)
-    exit_point = lane_out + u_out * (half + EXIT_MARGIN_M)
-    corner = _intersect(lane_in, u_in, lane_out, u_out)
     heading_out = math.atan2(u_out[1], u_out[0])
-    if corner is None:
+    if _intersect(lane_in, u_in, lane_out, u_out) is None:
         # Straight on, or nearly: shift to the exit lane inside the square (the lanes are offset
         # where the widths differ), then out along it, clear of the narrower hallway's corner.
         shift = min(0.3, half / 2)
+        exit_point = lane_out + u_out * (half + EXIT_MARGIN_M)
         points = (tuple(lane_in - u_in * shift), tuple(lane_out + u_out * shift), tuple(exit_point))
         return Manoeuvre(junction, action, points, heading_out)
     # Any bend (a "straight" through a junction whose hallways meet at an angle too): turn where
-    # the lanes meet.
+    # the entry lane meets the exit line, set in from the exit lane by the turn margin.
+    line_out = lane_out - _right(u_out) * min(TURN_MARGIN_M, max(w_out / 2 - lane_offset_m, 0.0))
+    corner = _intersect(lane_in, u_in, line_out, u_out)
+    assert corner is not None  # the same directions as the lanes'
+    exit_point = line_out + u_out * (half + EXIT_MARGIN_M)
     return Manoeuvre(junction, action, (tuple(corner), tuple(exit_point)), heading_out)

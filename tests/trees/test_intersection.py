@@ -40,7 +40,7 @@ from trees.intersection import (
     PlanManoeuvre,
     create_intersection,
 )
-from trees.manoeuvres import EXIT_MARGIN_M, Manoeuvre
+from trees.manoeuvres import EXIT_MARGIN_M, TURN_MARGIN_M, Manoeuvre
 from trees.motion import wrap
 from trees.root import create_root
 
@@ -132,12 +132,13 @@ def test_is_junction_ahead_fails_without_route_or_pose(ctx: TreeContext, missing
 
 def expected_points(ctx: TreeContext, destination: str) -> tuple[tuple[tuple[float, float], ...], float]:
     lane = 1.0 - ctx.lane_offset_m  # the lane, this far from a hallway's centreline
+    line = lane - TURN_MARGIN_M  # a turn leaves this far from the centreline
     out = ctx.square_m("J") / 2 + EXIT_MARGIN_M
     return {
-        # Right, W → S: where y = −lane (entry lane) meets x = −lane (exit lane), then south.
-        "S": (((-lane, -lane), (-lane, -out)), -math.pi / 2),
-        # Left, W → N: across the junction to x = +lane, then north.
-        "N": (((lane, -lane), (lane, out)), math.pi / 2),
+        # Right, W → S: where y = −lane (entry lane) meets x = −line (exit line), then south.
+        "S": (((-line, -lane), (-line, -out)), -math.pi / 2),
+        # Left, W → N: across the junction to x = +line, then north.
+        "N": (((line, -lane), (line, out)), math.pi / 2),
     }[destination]
 
 
@@ -181,14 +182,39 @@ def test_plan_manoeuvre_straight_stays_on_the_lane(ctx: TreeContext) -> None:
     assert m.final_heading == pytest.approx(0.0)
 
 
-def test_right_turn_point_is_the_lane_corner(ctx: TreeContext) -> None:
-    """The brief's numbers: lane offset 0.17 + 0.15 = 0.32 m, so the corner is (−0.68, −0.68)."""
+def test_right_turn_point_is_the_lane_corner_set_in(ctx: TreeContext) -> None:
+    """Lane offset 0.17 + 0.15 = 0.32 m in 2 m hallways: the entry lane is y = −0.68; the exit
+    line is the exit lane x = −0.68 set 0.25 m in, x = −0.43, so the turn is taken 0.25 m later
+    than the lanes' corner and an early one by as much still clears the near corner."""
     bb, _ = mission(ctx, "S")
     PlanManoeuvre(ctx).tick_once()
     m = manoeuvre(bb)
     assert m is not None
-    assert m.points[0] == pytest.approx((-0.68, -0.68), abs=1e-9)
-    assert m.points[1] == pytest.approx((-0.68, -1.6), abs=1e-9)
+    assert m.points[0] == pytest.approx((-0.43, -0.68), abs=1e-9)
+    assert m.points[1] == pytest.approx((-0.43, -1.6), abs=1e-9)
+
+
+def test_turn_margin_stops_at_the_centreline() -> None:
+    """In a 0.6 m exit the lane (0.32 m in) is past the centreline already: no set-in at all."""
+    from mapping.model import Junction, Side, TunnelMap
+    from trees.manoeuvres import plan as plan_path
+
+    tmap = TunnelMap()
+    for name, pos in (("W", (-10.0, 0.0)), ("J", (0.0, 0.0)), ("S", (0.0, -10.0))):
+        tmap.add_junction(Junction(name, position=pos))
+    tmap.link("J", Side.W, "W", width_m=2.0)
+    tmap.link("J", Side.S, "S", width_m=0.6)
+    path = plan_path(
+        tmap,
+        {("J", "W"): 2.0, ("J", "S"): 0.6},
+        previous="W",
+        junction="J",
+        following="S",
+        action=Action.RIGHT,
+        lane_offset_m=0.32,
+        square_m=2.0,
+    )
+    assert path.points[0] == pytest.approx((-(0.3 - 0.32), -0.68), abs=1e-9)
 
 
 def test_plan_manoeuvre_keeps_a_resumed_manoeuvre(ctx: TreeContext) -> None:
