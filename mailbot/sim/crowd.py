@@ -100,8 +100,11 @@ class Crowd:
             if 0 < ahead < WAIT_DISTANCE_M and abs(across) < 0.6:
                 w.waited_s += dt
                 if w.waited_s > SIDESTEP_AFTER_S:
-                    # Step round the robot: to the far side of the hallway from it.
-                    w.lane_m = -w.half_width_m if across > 0 else w.half_width_m
+                    # Step round the robot: to the side of the hallway it is not on. (Which side
+                    # of the person it is on says nothing when they meet head on, and sent people
+                    # already by the robot's wall to that wall again, where both waited for ever.)
+                    robot_lane = w.lane_m + across
+                    w.lane_m = -w.half_width_m if robot_lane > 0 else w.half_width_m
                     w.waited_s = 0.0
                 continue
             w.waited_s = 0.0

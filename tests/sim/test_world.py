@@ -116,6 +116,25 @@ def test_people_wait_for_the_robot_in_their_way() -> None:
     assert crowd.positions()[0][0] != pytest.approx(x)
 
 
+@pytest.mark.parametrize("robot_side", [+1, -1])
+def test_people_step_round_to_the_side_the_robot_is_not_on(robot_side: int) -> None:
+    # Head on, both by the same wall: the person must cross to the other wall, not stay put.
+    tmap = hallway_map(length=30.0, width=2.0)
+    crowd = Crowd(tmap, 1, np.random.default_rng(0), {("A", "B"): 2.0})
+    walker = crowd._walkers[0]
+    walker.lane_m = robot_side * walker.half_width_m
+    x, y, _ = crowd.positions()[0]
+    forward = 1.0 if walker.end == "B" else -1.0
+    robot = (x + 0.5 * forward, y + 0.02)
+    for _ in range(20):  # 2 s: waits 1.5 s, then steps round
+        crowd.step(0.1, robot)
+    assert walker.lane_m == pytest.approx(-robot_side * walker.half_width_m)
+    for _ in range(10):
+        crowd.step(0.1, robot)
+    px, _, _ = crowd.positions()[0]
+    assert (px - x) * forward > 0.5  # and walks on past the robot
+
+
 def test_crowd_is_a_function_of_the_seed() -> None:
     tmap = store.load("carleton").require_valid()
     widths = World(tmap).geometry.widths
