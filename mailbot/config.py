@@ -81,10 +81,28 @@ class BleConfig:
 
 
 @dataclass(frozen=True, slots=True)
+class WallFollowConfig:
+    """The wall-follow law's setpoint and gains (``trees.motion.WallFollowGains``); the defaults
+    are the hand-set ones, ``mailbot tune --write-config`` stores tuned ones (docs/tuning.md)."""
+
+    setpoint_m: float = 0.15
+    c_e: float = 6.0  # 1/m²
+    c_a: float = 4.9  # 1/m
+    max_curvature: float = 4.0  # 1/m
+
+    def __post_init__(self) -> None:
+        for name in ("setpoint_m", "c_e", "c_a", "max_curvature"):
+            value = getattr(self, name)
+            if not (math.isfinite(value) and value > 0):
+                raise ValueError(f"{name}: must be a positive number, not {value!r}")
+
+
+@dataclass(frozen=True, slots=True)
 class Config:
     robot: RobotGeometry = RobotGeometry()
     ir: IrConfig = IrConfig()
     ble: BleConfig = BleConfig()
+    wall_follow: WallFollowConfig = WallFollowConfig()
 
 
 def default_path() -> Path:
@@ -162,6 +180,9 @@ def _build(cls: type, data: Any, source: str, section: str, problems: list[str])
         return cls(**values)
     except TypeError as exc:  # a required field missing in a nested table
         problems.append(f"{source}: {where}: {exc}")
+        return None
+    except ValueError as exc:  # a value of the right type out of its range ("KEY: why")
+        problems.append(f"{source}: {where} {exc}")
         return None
 
 

@@ -30,6 +30,7 @@ from mapping.geometry import dock_poses
 from mapping.model import TunnelMap
 from mapping.planner import Route, plan
 from trees.context import TreeContext
+from trees.motion import WallFollowGains
 from trees.root import create_root
 
 #: A delivery that has not ended after this many simulated seconds per metre of route has failed
@@ -112,7 +113,7 @@ def simulate(
         if pedestrians
         else None
     )
-    ctx = TreeContext(tmap, world.geometry)
+    ctx = TreeContext(tmap, world.geometry, gains=WallFollowGains.from_config(config.wall_follow))
     clock = SimClock()
     start = (
         start or dock_start_pose(world, route.path[0]) or start_pose(world, ctx, route.path[0], route.path[1])

@@ -180,3 +180,19 @@ def test_noise_choices_are_the_simulators() -> None:
     from mailbot.sim.robot import SensorNoise
 
     assert tuple(n.value for n in SensorNoise) == NOISE_CHOICES
+
+
+def test_sim_drives_with_the_robots_config(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str], monkeypatch: pytest.MonkeyPatch
+) -> None:
+    # The config is read before anything runs: a mistake in it is one line naming the file.
+    bad = tmp_path / "mailbot.toml"
+    bad.write_text("[wall_follow]\nc_e = -1.0\n", encoding="utf-8")
+    monkeypatch.setenv(config.CONFIG_ENV, str(bad))
+    for argv in (
+        ("sim", "--from", "UC", "--to", "Canal", "--json"),
+        ("bench", "intersections", "--trials", "1"),
+    ):
+        code, out, err = run(capsys, *argv)
+        assert code == 1 and out == ""
+        assert err.count("\n") == 1 and str(bad) in err and "c_e" in err

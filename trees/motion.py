@@ -9,6 +9,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
+from mailbot.config import WallFollowConfig
 from mailbot.messages import DriveCommand
 from mailbot.perception.localiser import MapPose
 
@@ -25,6 +26,11 @@ class WallFollowGains:
     c_e: float = 6.0  # 1/m²
     c_a: float = 4.9  # 1/m
     max_curvature: float = 4.0  # 1/m
+
+    @classmethod
+    def from_config(cls, section: WallFollowConfig) -> WallFollowGains:
+        """The gains the robot's config holds (its ``[wall_follow]``; the defaults are these)."""
+        return cls(section.setpoint_m, section.c_e, section.c_a, section.max_curvature)
 
 
 def wrap(angle: float) -> float:

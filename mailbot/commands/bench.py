@@ -7,6 +7,8 @@
 
 Runs go to a process pool (``--workers``); every trial's numbers come from the seed and the
 trial's index alone, so the results do not depend on the number of workers or their timing.
+Both drive with the robot's config (``mailbot.config.load()``: its IR profile, radio fit and
+tuned gains); without a config file, the defaults, which is what docs/autonomy.md measured.
 """
 
 from __future__ import annotations
@@ -22,12 +24,14 @@ from concurrent.futures import Future, ProcessPoolExecutor, as_completed
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any, TypeVar
 
+from mailbot import config as robot_config
 from mailbot.commands.sim import DEFAULT_MAP, add_noise_option, noise_of, non_negative_int, positive_int
 from mailbot.errors import MailbotError
 
 if TYPE_CHECKING:
     from rich.console import Console
 
+    from mailbot.config import Config
     from mailbot.sim.robot import SensorNoise, TruePose
     from mapping.model import Side, TunnelMap
     from mapping.planner import Action, Route
@@ -234,12 +238,12 @@ def trial_start(tmap: TunnelMap, trial: Trial, body_radius_m: float) -> TruePose
     return TruePose(x, y, heading + trial.heading_off_rad)
 
 
-def run_trial(trial: Trial, noise: SensorNoise) -> dict[str, Any]:
+def run_trial(trial: Trial, noise: SensorNoise, config: Config | None = None) -> dict[str, Any]:
     """One trial's summary (that of ``simulate()``) with the trial's action and success."""
     from mailbot.config import Config
     from mailbot.simulation import simulate
 
-    config = Config()
+    config = config or Config()
     tmap = trial_map(trial)
     route = trial_route(tmap, trial)
     start = trial_start(tmap, trial, config.robot.body_radius_m)
@@ -266,7 +270,7 @@ def _intersections(args: argparse.Namespace) -> int:
     trials = draw_trials(args.trials, args.seed)
     console = Console()
     results = run_all(
-        functools.partial(_trial_job, noise=noise_of(args)),
+        functools.partial(_trial_job, noise=noise_of(args), config=robot_config.load()),
         trials,
         args.workers,
         console=None if args.json else console,
@@ -291,8 +295,8 @@ def _intersections(args: argparse.Namespace) -> int:
     return 0
 
 
-def _trial_job(trial: Trial, noise: SensorNoise) -> dict[str, Any]:
-    return run_trial(trial, noise)
+def _trial_job(trial: Trial, noise: SensorNoise, config: Config) -> dict[str, Any]:
+    return run_trial(trial, noise, config)
 
 
 def _rate(k: int, n: int) -> str:
@@ -336,6 +340,7 @@ class DeliveryJob:
     seed: int
     noise: SensorNoise
     pedestrians: int
+    config: Config
 
     def __call__(self) -> dict[str, Any]:
         from mailbot.simulation import simulate
@@ -347,6 +352,7 @@ class DeliveryJob:
             seed=self.seed,
             noise=self.noise,
             pedestrians=self.pedestrians,
+            config=self.config,
         )
 
 
@@ -383,8 +389,8 @@ def _delivery(args: argparse.Namespace) -> int:
         pairs = [pairs[i] for i in sorted(int(i) for i in chosen)]
     for a, b in pairs:
         check_simulable(tmap, plan(tmap, a, b).path)
-    noise = noise_of(args)
-    jobs = [DeliveryJob(str(args.map), a, b, args.seed, noise, args.pedestrians) for a, b in pairs]
+    noise, config = noise_of(args), robot_config.load()
+    jobs = [DeliveryJob(str(args.map), a, b, args.seed, noise, args.pedestrians, config) for a, b in pairs]
     console = Console()
     runs = run_all(
         _delivery_job,

@@ -134,6 +134,7 @@ def _writable(path: Path, what: str) -> Path:
 def _sim(args: argparse.Namespace) -> int:
     from rich.console import Console
 
+    from mailbot import config as robot_config
     from mailbot.simulation import Trace, simulate
     from mapping import store
     from mapping.planner import plan
@@ -144,6 +145,7 @@ def _sim(args: argparse.Namespace) -> int:
 
         check_plot_path(plot_path)
     record = _writable(Path(args.record), "record") if args.record else None
+    config = robot_config.load()  # the robot's own: its IR profile, radio fit and tuned gains
     tmap = store.load(args.map).require_valid()
     origin, destination = endpoints(tmap, args.origin, args.destination)
     route = plan(tmap, origin, destination)
@@ -160,6 +162,7 @@ def _sim(args: argparse.Namespace) -> int:
             noise=noise_of(args),
             pedestrians=args.pedestrians,
             max_speed=args.max_speed,
+            config=config,
             record=record,
             progress=progress,
             trace=trace,
