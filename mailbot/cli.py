@@ -13,7 +13,7 @@ import sys
 from collections.abc import Sequence
 
 from mailbot import __version__
-from mailbot.commands import bench, calibrate, probe, sim
+from mailbot.commands import bench, calibrate, probe, sim, tune
 from mailbot.errors import MailbotError
 from mapping.errors import MapError
 
@@ -27,6 +27,7 @@ def build_parser() -> argparse.ArgumentParser:
     sim.register(verbs)
     bench.register(verbs)
     calibrate.register(verbs)
+    tune.register(verbs)
     return parser
 
 
