@@ -15,17 +15,22 @@ from dataclasses import replace
 import py_trees
 from py_trees.common import Status
 
-from mailbot.messages import DriveCommand
+from mailbot.messages import DriveCommand, PerceptionState
 from mailbot.perception.localiser import MapPose
 from mapping.planner import Action, Route
 from trees import keys
 from trees.context import TreeContext
 from trees.manoeuvres import Manoeuvre, plan
-from trees.motion import drive_to, limit, turn_towards
+from trees.motion import drive_to, limit, turn_towards, wall_follow
+from trees.wall_follow import CONFIDENT_ANGLE_STD_RAD
 
 #: A point counts as reached this close; a turn is done within this many radians.
 REACHED_M = 0.04
 TURNED_RAD = math.radians(2.0)
+#: Driving a segment, the robot's edge keeps at least this far from a right wall it sees: closer,
+#: the wall-follow law steers instead of the map pose (whose heading may be a few degrees off:
+#: driven blind on it, an arrival closed on a wall it saw all the way in).
+WALL_GUARD_M = 0.08
 
 
 def current_step(route: Route | None, leg: int | None) -> tuple[str, str, str | None, Action] | None:
@@ -103,7 +108,9 @@ class DriveManoeuvre(py_trees.behaviour.Behaviour):
     def __init__(self, ctx: TreeContext, name: str = "DriveManoeuvre") -> None:
         super().__init__(name)
         self.ctx = ctx
-        self.bb = keys.client(name, read=(keys.POSE, keys.MAX_SPEED), write=(keys.MANOEUVRE, keys.COMMAND))
+        self.bb = keys.client(
+            name, read=(keys.POSE, keys.MAX_SPEED, keys.PERCEPTION), write=(keys.MANOEUVRE, keys.COMMAND)
+        )
 
     def update(self) -> Status:
         manoeuvre: Manoeuvre | None = keys.get(self.bb, keys.MANOEUVRE)
@@ -145,9 +152,17 @@ class DriveManoeuvre(py_trees.behaviour.Behaviour):
                 manoeuvre = manoeuvre.advanced()
                 keys.put(self.bb, keys.MANOEUVRE, manoeuvre)
                 continue
-            keys.put(self.bb, keys.COMMAND, limit(command, speed))
+            keys.put(self.bb, keys.COMMAND, limit(self._guarded(command), speed))
             self.feedback_message = f"driving to point {manoeuvre.index}, {distance:.2f} m"
             return Status.RUNNING
+
+    def _guarded(self, command: DriveCommand) -> DriveCommand:
+        state: PerceptionState | None = keys.get(self.bb, keys.PERCEPTION)
+        if state is None or not state.wall.visible or state.wall.distance_m >= WALL_GUARD_M:
+            return command
+        wall = state.wall
+        angle = wall.angle_rad if wall.angle_std_rad <= CONFIDENT_ANGLE_STD_RAD else 0.0
+        return wall_follow(wall.distance_m, angle, command.linear_mps, self.ctx.gains)
 
 
 class CompleteJunction(py_trees.behaviour.Behaviour):

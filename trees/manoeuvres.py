@@ -5,8 +5,8 @@ junction action is a short polyline from the entry lane to the exit lane, driven
 with turns in place between segments, by the odometry pose: so left turns and u-turns cross open
 floor without needing to see a wall, which is where the lineage's robots failed.
 
-* right / left: to where the entry lane meets the exit lane (set in by ``TURN_MARGIN_M``), turn,
-  drive out of the junction;
+* right / left: to where the entry lane meets the exit lane set in by ``TURN_MARGIN_M``, turn,
+  drive out of the junction (wall follow brings the robot back to the lane);
 * straight: across to the exit lane beyond the junction;
 * u-turn: into the junction, turn left, cross to the opposite lane, turn left again;
 * arrive: to the lane point level with the junction's centre.
@@ -25,10 +25,13 @@ from mapping.planner import Action
 #: The exit point lies this far beyond the junction's square, inside the exit hallway.
 EXIT_MARGIN_M = 0.6
 #: A turn leaves on a line this much further from the exit's right wall than the lane (never past
-#: the centreline). A turn taken early or late by the pose's along error at a junction (beacon
-#: peaks are good to a few tenths of a metre) moves the robot across the exit by as much; on the
-#: lane itself 0.15 m of that put it on the corner where a narrower hallway meets the square.
-TURN_MARGIN_M = 0.25
+#: the centreline). Where along the entry a turn is taken is the pose's along error, a few tenths
+#: of a metre after a long hallway, and it becomes the robot's offset across the exit. On the lane,
+#: 0.15 m of a late turn put the robot on the corner where a narrower hallway meets the square
+#: (Nicol), and with the turn set 0.25 m in, 0.47 m still did. On the centreline the exit's walls
+#: are furthest either way, but the robot then needs metres to find the right wall again, which
+#: a short exit hallway does not leave before the next approach.
+TURN_MARGIN_M = 0.4
 
 
 @dataclass(frozen=True, slots=True)
@@ -117,7 +120,7 @@ def plan(
         points = (tuple(lane_in - u_in * shift), tuple(lane_out + u_out * shift), tuple(exit_point))
         return Manoeuvre(junction, action, points, heading_out)
     # Any bend (a "straight" through a junction whose hallways meet at an angle too): turn where
-    # the entry lane meets the exit line, set in from the exit lane by the turn margin.
+    # the entry lane meets the exit line, the exit lane set in by the turn margin.
     line_out = lane_out - _right(u_out) * min(TURN_MARGIN_M, max(w_out / 2 - lane_offset_m, 0.0))
     corner = _intersect(lane_in, u_in, line_out, u_out)
     assert corner is not None  # the same directions as the lanes'

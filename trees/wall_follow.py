@@ -27,6 +27,11 @@ CONFIDENT_STD_M = 0.01
 #: An estimate whose angle is less certain than this steers by the map pose's angle instead
 #: (started from clipped readings, the filter knows how close the wall is but not its angle).
 CONFIDENT_ANGLE_STD_RAD = math.radians(3.0)
+#: Steering on the map pose, the distance error counts for at most this much: from a hallway's
+#: centreline (where turns leave a junction) the law would otherwise head for the wall at up to
+#: 80°, too steep for the IR to find it before the bumper does. With the default gains the robot
+#: closes at about 14°.
+SEARCH_MAX_ERROR_M = 0.2
 
 
 class IsWallVisible(py_trees.behaviour.Behaviour):
@@ -64,6 +69,8 @@ class FollowWall(py_trees.behaviour.Behaviour):
         speed = _speed_with_light(self.ctx, state, pose, cruise, (light[2], light[3]))
         if self.on_map or not state.wall.visible:
             distance, angle = lane_error(self.ctx, pose)
+            setpoint = self.ctx.gains.setpoint_m
+            distance = setpoint + max(-SEARCH_MAX_ERROR_M, min(SEARCH_MAX_ERROR_M, distance - setpoint))
         else:
             distance, angle = state.wall.distance_m, state.wall.angle_rad
             if state.wall.angle_std_rad > CONFIDENT_ANGLE_STD_RAD:

@@ -132,7 +132,7 @@ def test_is_junction_ahead_fails_without_route_or_pose(ctx: TreeContext, missing
 
 def expected_points(ctx: TreeContext, destination: str) -> tuple[tuple[tuple[float, float], ...], float]:
     lane = 1.0 - ctx.lane_offset_m  # the lane, this far from a hallway's centreline
-    line = lane - TURN_MARGIN_M  # a turn leaves this far from the centreline
+    line = max(lane - TURN_MARGIN_M, 0.0)  # a turn leaves this far from the centreline
     out = ctx.square_m("J") / 2 + EXIT_MARGIN_M
     return {
         # Right, W → S: where y = −lane (entry lane) meets x = −line (exit line), then south.
@@ -184,14 +184,14 @@ def test_plan_manoeuvre_straight_stays_on_the_lane(ctx: TreeContext) -> None:
 
 def test_right_turn_point_is_the_lane_corner_set_in(ctx: TreeContext) -> None:
     """Lane offset 0.17 + 0.15 = 0.32 m in 2 m hallways: the entry lane is y = −0.68; the exit
-    line is the exit lane x = −0.68 set 0.25 m in, x = −0.43, so the turn is taken 0.25 m later
-    than the lanes' corner and an early one by as much still clears the near corner."""
+    line is the exit lane x = −0.68 set 0.4 m in, x = −0.28: the turn is taken 0.4 m later than
+    the lanes' corner, and an early one by as much still clears the near corner."""
     bb, _ = mission(ctx, "S")
     PlanManoeuvre(ctx).tick_once()
     m = manoeuvre(bb)
     assert m is not None
-    assert m.points[0] == pytest.approx((-0.43, -0.68), abs=1e-9)
-    assert m.points[1] == pytest.approx((-0.43, -1.6), abs=1e-9)
+    assert m.points[0] == pytest.approx((-0.28, -0.68), abs=1e-9)
+    assert m.points[1] == pytest.approx((-0.28, -1.6), abs=1e-9)
 
 
 def test_turn_margin_stops_at_the_centreline() -> None:

@@ -37,7 +37,7 @@ from tests.trees.conftest import (
 from trees import keys
 from trees.context import TreeContext
 from trees.motion import limit
-from trees.wall_follow import FollowWall, IsWallVisible, create_wall_follow
+from trees.wall_follow import SEARCH_MAX_ERROR_M, FollowWall, IsWallVisible, create_wall_follow
 
 CRUISE = 0.35
 HALLWAY = ("W", "J")
@@ -203,7 +203,8 @@ def test_follow_wall_on_its_own_ignores_an_estimate_that_is_not_visible(
     assert node.status is Status.RUNNING
     cmd = command(scripted)
     assert cmd.linear_mps == pytest.approx(CRUISE)
-    assert cmd.angular_radps == pytest.approx(expected_angular(ctx, CRUISE, 0.45, 0.0))
+    # 0.30 m beyond the setpoint on the map, which the search counts as its 0.2 m at most.
+    assert cmd.angular_radps == pytest.approx(expected_angular(ctx, CRUISE, 0.15 + SEARCH_MAX_ERROR_M, 0.0))
     assert cmd.angular_radps < 0
 
 
@@ -231,25 +232,30 @@ def test_search_wall_steers_on_the_map_pose(
     cmd = command(scripted)
     assert cmd.linear_mps == pytest.approx(CRUISE)
     assert sign(cmd.angular_radps, 1e-6) == turn, cmd
-    # The lane error the map implies: the wall 1 m right of the centreline, less the body.
+    # The lane error the map implies: the wall 1 m right of the centreline, less the body; no more
+    # than SEARCH_MAX_ERROR_M of it counts.
     distance = 1.0 - (-pose.y) - ctx.body_radius_m
+    distance = ctx.gains.setpoint_m + max(-SEARCH_MAX_ERROR_M, min(SEARCH_MAX_ERROR_M, distance - 0.15))
     assert cmd.angular_radps == pytest.approx(expected_angular(ctx, CRUISE, distance, -heading), abs=1e-9)
 
 
 def test_search_wall_converges_onto_the_lane(ctx: TreeContext, scripted: Any) -> None:
-    """Driven by its own commands from the centreline, the map law brings the robot to the lane."""
+    """Driven by its own commands from the centreline (where turns leave a junction), the map law
+    brings the robot to the lane, closing on the wall at no more than about 14°."""
     tree = create_wall_follow(ctx)
-    pose = far_pose(ctx, y=0.0, x=-9.5)
-    offsets = []
-    for _ in range(400):  # 6 s, 2.1 m
+    pose = far_pose(ctx, y=0.0, x=-9.9)
+    offsets, headings = [], []
+    for _ in range(1000):  # 15 s, 5.25 m
         script(scripted, state=perception(wall(visible=False)), pose=pose)
         tree.tick_once()
         assert_statuses(tree, **SEARCHING)
         pose = moved(ctx.map, pose, command(scripted))
         offsets.append(abs(pose.y - lane_y(ctx)))
+        headings.append(pose.heading)
     assert offsets[0] > 0.6
     assert offsets[-1] < 0.05
     assert abs(pose.heading) < math.radians(5)
+    assert min(headings) > -math.radians(16)
 
 
 # -------------------------------------------------------------------------------------------- speed
