@@ -30,6 +30,7 @@ from tests.trees.conftest import (
     sensor_frame,
     sign,
     start_mission,
+    wall,
 )
 from trees import keys
 from trees.context import TreeContext
@@ -41,7 +42,7 @@ from trees.intersection import (
     create_intersection,
 )
 from trees.manoeuvres import EXIT_MARGIN_M, TURN_MARGIN_M, Manoeuvre
-from trees.motion import wrap
+from trees.motion import drive_to, limit, wall_follow, wrap
 from trees.root import create_root
 
 HALLWAY = ("W", "J")
@@ -384,6 +385,34 @@ def test_drive_manoeuvre_does_not_skip_a_point_it_faces_away_from(
     assert m is not None and m.index == 0, m
     cmd = command(bb)
     assert cmd.linear_mps == 0.0 and cmd.angular_radps < 0
+
+
+def test_drive_manoeuvre_steers_off_a_wall_it_sees_too_close(ctx: TreeContext) -> None:
+    """Driving to the corner on the map pose, tick by tick: while the estimate keeps the wall
+    8 cm or more away the map path steers; closer, the wall-follow law does (away from it, even
+    when the map pose says the path is clear); an angle it is unsure of counts as none."""
+    bb, node = pushed(ctx, 0.0)
+    points, _ = expected_points(ctx, "S")
+    pose = entry_pose(ctx, 8.0)
+    speed = ctx.junction_speed_mps
+    on_path = limit(drive_to(pose, *points[0], speed)[0], speed)
+    for estimate, expected in [
+        (wall(0.12, 0.05), on_path),
+        (wall(0.06, 0.05), limit(wall_follow(0.06, 0.05, on_path.linear_mps, ctx.gains), speed)),
+        (wall(0.06, 0.05, visible=False), on_path),
+        (
+            wall(0.06, 0.05, angle_std_rad=math.radians(20)),
+            limit(wall_follow(0.06, 0.0, on_path.linear_mps, ctx.gains), speed),
+        ),
+        (wall(0.09, -0.05), on_path),
+    ]:
+        script(bb, pose=pose, state=perception(estimate))
+        node.tick_once()
+        assert node.status is Status.RUNNING
+        cmd = command(bb)
+        assert cmd == DriveCommand(pytest.approx(expected.linear_mps), pytest.approx(expected.angular_radps))
+        if estimate.visible and estimate.distance_m < 0.08:
+            assert cmd.angular_radps > 0  # away from the right wall
 
 
 # ------------------------------------------------------------------------------ CompleteJunction
