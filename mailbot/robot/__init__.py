@@ -1,0 +1,1 @@
+"""The Create 2 hardware boundary: Open Interface bytes in, SI messages out."""
