@@ -13,7 +13,7 @@ import sys
 from collections.abc import Sequence
 
 from mailbot import __version__
-from mailbot.commands import bench, calibrate, probe, sim, tune
+from mailbot.commands import bench, calibrate, emulate, probe, sim, tune
 from mailbot.errors import MailbotError
 from mapping.errors import MapError
 
@@ -28,6 +28,7 @@ def build_parser() -> argparse.ArgumentParser:
     bench.register(verbs)
     calibrate.register(verbs)
     tune.register(verbs)
+    emulate.register(verbs)
     return parser
 
 

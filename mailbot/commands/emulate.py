@@ -1,0 +1,123 @@
+"""``mailbot emulate``: a simulated Create 2 on a pseudo-terminal, for a driver to talk to.
+
+It prints the device path (one line) and then runs in real time until SIGINT or SIGTERM, when it
+exits 0. See docs/emulator.md.
+"""
+
+from __future__ import annotations
+
+import argparse
+import signal
+import threading
+from pathlib import Path
+from types import FrameType
+from typing import TYPE_CHECKING
+
+from mailbot.commands.sim import DEFAULT_MAP, add_noise_option, noise_of
+from mailbot.errors import MailbotError
+
+if TYPE_CHECKING:
+    from mailbot.clock import Clock
+    from mailbot.robot.emulator import Faults
+    from mailbot.sim.robot import SensorNoise, SimRobot
+    from mapping.model import TunnelMap
+
+
+def register(verbs: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
+    emulate = verbs.add_parser(
+        "emulate",
+        help="a simulated Create 2 speaking the Open Interface on a pty",
+        description="Run a simulated Create 2 that speaks the Open Interface on a pseudo-terminal. "
+        "Prints the device to open (115200 baud) and runs until interrupted (docs/emulator.md).",
+    )
+    emulate.add_argument(
+        "--map", default=DEFAULT_MAP, metavar="MAP", help="map directory, CSV or bundled name"
+    )
+    emulate.add_argument(
+        "--at", metavar="STATION", help="junction to start at (id or name; default the first station)"
+    )
+    emulate.add_argument("--seed", type=int, default=0)
+    add_noise_option(emulate)
+    emulate.add_argument(
+        "--fault",
+        default="",
+        metavar="SPEC",
+        help="stream line faults, e.g. corrupt=0.01,drop=0.001,insert=0.001 (per-byte probabilities)",
+    )
+    emulate.add_argument("--link", metavar="PATH", help="also make PATH a symlink to the device")
+    emulate.set_defaults(handler=_emulate)
+
+
+def parse_faults(text: str) -> Faults:
+    from mailbot.robot.emulator import Faults
+
+    try:
+        return Faults.parse(text)
+    except ValueError as exc:
+        raise MailbotError(f"--fault: {exc}") from None
+
+
+def build_robot(
+    tmap: TunnelMap, station: str | None, *, seed: int, clock: Clock, noise: SensorNoise
+) -> SimRobot:
+    """A SimRobot at ``station`` (default the map's first station): on its dock's contacts when it
+    has one, else in the lane of its first hallway, facing away from it."""
+    import numpy as np
+
+    from mailbot.sim.robot import SimRobot
+    from mailbot.sim.world import World
+    from mailbot.simulation import dock_start_pose, start_pose
+    from trees.context import TreeContext
+
+    if station is None:
+        station = next((j.id for j in tmap.junctions.values() if j.station), None)
+        if station is None:
+            raise MailbotError("the map has no stations: give --at")
+    junction = tmap.junction(station)
+    if junction.position is None:
+        raise MailbotError(
+            f"junction {junction.id!r} has no position: the emulator needs a map drawn to scale"
+        )
+    world = World(tmap)
+    start = dock_start_pose(world, junction.id)
+    if start is None:
+        towards = next(
+            (n for _, n in junction.neighbours() if tmap.junctions[n].position is not None),
+            None,
+        )
+        if towards is None:
+            raise MailbotError(f"junction {junction.id!r} has no placed neighbour to start towards")
+        start = start_pose(world, TreeContext(tmap, world.geometry), junction.id, towards)
+    return SimRobot(world, clock, np.random.default_rng(seed), start=start, noise=noise)
+
+
+def _emulate(args: argparse.Namespace) -> int:
+    import numpy as np
+
+    from mailbot.clock import MonotonicClock
+    from mailbot.robot.emulator import OiEmulator
+    from mapping import store
+
+    faults = parse_faults(args.fault)
+    tmap = store.load(args.map).require_valid()
+    robot = build_robot(tmap, args.at, seed=args.seed, clock=MonotonicClock(), noise=noise_of(args))
+    link = Path(args.link) if args.link else None
+    if link is not None and link.exists() and not link.is_symlink():
+        raise MailbotError(f"{link}: exists and is not a symlink; not replacing it")
+    done = threading.Event()
+
+    def finish(signum: int, frame: FrameType | None) -> None:
+        done.set()
+
+    previous = {sig: signal.signal(sig, finish) for sig in (signal.SIGINT, signal.SIGTERM)}
+    emulator = OiEmulator(robot, faults=faults, rng=np.random.default_rng(args.seed + 30_000), link=link)
+    try:
+        with emulator:
+            print(emulator.device, flush=True)
+            while not done.wait(0.2):
+                if emulator.error is not None:
+                    raise emulator.error
+    finally:
+        for sig, handler in previous.items():
+            signal.signal(sig, handler)
+    return 0
