@@ -39,6 +39,7 @@ from mapping.errors import MapError
 from mapping.model import TunnelMap
 from mapping.planner import Route, entry_side, plan, replan
 from trees import keys
+from trees.common import report_junction
 from trees.context import TreeContext
 from trees.intersection import current_step
 
@@ -244,9 +245,7 @@ class Charge(py_trees.behaviour.Behaviour):
         keys.put(self.bb, keys.BATTERY_STOP, None)
         keys.put(self.bb, keys.DESTINATION, None)
         keys.put(self.bb, keys.CHARGE_CHECKED, float(keys.get(self.bb, keys.NOW, 0.0)))
-        reports = list(keys.get(self.bb, keys.JUNCTIONS, []))
-        reports.append({"junction": stop, "action": "charge", "ok": True})
-        keys.put(self.bb, keys.JUNCTIONS, reports)
+        report_junction(self.bb, stop, "charge")
         if destination is None or destination == stop:
             keys.put(self.bb, keys.OUTCOME, keys.Outcome(True, "docked"))
             return Status.SUCCESS

@@ -2,11 +2,20 @@
 
 from __future__ import annotations
 
+from typing import Any
+
 import py_trees
 from py_trees.common import Status
 
 from mailbot.messages import DriveCommand
 from trees import keys
+
+
+def report_junction(bb: Any, junction: str | None, action: str) -> None:
+    """Add one line to the run's junction reports (``keys.JUNCTIONS``); ``bb`` must write it."""
+    reports = list(keys.get(bb, keys.JUNCTIONS, []))
+    reports.append({"junction": junction, "action": action, "ok": True})
+    keys.put(bb, keys.JUNCTIONS, reports)
 
 
 class Halt(py_trees.behaviour.Behaviour):

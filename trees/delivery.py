@@ -15,7 +15,7 @@ from py_trees.common import Status
 from mailbot.perception.localiser import MapPose
 from mapping.planner import Action
 from trees import keys
-from trees.common import Halt
+from trees.common import Halt, report_junction
 from trees.context import TreeContext
 from trees.intersection import DriveManoeuvre, IsJunctionAhead, PlanManoeuvre, current_step, within_approach
 from trees.route import TrackRoute
@@ -65,9 +65,7 @@ class Delivered(py_trees.behaviour.Behaviour):
 
     def update(self) -> Status:
         route = keys.get(self.bb, keys.ROUTE)
-        reports = list(keys.get(self.bb, keys.JUNCTIONS, []))
-        reports.append({"junction": route.destination, "action": "arrive", "ok": True})
-        keys.put(self.bb, keys.JUNCTIONS, reports)
+        report_junction(self.bb, route.destination, "arrive")
         keys.put(self.bb, keys.MANOEUVRE, None)
         keys.put(self.bb, keys.OUTCOME, keys.Outcome(True, "delivered"))
         return Status.SUCCESS

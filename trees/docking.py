@@ -49,6 +49,7 @@ from mailbot.messages import DriveCommand, OiMode, SensorFrame
 from mailbot.perception.localiser import MapPose
 from mapping.planner import Action, Route
 from trees import keys
+from trees.common import report_junction
 from trees.context import TreeContext
 from trees.intersection import DriveManoeuvre, current_step
 from trees.manoeuvres import Manoeuvre
@@ -328,9 +329,7 @@ class Docked(py_trees.behaviour.Behaviour):
         keys.put(self.bb, keys.MANOEUVRE, None)
         charge_stop = junction is not None and keys.get(self.bb, keys.BATTERY_STOP) == junction
         if not charge_stop:  # (a charge stop is reported by the battery's Charge, once charged)
-            reports = list(keys.get(self.bb, keys.JUNCTIONS, []))
-            reports.append({"junction": junction, "action": "arrive", "ok": True})
-            keys.put(self.bb, keys.JUNCTIONS, reports)
+            report_junction(self.bb, junction, "arrive")
             keys.put(self.bb, keys.OUTCOME, keys.Outcome(True, "docked"))
         self.feedback_message = f"docked at {junction}" + (" to charge" if charge_stop else "")
         return Status.SUCCESS

@@ -19,6 +19,7 @@ from mailbot.messages import DriveCommand, PerceptionState
 from mailbot.perception.localiser import MapPose
 from mapping.planner import Action, Route
 from trees import keys
+from trees.common import report_junction
 from trees.context import TreeContext
 from trees.manoeuvres import Manoeuvre, plan
 from trees.motion import drive_to, limit, turn_towards, wall_follow
@@ -175,10 +176,8 @@ class CompleteJunction(py_trees.behaviour.Behaviour):
     def update(self) -> Status:
         manoeuvre: Manoeuvre | None = keys.get(self.bb, keys.MANOEUVRE)
         leg = int(keys.get(self.bb, keys.LEG, 0))
-        reports = list(keys.get(self.bb, keys.JUNCTIONS, []))
         if manoeuvre is not None:
-            reports.append({"junction": manoeuvre.junction, "action": str(manoeuvre.action), "ok": True})
-        keys.put(self.bb, keys.JUNCTIONS, reports)
+            report_junction(self.bb, manoeuvre.junction, str(manoeuvre.action))
         keys.put(self.bb, keys.MANOEUVRE, None)
         keys.put(self.bb, keys.LEG, leg + 1)
         return Status.SUCCESS
