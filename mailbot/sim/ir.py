@@ -188,6 +188,11 @@ def distance_from_counts(profile: IrProfile, counts: int) -> float:
     return float(profile.convert_k_cm * float(counts) ** profile.convert_b / 100)
 
 
+def _reading_at_volts(profile: IrProfile, volts: float) -> float:
+    """The robot's conversion of ``volts`` taken as an unrounded ADC code (for expectations)."""
+    return float(profile.convert_k_cm * (volts / profile.lsb_v) ** profile.convert_b / 100)
+
+
 def _noise_v(profile: IrProfile, incidence_rad: float) -> float:
     """Less light comes back from an inclined wall, so the noise grows as 1/√cos(incidence)."""
     if not abs(incidence_rad) < math.pi / 2:
@@ -207,7 +212,7 @@ def range_sigma_m(profile: IrProfile, distance_m: float, incidence_rad: float = 
         v, sigma_v = profile.clamp_v, profile.clamp_noise_v
     v = min(v, profile.full_scale_v)
     sigma_v = math.hypot(sigma_v, profile.lsb_v / math.sqrt(12))
-    reading_m = profile.convert_k_cm * (v / profile.lsb_v) ** profile.convert_b / 100
+    reading_m = _reading_at_volts(profile, v)
     return float(abs(profile.convert_b) * reading_m * sigma_v / v)
 
 
@@ -230,8 +235,7 @@ def far_limit_m(profile: IrProfile, clamp_sigmas: float = 2.5) -> float:
     if profile.clamp_v <= 0:
         return profile.max_range_m
     v = profile.clamp_v + clamp_sigmas * profile.clamp_noise_v
-    reading_m = float(profile.convert_k_cm * (v / profile.lsb_v) ** profile.convert_b / 100)
-    return min(profile.max_range_m, reading_m)
+    return min(profile.max_range_m, _reading_at_volts(profile, v))
 
 
 class IrSensor:
