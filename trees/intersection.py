@@ -23,7 +23,7 @@ from trees.common import report_junction
 from trees.context import TreeContext
 from trees.manoeuvres import Manoeuvre, plan
 from trees.motion import drive_to, limit, turn_towards, wall_follow
-from trees.wall_follow import CONFIDENT_ANGLE_STD_RAD
+from trees.wall_follow import angle_trusted
 
 #: A point counts as reached this close; a turn is done within this many radians.
 REACHED_M = 0.04
@@ -162,7 +162,7 @@ class DriveManoeuvre(py_trees.behaviour.Behaviour):
         if state is None or not state.wall.visible or state.wall.distance_m >= WALL_GUARD_M:
             return command
         wall = state.wall
-        angle = wall.angle_rad if wall.angle_std_rad <= CONFIDENT_ANGLE_STD_RAD else 0.0
+        angle = wall.angle_rad if angle_trusted(wall) else 0.0
         return wall_follow(wall.distance_m, angle, command.linear_mps, self.ctx.gains)
 
 

@@ -14,7 +14,7 @@ import math
 import py_trees
 from py_trees.common import Status
 
-from mailbot.messages import DriveCommand, PerceptionState
+from mailbot.messages import DriveCommand, PerceptionState, WallEstimate
 from mailbot.perception.localiser import MapPose
 from trees import keys
 from trees.context import TreeContext
@@ -73,7 +73,7 @@ class FollowWall(py_trees.behaviour.Behaviour):
             distance = setpoint + max(-SEARCH_MAX_ERROR_M, min(SEARCH_MAX_ERROR_M, distance - setpoint))
         else:
             distance, angle = state.wall.distance_m, state.wall.angle_rad
-            if state.wall.angle_std_rad > CONFIDENT_ANGLE_STD_RAD:
+            if not angle_trusted(state.wall):
                 angle = lane_error(self.ctx, pose)[1]
         command = wall_follow(distance, angle, max(speed, 0.0), self.ctx.gains)
         if speed <= 0.0:
@@ -95,9 +95,18 @@ def _speed_with_light(
         to_square = pose.length_m - pose.along_m - ctx.square_m(pose.hallway[1]) / 2
         if to_square < ctx.slow_zone_m:
             speed = min(speed, max(ctx.junction_speed_mps, cruise * max(to_square, 0.0) / ctx.slow_zone_m))
-    wall = state.wall
+    return confident_speed(state.wall, speed)
+
+
+def angle_trusted(wall: WallEstimate) -> bool:
+    """Is the estimate's angle good enough to steer by (see ``CONFIDENT_ANGLE_STD_RAD``)?"""
+    return wall.angle_std_rad <= CONFIDENT_ANGLE_STD_RAD
+
+
+def confident_speed(wall: WallEstimate, speed: float) -> float:
+    """``speed``, cut in proportion while a seen wall's distance 1σ exceeds ``CONFIDENT_STD_M``."""
     if wall.visible and wall.distance_std_m > CONFIDENT_STD_M:
-        speed *= max(0.4, CONFIDENT_STD_M / wall.distance_std_m)
+        return speed * max(0.4, CONFIDENT_STD_M / wall.distance_std_m)
     return speed
 
 

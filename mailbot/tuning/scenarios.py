@@ -30,7 +30,7 @@ from mailbot.sim.world import World
 from mapping.geometry import TunnelGeometry, build_geometry
 from mapping.model import Hallway, Junction, Side, TunnelMap, hallway_key
 from trees.motion import WallFollowGains, limit, wall_follow
-from trees.wall_follow import CONFIDENT_ANGLE_STD_RAD, CONFIDENT_STD_M
+from trees.wall_follow import angle_trusted, confident_speed
 
 HALLWAY_WIDTH_M = 2.0
 HALLWAY_LENGTH_M = 12.0
@@ -169,9 +169,8 @@ def run(scenario: Scenario, gains: WallFollowGains, config: Config) -> Run:
         speed = s.speed_mps
         if wall.visible:
             distance = wall.distance_m
-            angle = wall.angle_rad if wall.angle_std_rad <= CONFIDENT_ANGLE_STD_RAD else true_a
-            if wall.distance_std_m > CONFIDENT_STD_M:
-                speed *= max(0.4, CONFIDENT_STD_M / wall.distance_std_m)
+            angle = wall.angle_rad if angle_trusted(wall) else true_a
+            speed = confident_speed(wall, speed)
         else:
             distance, angle = true_d, true_a
         command = limit(wall_follow(distance, angle, speed, g), s.speed_mps)
