@@ -87,7 +87,7 @@ def _tune(args: argparse.Namespace) -> int:
     from rich.console import Console
 
     from mailbot import config
-    from mailbot.sim.ir import PROFILES
+    from mailbot.ir import PROFILES
     from mailbot.tuning.report import config_values, evaluate, rounded, summary
     from mailbot.tuning.scenarios import scenario_set
     from mailbot.tuning.search import Objective, tune

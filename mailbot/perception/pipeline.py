@@ -9,11 +9,11 @@ from __future__ import annotations
 from collections.abc import Mapping
 
 from mailbot.config import Config
+from mailbot.ir import PROFILES, IrProfile
 from mailbot.messages import BeaconEvent, PerceptionState, SensorFrame
 from mailbot.perception.beacons import BeaconTracker, TrackerParams
 from mailbot.perception.odometry import Odometry
 from mailbot.perception.wall import WallEstimator, WallParams
-from mailbot.sim.ir import PROFILES, IrProfile
 
 
 class Perception:

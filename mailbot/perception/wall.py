@@ -25,8 +25,8 @@ import numpy as np
 from filterpy.kalman import ExtendedKalmanFilter
 
 from mailbot.config import IrMount, RobotGeometry
+from mailbot.ir import IrProfile, far_limit_m, near_limit_m, range_sigma_m
 from mailbot.messages import IrSample, WallEstimate
-from mailbot.sim.ir import IrProfile, far_limit_m, near_limit_m, range_sigma_m
 
 _SIGMA_STEP_M = 0.001
 

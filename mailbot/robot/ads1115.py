@@ -35,8 +35,8 @@ from typing import Literal, Protocol
 
 from mailbot.clock import Clock
 from mailbot.errors import MailbotError
+from mailbot.ir import IrProfile, counts, distance_from_counts
 from mailbot.messages import IrSample
-from mailbot.sim.ir import IrProfile, counts, distance_from_counts
 
 DEFAULT_ADDRESS = 0x48  # ADDR to GND (VDD 0x49, SDA 0x4A, SCL 0x4B)
 
@@ -222,7 +222,7 @@ class IrReader:
         """ADC counts in the profile's own scale (its conversion assumes ``profile.full_scale_v``).
 
         With the same PGA the counts pass unchanged; otherwise they go to volts and back through
-        ``mailbot.sim.ir.counts``, which clips as the profile's chain would (the lineage's ±2.048 V
+        ``mailbot.ir.counts``, which clips as the profile's chain would (the lineage's ±2.048 V
         range saturates at 2.048 V even when the ADC is read at ±4.096 V).
         """
         if math.isclose(self.adc.full_scale_v, self.profile.full_scale_v):

@@ -15,6 +15,7 @@ import numpy as np
 
 from mailbot.clock import Clock
 from mailbot.config import BleConfig, Config, IrMount
+from mailbot.ir import PROFILES
 from mailbot.messages import (
     BaseSensors,
     BeaconSighting,
@@ -26,7 +27,7 @@ from mailbot.messages import (
 )
 from mailbot.sim import dock as dock_ir
 from mailbot.sim.crowd import Crowd
-from mailbot.sim.ir import PROFILES, IrSensor
+from mailbot.sim.ir import IrSensor
 from mailbot.sim.radio import BeaconRadio
 from mailbot.sim.world import Dock, World
 

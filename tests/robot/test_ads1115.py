@@ -10,6 +10,7 @@ from collections.abc import Sequence
 import numpy as np
 import pytest
 
+from mailbot import ir
 from mailbot.clock import SimClock
 from mailbot.errors import MailbotError
 from mailbot.robot.ads1115 import (
@@ -21,7 +22,6 @@ from mailbot.robot.ads1115 import (
     config_word,
     open_bus,
 )
-from mailbot.sim import ir
 
 # The datasheet's tables (TI SBAS444, config register), written out again here so the fake does not
 # lean on the driver's own.

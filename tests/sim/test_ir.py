@@ -10,17 +10,16 @@ import numpy as np
 import pytest
 
 from mailbot.errors import MailbotError
-from mailbot.sim.ir import (
+from mailbot.ir import (
     ADC_MAX_COUNTS,
     ADC_MIN_COUNTS,
     PROFILES,
-    IrSensor,
     counts,
     distance_from_counts,
-    probe,
     range_sigma_m,
     volts,
 )
+from mailbot.sim.ir import IrSensor, probe
 
 N = 2000
 LINEAGE = PROFILES["lineage"]
@@ -226,7 +225,7 @@ def test_profiles_are_read_only_and_carry_their_timing() -> None:
 
 
 def test_limits_of_what_a_reading_measures() -> None:
-    from mailbot.sim.ir import PROFILES, far_limit_m, near_limit_m
+    from mailbot.ir import PROFILES, far_limit_m, near_limit_m
 
     lineage = PROFILES["lineage"]
     assert 0.20 < far_limit_m(lineage) < 0.25  # the clamp reads ~27 cm; its noise reaches down to ~23
