@@ -98,11 +98,46 @@ class WallFollowConfig:
 
 
 @dataclass(frozen=True, slots=True)
+class ServiceConfig:
+    """``mailbot run``: which robot this is, where it keeps its jobs, its broker and its devices
+    (docs/service.md)."""
+
+    #: The ``<robot>`` of the MQTT topics and the client id (``mailbot-<robot>``): unique per robot.
+    robot_id: str = "mailbot-1"
+    #: A map directory, a junction CSV or a bundled map's name.
+    map: str = "carleton"
+    #: The SQLite job file; empty means ``$STATE_DIRECTORY`` (systemd), else the user's state dir.
+    jobs_db: str = ""
+    broker_host: str = "localhost"
+    broker_port: int = 1883
+    #: The Create 2's serial device (a udev name survives the cable being replugged).
+    serial_port: str = "/dev/ttyUSB0"
+    i2c_bus: int = 1
+    #: The station the robot waits at (and docks at) between jobs; empty means where it starts.
+    home: str = ""
+    max_speed_mps: float = 0.4
+    telemetry_hz: float = 2.0
+
+    def __post_init__(self) -> None:
+        if not self.robot_id or any(c in self.robot_id for c in "/+# "):
+            raise ValueError(
+                f"robot_id: must be non-empty without '/', '+', '#' or spaces, not {self.robot_id!r}"
+            )
+        if not 0 < self.broker_port < 65536:
+            raise ValueError(f"broker_port: must be 1–65535, not {self.broker_port}")
+        if not (math.isfinite(self.max_speed_mps) and 0 < self.max_speed_mps <= 0.5):
+            raise ValueError(f"max_speed_mps: must be above 0 and at most 0.5, not {self.max_speed_mps}")
+        if not (math.isfinite(self.telemetry_hz) and 0 < self.telemetry_hz <= 66):
+            raise ValueError(f"telemetry_hz: must be above 0 and at most 66, not {self.telemetry_hz}")
+
+
+@dataclass(frozen=True, slots=True)
 class Config:
     robot: RobotGeometry = RobotGeometry()
     ir: IrConfig = IrConfig()
     ble: BleConfig = BleConfig()
     wall_follow: WallFollowConfig = WallFollowConfig()
+    service: ServiceConfig = ServiceConfig()
 
 
 def default_path() -> Path:
