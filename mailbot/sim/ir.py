@@ -37,8 +37,8 @@ class IrSensor:
         self._next += 1
         return self._normals[self._next - 1]
 
-    def read(self, true_range_m: float | None, incidence_rad: float = 0.0) -> float | None:
-        """One converted reading in metres, or None when it falls outside the profile's range.
+    def read_volts(self, true_range_m: float | None, incidence_rad: float = 0.0) -> float:
+        """The sensor's output voltage for one reading, noise included: what the ADC's pin sees.
 
         Incidence adds noise (see ``noise_v``) but no bias: triangulation measures the range along
         the beam. Two normal draws per reading for ``lineage``, one otherwise, whatever the range.
@@ -47,7 +47,12 @@ class IrSensor:
         v = volts(p, true_range_m) + noise_v(p, incidence_rad) * self._normal()
         if p.clamp_v > 0:
             v = max(v, p.clamp_v + p.clamp_noise_v * self._normal())
-        reading_m = distance_from_counts(p, counts(p, v))
+        return v
+
+    def read(self, true_range_m: float | None, incidence_rad: float = 0.0) -> float | None:
+        """One converted reading in metres, or None when it falls outside the profile's range."""
+        p = self.profile
+        reading_m = distance_from_counts(p, counts(p, self.read_volts(true_range_m, incidence_rad)))
         return reading_m if p.min_range_m <= reading_m <= p.max_range_m else None
 
 

@@ -15,7 +15,8 @@ import numpy as np
 
 from mailbot.clock import Clock
 from mailbot.config import BleConfig, Config, IrMount
-from mailbot.ir import PROFILES
+from mailbot.ir import PROFILES, counts, distance_from_counts
+from mailbot.ir import volts as ir_volts
 from mailbot.messages import (
     BaseSensors,
     BeaconSighting,
@@ -100,6 +101,9 @@ class SimRobot:
         self._ir = [IrSensor(self.ir_profile, rng) for _ in range(2)]
         self._mounts: tuple[IrMount, IrMount] = (self.config.ir.front, self.config.ir.rear)
         self._ir_next = [clock.now() + self.ir_profile.period_s * (0.5 * i) for i in range(2)]
+        #: Each sensor's output voltage at its latest reading: what the OI emulator's sensor link
+        #: hands to a simulated ADC (docs/emulator.md).
+        self.ir_volts = [ir_volts(self.ir_profile, None)] * 2
         ble = self.config.ble if noise is not SensorNoise.NONE else _ideal_radio(self.config.ble)
         self._radio = BeaconRadio(ble, {site.beacon: site.mac for site in world.beacons}, rng)
         self._pose = start
@@ -329,8 +333,11 @@ class SimRobot:
             if self.noise is SensorNoise.NONE:
                 ok = true_range is not None and profile.min_range_m <= true_range <= profile.max_range_m
                 distance = true_range if ok else None
+                self.ir_volts[i] = ir_volts(profile, true_range)
             else:
-                distance = self._ir[i].read(true_range, incidence if true_range else 0.0)
+                v = self.ir_volts[i] = self._ir[i].read_volts(true_range, incidence if true_range else 0.0)
+                reading = distance_from_counts(profile, counts(profile, v))
+                distance = reading if profile.min_range_m <= reading <= profile.max_range_m else None
             samples.append(IrSample(t, i, distance))
         return (s[0], s[1], s[2], s[3], s[4], s[5]), tuple(samples)
 
