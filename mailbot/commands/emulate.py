@@ -45,6 +45,11 @@ def register(verbs: argparse._SubParsersAction[argparse.ArgumentParser]) -> None
         help="stream line faults, e.g. corrupt=0.01,drop=0.001,insert=0.001 (per-byte probabilities)",
     )
     emulate.add_argument("--link", metavar="PATH", help="also make PATH a symlink to the device")
+    emulate.add_argument(
+        "--sensors",
+        metavar="PATH",
+        help="serve the IR voltages and beacon sightings on this Unix socket (for mailbot run --port)",
+    )
     emulate.set_defaults(handler=_emulate)
 
 
@@ -96,6 +101,7 @@ def _emulate(args: argparse.Namespace) -> int:
 
     from mailbot.clock import MonotonicClock
     from mailbot.robot.emulator import OiEmulator
+    from mailbot.robot.sensor_link import SensorLinkServer
     from mapping import store
 
     faults = parse_faults(args.fault)
@@ -110,7 +116,10 @@ def _emulate(args: argparse.Namespace) -> int:
         done.set()
 
     previous = {sig: signal.signal(sig, finish) for sig in (signal.SIGINT, signal.SIGTERM)}
-    emulator = OiEmulator(robot, faults=faults, rng=np.random.default_rng(args.seed + 30_000), link=link)
+    sensors = SensorLinkServer(Path(args.sensors)) if args.sensors else None
+    emulator = OiEmulator(
+        robot, faults=faults, rng=np.random.default_rng(args.seed + 30_000), link=link, sensor_link=sensors
+    )
     try:
         with emulator:
             print(emulator.device, flush=True)

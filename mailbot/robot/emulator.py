@@ -41,6 +41,7 @@ import numpy as np
 
 from mailbot.messages import BaseSensors, DriveCommand, OiMode
 from mailbot.robot import oi
+from mailbot.robot.sensor_link import SensorLinkServer
 from mailbot.robot.stream import build_frame
 from mailbot.sim.robot import SimRobot
 
@@ -123,9 +124,12 @@ class OiEmulator:
         faults: Faults | None = None,
         rng: np.random.Generator | None = None,
         link: Path | None = None,
+        sensor_link: SensorLinkServer | None = None,
     ) -> None:
         """``link``, when given, is a symlink kept pointing at the current pty (it changes on
-        ``replug``), like a udev name for the robot's USB cable."""
+        ``replug``), like a udev name for the robot's USB cable. ``sensor_link``, when given, is
+        sent each tick's IR voltages and beacon sightings (``mailbot.robot.sensor_link``)."""
+        self.sensor_link = sensor_link
         self.robot = robot
         self.clock = robot.clock
         self.faults = faults or Faults()
@@ -242,7 +246,10 @@ class OiEmulator:
         with self._lock:
             self._read()  # bytes that arrived while waiting count for this tick
             self._execute_input()
-            self.latest = self.robot.read().base
+            sensed = self.robot.read()
+            self.latest = sensed.base
+            if self.sensor_link is not None:
+                self.sensor_link.publish(sensed.t, self.robot.ir_volts, sensed.beacons)
             now = self.clock.now()
             self._next_t += PERIOD_S
             if self._next_t < now - MAX_LAG_S:
@@ -278,6 +285,8 @@ class OiEmulator:
         with self._lock:
             self._close_pty()
             self.unplugged = True
+        if self.sensor_link is not None:
+            self.sensor_link.close()
         if self.link is not None and self.link.is_symlink():
             self.link.unlink()
 
