@@ -53,11 +53,44 @@ class IrMount:
 
 @dataclass(frozen=True, slots=True)
 class IrConfig:
+    """The sensors' model, where they sit, and each unit's own calibration if it has one.
+
+    Sharp sensors differ unit to unit, so ``mailbot calibrate ir`` fits ``d_cm = a_cm · V^b`` to
+    each sensor's measurements and stores it here (docs/ir-adc.md); the robot then converts that
+    sensor's volts with its fit instead of the profile's. An ``a_cm`` of 0 means "not calibrated";
+    a fit is both numbers or neither, so a hand edit cannot leave the robot with half of one.
+    """
+
     #: ``gp2y0a41`` (4–30 cm), ``gp2y0a21`` (10–80 cm) or ``lineage`` (the 2021–23 robot as measured)
     profile: str = "gp2y0a41"
     #: The forward beam looks 20° ahead of the rear one, as in the 2022–23 code.
     front: IrMount = IrMount(0.06, -0.16, -70.0)
     rear: IrMount = IrMount(-0.02, -0.165, -90.0)
+    front_fit_a_cm: float = 0.0
+    front_fit_b: float = 0.0
+    rear_fit_a_cm: float = 0.0
+    rear_fit_b: float = 0.0
+
+    def __post_init__(self) -> None:
+        for sensor in ("front", "rear"):
+            a_cm, b = getattr(self, f"{sensor}_fit_a_cm"), getattr(self, f"{sensor}_fit_b")
+            if not (math.isfinite(a_cm) and a_cm >= 0):
+                raise ValueError(f"{sensor}_fit_a_cm: must be a non-negative number (0: none), not {a_cm!r}")
+            if a_cm > 0 and not (math.isfinite(b) and b < 0):
+                raise ValueError(
+                    f"{sensor}_fit_b: must be negative (the output falls with distance), not {b!r}"
+                )
+            if a_cm == 0 and b != 0:
+                raise ValueError(f"{sensor}_fit_b: is set but {sensor}_fit_a_cm is 0; set both or neither")
+
+    def sensor_fit(self, sensor: int) -> tuple[float, float] | None:
+        """``(a_cm, b)`` for sensor 0 (front) or 1 (rear), indexed as ``IrSample.sensor`` is; None
+        where that sensor has no fit of its own and the profile's conversion applies."""
+        if sensor not in (0, 1):
+            return None
+        name = ("front", "rear")[sensor]
+        a_cm, b = getattr(self, f"{name}_fit_a_cm"), getattr(self, f"{name}_fit_b")
+        return (float(a_cm), float(b)) if a_cm > 0 else None
 
 
 @dataclass(frozen=True, slots=True)
@@ -103,7 +136,7 @@ class ServiceConfig:
     (docs/service.md)."""
 
     #: The ``<robot>`` of the MQTT topics and the client id (``mailbot-<robot>``): unique per robot.
-    robot_id: str = "mailbot-1"
+    robot_id: str = "robot-1"
     #: A map directory, a junction CSV or a bundled map's name.
     map: str = "carleton"
     #: The SQLite job file; empty means ``$STATE_DIRECTORY`` (systemd), else the user's state dir.

@@ -36,6 +36,35 @@ def register(verbs: argparse._SubParsersAction[argparse.ArgumentParser]) -> None
     )
     rssi.add_argument("--json", action="store_true")
     rssi.set_defaults(handler=_rssi)
+    ir = kinds.add_parser(
+        "ir",
+        help="each IR sensor's d = a·V^b from distance_m,volts rows",
+        description="Fit each Sharp IR sensor's own d_cm = a·V^b to distance_m,volts rows (one sensor; "
+        "name it with --sensor) or sensor,distance_m,volts rows (sensor front/rear or 0/1), a header "
+        "optional. Readings on the fold (at or nearer than the highest voltage) are dropped.",
+    )
+    ir.add_argument("file", metavar="FILE.csv")
+    ir.add_argument(
+        "--sensor",
+        dest="only_sensor",
+        choices=("front", "rear"),
+        help="whose rows these are (needed without a sensor column; with one, fit only this sensor)",
+    )
+    ir.add_argument(
+        "--plot",
+        metavar="FILE",
+        help="where to write the plot of the fit (.png or .svg; default: STEM-fit.png here)",
+    )
+    ir.add_argument("--no-plot", action="store_true", help="do not write a plot")
+    ir.add_argument(
+        "--write-config",
+        nargs="?",
+        const="",
+        metavar="CONFIG",
+        help="store the fit in the robot config's [ir] section (default: the robot's config file)",
+    )
+    ir.add_argument("--json", action="store_true")
+    ir.set_defaults(handler=_ir)
 
 
 def _rssi(args: argparse.Namespace) -> int:
@@ -65,4 +94,69 @@ def _rssi(args: argparse.Namespace) -> int:
         print(f"plot: {plot}")
     if written:
         print(f"wrote [ble] {', '.join(f'{k} = {v}' for k, v in fit.config_values().items())} to {written}")
+    return 0
+
+
+def _ir(args: argparse.Namespace) -> int:
+    import sys
+
+    from mailbot import config
+    from mailbot.errors import MailbotError
+    from mailbot.ir import PROFILES
+    from mailbot.ir_calibration import fit_ir, plot_ir_fit, read_ir_csv
+    from mailbot.plot import check_plot_path
+
+    path = Path(args.file)
+    target = None
+    if args.write_config is not None:
+        target = Path(args.write_config) if args.write_config else config.default_path()
+    robot = config.load(target)  # the profile the robot uses sets the valid range checked against
+    profile = PROFILES.get(robot.ir.profile)
+    if profile is None:
+        raise MailbotError(f"unknown IR profile {robot.ir.profile!r} (known: {', '.join(PROFILES)})")
+    plot = None if args.no_plot else Path(args.plot or f"{path.stem}-fit.png")
+    if plot is not None:
+        check_plot_path(plot)
+    readings = read_ir_csv(path, args.only_sensor)
+    fits = [
+        fit_ir(r.distances_m, r.volts, profile, sensor, source=f"{path}:{r.last_line}")
+        for sensor, r in readings.items()
+    ]
+    if plot is not None:
+        plot_ir_fit(fits, readings, profile, plot)
+    values = {key: value for fit in fits for key, value in fit.config_values().items()}
+    written = None
+    if target is not None:
+        config.update(target, "ir", values)
+        written = str(target)
+    if args.json:
+        print(
+            json.dumps(
+                {
+                    "profile": profile.name,
+                    "sensors": {fit.sensor: fit.as_dict() for fit in fits},
+                    "config": written,
+                    "plot": str(plot) if plot else None,
+                }
+            )
+        )
+        return 0
+    for fit in fits:
+        dropped = (
+            f"; dropped {fit.dropped_samples} readings at {fit.dropped_distances} distances "
+            "at or nearer than the peak (the fold)"
+            if fit.dropped_samples
+            else ""
+        )
+        print(
+            f"{fit.sensor}: d = {fit.a_cm:.3f}·V^{fit.b:.4f} cm, residual {fit.residual_rms_cm:.2f} cm RMS "
+            f"over {fit.samples} readings at {len(fit.distances)} distances, "
+            f"{fit.distances[0]:g}–{fit.distances[-1]:g} m{dropped}"
+        )
+        for warning in fit.warnings:
+            print(f"warning: {warning}", file=sys.stderr)
+    if plot is not None:
+        print(f"plot: {plot}")
+    if written:
+        print(f"wrote [ir] {', '.join(f'{k} = {v}' for k, v in values.items())} to {written}")
     return 0

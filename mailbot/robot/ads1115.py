@@ -34,6 +34,7 @@ from collections.abc import Mapping, Sequence
 from typing import Literal, Protocol
 
 from mailbot.clock import Clock
+from mailbot.config import IrConfig
 from mailbot.errors import MailbotError
 from mailbot.ir import IrProfile, counts, distance_from_counts
 from mailbot.messages import IrSample
@@ -186,6 +187,11 @@ class IrReader:
     (the lowest voltage, i.e. a spike-free sample, as mcc-robotics/sharp-distance does). Rounds
     start at most once per ``profile.period_s``: sampling faster than the sensor updates adds no
     information. ``channels[i]`` is sensor ``i`` of the ``IrSample`` (0 = front, 1 = rear).
+
+    With ``calibration`` (the config's ``[ir]``), a sensor that has a fit of its own
+    (``mailbot calibrate ir``) is converted with it, from the volts the ADC measured, since the
+    fit was made in volts whatever the PGA; the others keep the profile's conversion. Either way
+    a reading outside the profile's valid range is None.
     """
 
     def __init__(
@@ -197,6 +203,7 @@ class IrReader:
         channels: Sequence[int] = (0, 1),
         samples_per_period: int = 3,
         combine: Combine = "median",
+        calibration: IrConfig | None = None,
     ) -> None:
         if samples_per_period < 1:
             raise ValueError(f"samples_per_period must be at least 1, not {samples_per_period}")
@@ -210,6 +217,10 @@ class IrReader:
         self.channels = tuple(channels)
         self.samples_per_period = samples_per_period
         self.combine = combine
+        self.fits: tuple[tuple[float, float] | None, ...] = tuple(
+            None if calibration is None else calibration.sensor_fit(sensor)
+            for sensor in range(len(self.channels))
+        )
         self._readings: list[list[int]] = [[] for _ in self.channels]
         self._in_round = False
         self._next_round_t = -math.inf
@@ -229,9 +240,15 @@ class IrReader:
             return adc_counts
         return counts(self.profile, adc_counts * self.adc.lsb_v)
 
-    def distance_m(self, adc_counts: int) -> float | None:
-        """Metres for one (combined) ADC code, or None outside the profile's valid range."""
-        d = distance_from_counts(self.profile, self.profile_counts(adc_counts))
+    def distance_m(self, adc_counts: int, sensor: int = 0) -> float | None:
+        """Metres for one (combined) ADC code of ``sensor``, or None outside the profile's valid range."""
+        fit = self.fits[sensor] if 0 <= sensor < len(self.fits) else None
+        if fit is None:
+            d = distance_from_counts(self.profile, self.profile_counts(adc_counts))
+        else:
+            v = adc_counts * self.adc.lsb_v
+            a_cm, b = fit
+            d = a_cm * v**b / 100 if v > 0 else math.inf
         return d if self.profile.min_range_m <= d <= self.profile.max_range_m else None
 
     def _combined(self, readings: Sequence[int]) -> int:
@@ -259,7 +276,7 @@ class IrReader:
             return ()
         t = self.clock.now()
         samples = tuple(
-            IrSample(t=t, sensor=sensor, distance_m=self.distance_m(self._combined(readings)))
+            IrSample(t=t, sensor=sensor, distance_m=self.distance_m(self._combined(readings), sensor))
             for sensor, readings in enumerate(self._readings)
         )
         self._readings = [[] for _ in self.channels]

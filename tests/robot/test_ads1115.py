@@ -6,12 +6,14 @@ import math
 import sys
 import types
 from collections.abc import Sequence
+from pathlib import Path
 
 import numpy as np
 import pytest
 
 from mailbot import ir
 from mailbot.clock import SimClock
+from mailbot.config import IrConfig, load
 from mailbot.errors import MailbotError
 from mailbot.robot.ads1115 import (
     CONFIG_REGISTER,
@@ -333,3 +335,59 @@ def test_open_bus_uses_smbus2_when_present(monkeypatch: pytest.MonkeyPatch) -> N
     monkeypatch.setitem(sys.modules, "smbus2", module)
     assert isinstance(open_bus(1), SMBus)
     assert opened == [1]
+
+
+# --- a sensor's own calibration -------------------------------------------------------------------
+
+# Front fitted as d_cm = 18·V^-2 (round numbers, so the expectations can be worked by hand); rear not.
+CALIBRATED = IrConfig(front_fit_a_cm=18.0, front_fit_b=-2.0)
+
+
+def make_calibrated_reader(
+    profile: str = "gp2y0a41", full_scale_v: float = 4.096, calibration: IrConfig | None = CALIBRATED
+) -> tuple[IrReader, FakeAds1115Bus]:
+    adc, bus, clock = make_adc(full_scale_v=full_scale_v)
+    return IrReader(adc, ir.PROFILES[profile], clock, samples_per_period=1, calibration=calibration), bus
+
+
+@pytest.mark.parametrize(
+    ("full_scale_v", "code"),
+    [(4.096, 12000), (2.048, 24000)],  # 1.5 V in 125 µV and in 62.5 µV steps
+)
+def test_a_calibrated_sensor_converts_its_volts_with_its_own_fit(full_scale_v: float, code: int) -> None:
+    reader, bus = make_calibrated_reader(full_scale_v=full_scale_v)
+    bus.volts = {0: 1.5, 1: 1.5}
+    front, rear = reader.read_round()
+    assert front.distance_m == pytest.approx(0.08)  # 18 / 1.5² = 8 cm
+    assert reader.distance_m(code, sensor=0) == pytest.approx(0.08)
+    profile = ir.PROFILES["gp2y0a41"]
+    assert rear.distance_m == pytest.approx(ir.distance_from_counts(profile, 12000))  # the profile's
+    assert reader.fits == ((18.0, -2.0), None)
+
+
+@pytest.mark.parametrize("volts", [0.75, 3.0, 0.0, -0.05])  # 32 cm, 2 cm, no return, below ground
+def test_a_calibrated_reading_outside_the_valid_range_is_none(volts: float) -> None:
+    reader, bus = make_calibrated_reader()
+    bus.volts = {0: volts, 1: 1.0}
+    front, rear = reader.read_round()
+    assert front.distance_m is None
+    assert rear.distance_m is not None
+
+
+def test_a_calibration_is_not_clipped_at_the_lineage_range() -> None:
+    """The lineage's conversion saturates at its old ±2.048 V; a fit made in volts does not."""
+    reader, bus = make_calibrated_reader("lineage", calibration=IrConfig(rear_fit_a_cm=75.0, rear_fit_b=-2.0))
+    bus.volts = {0: 2.5, 1: 2.5}
+    front, rear = reader.read_round()
+    assert front.distance_m == pytest.approx(ir.near_limit_m(ir.PROFILES["lineage"]))
+    assert rear.distance_m == pytest.approx(0.12)  # 75 / 2.5² = 12 cm
+
+
+def test_the_robot_config_written_by_calibrate_reaches_the_reader(tmp_path: Path) -> None:
+    path = tmp_path / "robot.toml"
+    path.write_text("[ir]\nrear_fit_a_cm = 18.0\nrear_fit_b = -2.0\n")
+    reader, bus = make_calibrated_reader(calibration=load(path).ir)
+    bus.volts = {0: 1.5, 1: 1.5}
+    front, rear = reader.read_round()
+    assert rear.distance_m == pytest.approx(0.08)
+    assert front.distance_m == pytest.approx(ir.distance_from_counts(ir.PROFILES["gp2y0a41"], 12000))
