@@ -1,0 +1,306 @@
+"""The service's link to the MQTT broker (docs/mqtt.md).
+
+paho's network loop runs in its own thread (``loop_start``). Commands cross to the control loop
+through a thread-safe queue that :meth:`MqttLink.commands` drains; the publish methods only queue
+packets for that thread. Nothing here blocks for the network or raises because of the broker:
+without one the link reports offline and paho keeps retrying, 1 s doubling to 10 s.
+
+The session is persistent (MQTT 5, ``clean_start`` false, a session expiry interval), so QoS 1
+commands sent while the robot is out of wifi, or while the service is restarting, are kept by the
+broker and delivered when it reconnects.
+"""
+
+from __future__ import annotations
+
+import collections
+import logging
+import queue
+import threading
+import time
+from collections.abc import Callable
+from typing import Any
+
+import paho.mqtt.client as mqtt
+from paho.mqtt.enums import CallbackAPIVersion, MQTTErrorCode, MQTTProtocolVersion
+from paho.mqtt.packettypes import PacketTypes
+from paho.mqtt.properties import Properties
+from paho.mqtt.reasoncodes import ReasonCode
+from paho.mqtt.subscribeoptions import SubscribeOptions
+
+from mailbot.service import schema
+from mailbot.service.schema import Command, SchemaError, Topics
+
+log = logging.getLogger("mailbot.mqtt")
+
+#: QoS 1 messages (events, state, connection) paho holds while offline; more are dropped.
+MAX_QUEUED_MESSAGES = 500
+#: Commands parsed but not yet drained by the control loop; more are rejected.
+MAX_PENDING_COMMANDS = 256
+#: Request ids remembered to drop a redelivered command (QoS 1 is at least once).
+SEEN_REQUEST_IDS = 512
+#: How long :meth:`MqttLink.close` waits for the offline message to reach the broker.
+CLOSE_WAIT_S = 2.0
+
+
+class _Client(mqtt.Client):
+    """paho's client, keeping why the last connection attempt failed (paho's own retry loop
+    swallows the OSError and ``on_connect_fail`` gets no reason)."""
+
+    last_error: str = ""
+
+    def reconnect(self) -> MQTTErrorCode:
+        try:
+            return super().reconnect()
+        except OSError as err:
+            self.last_error = err.strerror or str(err) or type(err).__name__
+            raise
+
+
+class MqttLink:
+    """One robot's broker connection: commands in, state/telemetry/events out."""
+
+    def __init__(
+        self,
+        robot_id: str,
+        host: str = "localhost",
+        port: int = 1883,
+        *,
+        session_expiry_s: int = 7 * 24 * 3600,
+        keepalive_s: int = 10,
+        now: Callable[[], float] = time.time,
+    ) -> None:
+        self.topics = Topics(robot_id)  # validates the id
+        self.robot_id = robot_id
+        self.host = host
+        self.port = port
+        self.session_expiry_s = session_expiry_s
+        self.keepalive_s = keepalive_s
+        self._now = now
+        self._lock = threading.Lock()
+        self._online: bool | None = None  # None: no attempt has finished yet
+        self._closing = False
+        self._started = False
+        self._commands: queue.Queue[Command] = queue.Queue(MAX_PENDING_COMMANDS)
+        self._seen_ids: collections.deque[str] = collections.deque(maxlen=SEEN_REQUEST_IDS)
+        self._last_state: bytes | None = None
+        self._queue_full_logged = False
+
+        client = _Client(
+            CallbackAPIVersion.VERSION2,
+            client_id=f"mailbot-{robot_id}",
+            protocol=MQTTProtocolVersion.MQTTv5,
+        )
+        # An exception in a callback must not end paho's thread (ours catch their own as well).
+        client.suppress_exceptions = True
+        client.reconnect_delay_set(min_delay=1, max_delay=10)
+        client.max_queued_messages_set(MAX_QUEUED_MESSAGES)
+        client.will_set(self.topics.connection, self._connection(False), qos=1, retain=True)
+        client.on_pre_connect = self._on_pre_connect
+        client.on_connect = self._on_connect
+        client.on_connect_fail = self._on_connect_fail
+        client.on_disconnect = self._on_disconnect
+        client.on_message = self._on_message
+        self._client = client
+
+    # -- the control loop's side -----------------------------------------------------------------
+
+    @property
+    def online(self) -> bool:
+        """Connected to the broker, session up (CONNACK received) and not yet seen to drop."""
+        with self._lock:
+            return bool(self._online)
+
+    @property
+    def address(self) -> str:
+        return f"{self.host}:{self.port}"
+
+    def start(self) -> None:
+        """Start connecting in paho's thread; returns at once and never raises for the broker."""
+        with self._lock:
+            if self._started:
+                return
+            self._started = True
+        properties = Properties(PacketTypes.CONNECT)  # type: ignore[no-untyped-call]
+        properties.SessionExpiryInterval = self.session_expiry_s
+        # clean_start=False on every connect, the first included (paho's default cleans the first
+        # one, which would drop the commands queued for us while the service was down).
+        self._client.connect_async(
+            self.host, self.port, keepalive=self.keepalive_s, clean_start=False, properties=properties
+        )
+        self._client.loop_start()
+
+    def commands(self) -> list[Command]:
+        """The commands received since the last call, oldest first (never blocks)."""
+        drained: list[Command] = []
+        while True:
+            try:
+                drained.append(self._commands.get_nowait())
+            except queue.Empty:
+                return drained
+
+    def publish_state(self, payload: bytes) -> None:
+        """Retained, QoS 1. While offline only the latest is kept; it is published on reconnect."""
+        with self._lock:
+            self._last_state = payload
+            online = bool(self._online) and not self._closing
+        if online:
+            self._publish(self.topics.state, payload, qos=1, retain=True)
+
+    def publish_telemetry(self, payload: bytes) -> None:
+        """QoS 0, not retained; dropped while offline."""
+        if self.online and not self._closing:
+            self._publish(self.topics.telemetry, payload, qos=0, retain=False)
+
+    def publish_event(self, payload: bytes) -> None:
+        """QoS 1, not retained; paho holds up to MAX_QUEUED_MESSAGES while offline (none after close)."""
+        if not self._closing:
+            self._publish(self.topics.events, payload, qos=1, retain=False)
+
+    def close(self) -> None:
+        """Say offline (retained), wait up to CLOSE_WAIT_S for it, disconnect, stop paho's thread.
+
+        The session stays on the broker: commands sent from now on wait for the next link."""
+        with self._lock:
+            if self._closing:
+                return
+            self._closing = True
+            started = self._started
+            online = bool(self._online)
+        if not started:
+            return
+        if online:
+            info = self._publish(self.topics.connection, self._connection(False), qos=1, retain=True)
+            if info is not None:
+                try:
+                    info.wait_for_publish(CLOSE_WAIT_S)
+                except (RuntimeError, ValueError) as err:
+                    log.debug("offline message not sent: %s", err)
+        self._client.disconnect()
+        self._client.loop_stop()
+        with self._lock:
+            self._online = False
+        log.info("broker %s: link closed", self.address)
+
+    def __enter__(self) -> MqttLink:
+        self.start()
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+    # -- helpers ---------------------------------------------------------------------------------
+
+    def _connection(self, online: bool) -> bytes:
+        return schema.connection_payload(self.robot_id, online, self._now())
+
+    def _publish(self, topic: str, payload: bytes, *, qos: int, retain: bool) -> mqtt.MQTTMessageInfo | None:
+        try:
+            info = self._client.publish(topic, payload, qos=qos, retain=retain)
+        except Exception as err:  # a bad argument is a bug, but it must not stop the control loop
+            log.error("publish to %s failed: %s", topic, err)
+            return None
+        if info.rc == MQTTErrorCode.MQTT_ERR_QUEUE_SIZE:
+            if not self._queue_full_logged:
+                self._queue_full_logged = True
+                log.warning("offline with %d messages held: dropping new ones", MAX_QUEUED_MESSAGES)
+            return None
+        self._queue_full_logged = False
+        return info
+
+    def _set_online(self, online: bool, reason: str = "") -> None:
+        """Record a change and log it once (a retry that fails again is not a change)."""
+        with self._lock:
+            previous, self._online = self._online, online
+            closing = self._closing
+        if previous == online or closing:
+            return
+        if online:
+            log.info("broker %s online", self.address)
+        else:
+            log.warning("broker %s offline: %s; retrying", self.address, reason or "connection lost")
+
+    # -- paho's thread -------------------------------------------------------------------------
+
+    def _on_pre_connect(self, client: mqtt.Client, userdata: Any) -> None:
+        # The will's time: when this connection was made (the broker sends it later, unchanged).
+        try:
+            client.will_set(self.topics.connection, self._connection(False), qos=1, retain=True)
+        except Exception:
+            log.exception("setting the last will failed")
+
+    def _on_connect(
+        self,
+        client: mqtt.Client,
+        userdata: Any,
+        flags: mqtt.ConnectFlags,
+        reason_code: ReasonCode,
+        properties: Properties | None,
+    ) -> None:
+        try:
+            if reason_code.is_failure:
+                self._set_online(False, f"refused: {reason_code}")
+                return
+            # Retained commands are not replayed on subscribe: a command is meant once.
+            options = SubscribeOptions(qos=1, retainHandling=SubscribeOptions.RETAIN_DO_NOT_SEND)
+            client.subscribe(self.topics.command, options=options)
+            client.publish(self.topics.connection, self._connection(True), qos=1, retain=True)
+            with self._lock:
+                state = self._last_state
+            if state is not None:
+                client.publish(self.topics.state, state, qos=1, retain=True)
+            log.debug("session present: %s", flags.session_present)
+            self._set_online(True)
+        except Exception:
+            log.exception("on_connect failed")
+
+    def _on_connect_fail(self, client: mqtt.Client, userdata: Any) -> None:
+        reason = self._client.last_error or "connection failed"
+        self._set_online(False, reason)
+
+    def _on_disconnect(
+        self,
+        client: mqtt.Client,
+        userdata: Any,
+        flags: mqtt.DisconnectFlags,
+        reason_code: ReasonCode,
+        properties: Properties | None,
+    ) -> None:
+        reason = str(reason_code)
+        if reason == "Unspecified error" and not flags.is_disconnect_packet_from_server:
+            reason = "connection lost"
+        self._set_online(False, reason)
+
+    def _on_message(self, client: mqtt.Client, userdata: Any, message: mqtt.MQTTMessage) -> None:
+        try:
+            if message.topic != self.topics.command:
+                return
+            payload = bytes(message.payload)
+            try:
+                command = schema.parse_command(payload)
+            except SchemaError as err:
+                self._reject(str(err), schema.command_request_id(payload))
+                return
+            request_id = command.request_id
+            if request_id is not None:
+                with self._lock:
+                    seen = request_id in self._seen_ids
+                if seen:
+                    log.info("command %s received again: ignored", request_id)
+                    return
+            try:
+                self._commands.put_nowait(command)
+            except queue.Full:
+                self._reject(f"command: {MAX_PENDING_COMMANDS} commands waiting already", request_id)
+                return
+            if request_id is not None:
+                with self._lock:
+                    self._seen_ids.append(request_id)
+        except Exception:
+            log.exception("handling a command failed")
+
+    def _reject(self, reason: str, request_id: str | None) -> None:
+        log.warning("command rejected: %s", reason)
+        detail: dict[str, Any] = {"reason": reason}
+        if request_id is not None:
+            detail["id"] = request_id
+        self.publish_event(schema.event_payload(self._now(), "rejected", detail))
