@@ -13,7 +13,7 @@ import sys
 from collections.abc import Sequence
 
 from mailbot import __version__
-from mailbot.commands import bench, calibrate, emulate, probe, sim, tune
+from mailbot.commands import bench, calibrate, emulate, jobs, probe, run, sim, tune
 from mailbot.errors import MailbotError
 from mapping.errors import MapError
 
@@ -29,6 +29,8 @@ def build_parser() -> argparse.ArgumentParser:
     calibrate.register(verbs)
     tune.register(verbs)
     emulate.register(verbs)
+    run.register(verbs)
+    jobs.register(verbs)
     return parser
 
 

@@ -238,5 +238,11 @@ class Runner:
         return result
 
     @property
+    def leg(self) -> int | None:
+        """The index of the route step ahead (route progress, kept across preemption)."""
+        result: int | None = keys.get(self._bb, keys.LEG)
+        return result
+
+    @property
     def junctions(self) -> list[dict[str, Any]]:
         return list(keys.get(self._bb, keys.JUNCTIONS, []))

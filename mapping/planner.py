@@ -182,6 +182,21 @@ def replan(tmap: TunnelMap, at: str, entered: Side, destination: str) -> Route:
     return _route(tmap, _shortest(tmap, at, destination), entered)
 
 
+def plan_from_hallway(tmap: TunnelMap, behind: str, ahead: str, destination: str) -> Route:
+    """A route for a robot standing in the hallway from ``behind`` to ``ahead``, facing ``ahead``.
+
+    Its path starts with ``behind`` (the route's origin is the junction the robot last passed),
+    and its first step is the action at ``ahead``: a u-turn there when the way is back. A robot
+    stopped mid-hallway (a cancelled job, a restarted service) drives on from where it is.
+    """
+    entry_side(tmap, ahead, behind)  # raises when the two are not joined
+    if destination == behind:
+        path = [behind, ahead, behind]
+    else:
+        path = [behind, *_shortest(tmap, ahead, destination)]
+    return _route(tmap, path, None)
+
+
 def entry_side(tmap: TunnelMap, junction: str, came_from: str) -> Side:
     """The side of ``junction`` through which a robot coming from ``came_from`` enters."""
     side = tmap.junction_strict(junction).side_towards(came_from)

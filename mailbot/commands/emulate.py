@@ -18,6 +18,7 @@ from mailbot.errors import MailbotError
 
 if TYPE_CHECKING:
     from mailbot.clock import Clock
+    from mailbot.config import Config
     from mailbot.robot.emulator import Faults
     from mailbot.sim.robot import SensorNoise, SimRobot
     from mapping.model import TunnelMap
@@ -63,7 +64,13 @@ def parse_faults(text: str) -> Faults:
 
 
 def build_robot(
-    tmap: TunnelMap, station: str | None, *, seed: int, clock: Clock, noise: SensorNoise
+    tmap: TunnelMap,
+    station: str | None,
+    *,
+    seed: int,
+    clock: Clock,
+    noise: SensorNoise,
+    config: Config | None = None,
 ) -> SimRobot:
     """A SimRobot at ``station`` (default the map's first station): on its dock's contacts when it
     has one, else in the lane of its first hallway, facing away from it."""
@@ -93,12 +100,13 @@ def build_robot(
         if towards is None:
             raise MailbotError(f"junction {junction.id!r} has no placed neighbour to start towards")
         start = start_pose(world, TreeContext(tmap, world.geometry), junction.id, towards)
-    return SimRobot(world, clock, np.random.default_rng(seed), start=start, noise=noise)
+    return SimRobot(world, clock, np.random.default_rng(seed), start=start, noise=noise, config=config)
 
 
 def _emulate(args: argparse.Namespace) -> int:
     import numpy as np
 
+    from mailbot import config
     from mailbot.clock import MonotonicClock
     from mailbot.robot.emulator import OiEmulator
     from mailbot.robot.sensor_link import SensorLinkServer
@@ -106,7 +114,9 @@ def _emulate(args: argparse.Namespace) -> int:
 
     faults = parse_faults(args.fault)
     tmap = store.load(args.map).require_valid()
-    robot = build_robot(tmap, args.at, seed=args.seed, clock=MonotonicClock(), noise=noise_of(args))
+    robot = build_robot(
+        tmap, args.at, seed=args.seed, clock=MonotonicClock(), noise=noise_of(args), config=config.load()
+    )
     link = Path(args.link) if args.link else None
     if link is not None and link.exists() and not link.is_symlink():
         raise MailbotError(f"{link}: exists and is not a symlink; not replacing it")

@@ -137,7 +137,7 @@ def open_robot(
         bus, factory = SimulatedAdcBus(link, clock), simulated_scanner(link)
     else:
         bus, factory = open_bus(config.service.i2c_bus), bleak_scanner
-    ir = IrReader(Ads1115(bus, clock), profile, clock, samples_per_period=1)
+    ir = IrReader(Ads1115(bus, clock), profile, clock, samples_per_period=1, calibration=config.ir)
     beacons = BeaconScanner(macs, clock, scanner_factory=factory)
     robot = Create2Robot(
         Create2(port or config.service.serial_port, clock=clock, config=config),

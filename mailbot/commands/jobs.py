@@ -1,0 +1,110 @@
+"""``mailbot jobs``: the service's job file from the command line — add a delivery, list, show.
+
+A job added here is picked up by a running ``mailbot run`` within half a second, broker or no
+broker: the job file is the queue (docs/service.md).
+"""
+
+from __future__ import annotations
+
+import argparse
+import datetime as dt
+import json
+from typing import TYPE_CHECKING
+
+from mailbot.commands.run import add_service_options, jobs_path, load_config
+from mailbot.errors import MailbotError
+
+if TYPE_CHECKING:
+    from mailbot.service.jobs import JobStore
+
+
+def register(verbs: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
+    jobs = verbs.add_parser(
+        "jobs",
+        help="add, list and show the service's delivery jobs",
+        description="The service's jobs, in its SQLite job file.",
+    )
+    actions = jobs.add_subparsers(dest="action", required=True, metavar="ACTION")
+    add = actions.add_parser("add", help="queue a delivery", description="Queue a delivery.")
+    add_service_options(add)
+    add.add_argument("--to", required=True, metavar="STATION", help="where the mail goes")
+    add.add_argument("--from", dest="origin", metavar="STATION", help="collect it here first")
+    add.add_argument("--sender")
+    add.add_argument("--recipient")
+    add.add_argument("--json", action="store_true")
+    add.set_defaults(handler=_add)
+    listing = actions.add_parser("list", help="the newest jobs", description="The newest jobs.")
+    add_service_options(listing)
+    listing.add_argument("--limit", type=int, default=20)
+    listing.add_argument("--json", action="store_true", help="one JSON object per line")
+    listing.set_defaults(handler=_list)
+    show = actions.add_parser("show", help="one job and its history", description="One job and its history.")
+    add_service_options(show)
+    show.add_argument("job", type=int)
+    show.add_argument("--json", action="store_true")
+    show.set_defaults(handler=_show)
+
+
+def _store(args: argparse.Namespace) -> JobStore:
+    from mailbot.service.jobs import JobStore
+
+    return JobStore.open(jobs_path(args, load_config(args)))
+
+
+def _station(args: argparse.Namespace, name: str) -> str:
+    from mapping import store
+
+    tmap = store.load(load_config(args).service.map).require_valid()
+    try:
+        return tmap.junction(name).id
+    except Exception as exc:
+        raise MailbotError(f"unknown station {name!r}: {exc}") from None
+
+
+def _when(t: float) -> str:
+    return dt.datetime.fromtimestamp(t).strftime("%Y-%m-%d %H:%M:%S")
+
+
+def _add(args: argparse.Namespace) -> int:
+    destination = _station(args, args.to)
+    origin = _station(args, args.origin) if args.origin else None
+    with _store(args) as jobs:
+        job = jobs.add(destination, origin=origin, sender=args.sender, recipient=args.recipient)
+    if args.json:
+        print(json.dumps(job.as_dict()))
+    else:
+        print(f"job {job.id}: {job.origin or 'here'} → {job.destination}, {job.state}")
+    return 0
+
+
+def _list(args: argparse.Namespace) -> int:
+    if args.limit < 1:
+        raise MailbotError(f"--limit must be at least 1, not {args.limit}")
+    with _store(args) as jobs:
+        found = jobs.jobs(limit=args.limit)
+    for job in found:
+        if args.json:
+            print(json.dumps(job.as_dict()))
+        else:
+            where = f" leg {job.leg}" + (f" after {job.last_junction}" if job.last_junction else "")
+            reason = f" ({job.reason})" if job.reason else ""
+            print(
+                f"{job.id:>4}  {job.state:<9}  {job.origin or 'here'} → {job.destination}"
+                f"{where if job.state in ('running', 'paused') else ''}{reason}  {_when(job.updated_t)}"
+            )
+    return 0
+
+
+def _show(args: argparse.Namespace) -> int:
+    with _store(args) as jobs:
+        job = jobs.get(args.job)
+        if job is None:
+            raise MailbotError(f"job {args.job}: no such job in {jobs.path}")
+        history = jobs.history(job.id)
+    if args.json:
+        print(json.dumps({**job.as_dict(), "history": [list(h) for h in history]}))
+        return 0
+    print(f"job {job.id}: {job.origin or 'here'} → {job.destination}, {job.state}, leg {job.leg}")
+    for t, state, reason in history:
+        print(f"  {_when(t)}  {state:<9}  {reason or ''}")
+    return 0

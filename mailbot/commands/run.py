@@ -1,0 +1,200 @@
+"""``mailbot run``: the headless service — the robot, its jobs and the broker, until SIGTERM.
+
+On the Pi it drives the Create 2 on the configured serial port with the IR ADC on I²C and BlueZ;
+``--port DEVICE --sensors PATH`` drives the OI emulator's pty instead, its IR and beacons over the
+emulator's sensor link; ``--sim`` drives the simulator in-process. SIGTERM or SIGINT ends the loop,
+which stops the wheels and leaves the robot in Passive, so that it charges. Logs go to stdout for
+journald. See docs/service.md.
+"""
+
+from __future__ import annotations
+
+import argparse
+import logging
+import os
+import signal
+import sys
+from pathlib import Path
+from types import FrameType
+from typing import TYPE_CHECKING
+
+from mailbot.commands.sim import add_noise_option, noise_of
+from mailbot.errors import MailbotError
+
+if TYPE_CHECKING:
+    from mailbot.config import Config
+    from mapping.model import TunnelMap
+
+log = logging.getLogger("mailbot.service")
+
+
+def register(verbs: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
+    run = verbs.add_parser(
+        "run",
+        help="the headless service: jobs, the robot and the broker",
+        description="Run the robot's service until SIGTERM or SIGINT (docs/service.md). Without "
+        "--sim or --port it drives the real robot.",
+    )
+    add_service_options(run)
+    where = run.add_mutually_exclusive_group()
+    where.add_argument("--sim", action="store_true", help="drive the simulator instead of a robot")
+    where.add_argument(
+        "--port", metavar="DEVICE", help="the Create 2's serial device (default: the config's)"
+    )
+    run.add_argument(
+        "--sensors",
+        metavar="PATH",
+        help="with --port: read IR and beacons from `mailbot emulate --sensors PATH`",
+    )
+    run.add_argument("--at", metavar="STATION", help="where the robot is now (default [service] home)")
+    broker = run.add_mutually_exclusive_group()
+    broker.add_argument("--broker", metavar="HOST[:PORT]", help="the MQTT broker (default: the config's)")
+    broker.add_argument("--offline", action="store_true", help="no broker: jobs come from the job file only")
+    run.add_argument("--seed", type=int, default=0, help="with --sim: the simulation's seed")
+    add_noise_option(run)
+    run.add_argument(
+        "--fast", action="store_true", help="with --sim: simulated time, as fast as the CPU allows"
+    )
+    run.add_argument("-v", "--verbose", action="store_true", help="log debug messages too")
+    run.set_defaults(handler=_run)
+
+
+def add_service_options(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--config", metavar="FILE", help="the robot's TOML config (default: see docs)")
+    parser.add_argument("--jobs", metavar="FILE", help="the SQLite job file (default: [service] jobs_db)")
+
+
+def load_config(args: argparse.Namespace) -> Config:
+    from mailbot import config
+
+    if args.config and not Path(args.config).is_file():
+        raise MailbotError(f"{args.config}: no such config file")
+    return config.load(Path(args.config) if args.config else None)
+
+
+def jobs_path(args: argparse.Namespace, cfg: Config) -> Path:
+    """``--jobs``, else the config's, else systemd's ``$STATE_DIRECTORY``, else the user's state dir."""
+    if args.jobs:
+        return Path(args.jobs)
+    if cfg.service.jobs_db:
+        return Path(cfg.service.jobs_db)
+    if os.environ.get("STATE_DIRECTORY"):
+        return Path(os.environ["STATE_DIRECTORY"].split(":")[0]) / "jobs.sqlite"
+    base = Path(os.environ.get("XDG_STATE_HOME") or Path.home() / ".local" / "state")
+    return base / "mailbot" / "jobs.sqlite"
+
+
+def _broker(args: argparse.Namespace, cfg: Config) -> tuple[str, int]:
+    if not args.broker:
+        return cfg.service.broker_host, cfg.service.broker_port
+    host, _, port = args.broker.rpartition(":") if ":" in args.broker else (args.broker, "", "")
+    if not port:
+        return args.broker, cfg.service.broker_port
+    if not port.isdigit() or not 0 < int(port) < 65536:
+        raise MailbotError(f"--broker: port must be 1–65535, not {port!r}")
+    return host, int(port)
+
+
+def _station(tmap: TunnelMap, name: str | None, cfg: Config) -> str:
+    name = name or cfg.service.home or None
+    if name is None:
+        first = next((j.id for j in tmap.junctions.values() if j.station), None)
+        if first is None:
+            raise MailbotError("the map has no stations: give --at")
+        return first
+    try:
+        return tmap.junction(name).id
+    except Exception as exc:
+        raise MailbotError(f"--at: {exc}") from None
+
+
+def _run(args: argparse.Namespace) -> int:
+    import threading
+
+    from mailbot.clock import MonotonicClock, SimClock
+    from mailbot.commands.emulate import build_robot
+    from mailbot.messages import STOP, OiMode
+    from mailbot.runner import Robot
+    from mailbot.service.jobs import JobStore
+    from mailbot.service.mqtt import MqttLink
+    from mailbot.service.service import Place, Service
+    from mapping import store
+
+    logging.basicConfig(
+        stream=sys.stdout,
+        level=logging.DEBUG if args.verbose else logging.INFO,
+        format="%(levelname)s %(name)s: %(message)s",
+        force=True,
+    )
+    if args.sensors and not args.port:
+        raise MailbotError("--sensors needs --port (the emulator's device)")
+    if args.fast and not args.sim:
+        raise MailbotError("--fast needs --sim: a real robot runs in real time")
+    cfg = load_config(args)
+    tmap = store.load(cfg.service.map).require_valid()
+    at = _station(tmap, args.at, cfg)
+    jobs = JobStore.open(jobs_path(args, cfg))
+    clock = SimClock() if args.fast else MonotonicClock()
+    robot: Robot
+    closers = []
+    ir_profile = None
+    if args.sim:
+        sim = build_robot(tmap, at, seed=args.seed, clock=clock, noise=noise_of(args), config=cfg)
+        robot, ir_profile = sim, next(k for k, v in _profiles().items() if v is sim.ir_profile)
+
+        def close_sim() -> None:
+            sim.drive(STOP)
+            sim.set_mode(OiMode.PASSIVE)
+
+        closers.append(close_sim)
+    else:
+        from mailbot.robot.create2_robot import open_robot
+
+        macs = {mac: beacon for beacon, mac in tmap.beacons.items()}
+        sensors = Path(args.sensors) if args.sensors else None
+        hardware = open_robot(cfg, macs, clock, port=args.port, sensors=sensors)
+        robot = hardware
+        closers.append(hardware.close)
+    link = None
+    if not args.offline:
+        host, port = _broker(args, cfg)
+        link = MqttLink(cfg.service.robot_id, host, port)
+        link.start()
+        closers.append(link.close)
+    closers.append(jobs.close)
+    stopping = threading.Event()
+
+    def stop(signum: int, frame: FrameType | None) -> None:
+        log.info("%s: stopping", signal.Signals(signum).name)
+        stopping.set()
+
+    previous = {sig: signal.signal(sig, stop) for sig in (signal.SIGTERM, signal.SIGINT)}
+    try:
+        service = Service(
+            robot, clock, cfg, tmap, jobs, at=Place(station=at), link=link, ir_profile=ir_profile
+        )
+        log.info(
+            "robot %s at %s; jobs in %s; %s",
+            cfg.service.robot_id,
+            at,
+            jobs.path,
+            "offline (no broker)" if link is None else f"broker {link.address}",
+        )
+        while not stopping.is_set():
+            service.step()
+    finally:
+        for close in closers:
+            try:
+                close()
+            except Exception as exc:  # closing must reach every part, the robot's Passive first
+                log.error("while stopping: %s", exc)
+        for sig, handler in previous.items():
+            signal.signal(sig, handler)
+    log.info("stopped; the robot is in Passive")
+    return 0
+
+
+def _profiles() -> dict[str, object]:
+    from mailbot.ir import PROFILES
+
+    return dict(PROFILES)

@@ -1,0 +1,447 @@
+"""The service's loop: jobs one after another, each a run of the runner, with the broker alongside.
+
+``Service.step()`` is one 15 ms tick. While a run is under way it is the runner's tick (read,
+perceive, tree, safety, drive); between runs the robot is read (so the driver's watchdogs run)
+and stands still, in Passive so that it charges on a dock. Each tick also takes the commands that
+arrived (MQTT, or jobs another process put in the job file), and publishes state and telemetry
+at their rates. Everything the service knows about a job is written to the job file as it
+changes, so a killed service finds its jobs on restart: a job that was running is paused, with
+its leg and last junction, until a ``resume`` (docs/service.md).
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+from dataclasses import dataclass
+from enum import StrEnum
+from typing import Any, Protocol
+
+import py_trees
+
+from mailbot.clock import Clock
+from mailbot.config import Config
+from mailbot.errors import MailbotError
+from mailbot.ir import PROFILES
+from mailbot.messages import STOP, OiMode, SensorFrame
+from mailbot.perception.localiser import Localiser
+from mailbot.perception.pipeline import Perception
+from mailbot.runner import PERIOD_S, Robot, Runner
+from mailbot.service import schema
+from mailbot.service.jobs import Job, JobState, JobStore
+from mailbot.sim.world import World
+from mapping.geometry import dock_poses
+from mapping.model import TunnelMap
+from mapping.planner import Route, plan, plan_from_hallway
+from trees.context import TreeContext
+from trees.intersection import current_step
+from trees.motion import WallFollowGains
+from trees.root import create_root
+
+log = logging.getLogger("mailbot.service")
+
+#: The job file is polled for jobs other processes added this often (seconds).
+JOB_POLL_S = 0.5
+#: State is published on every change and at least this often.
+STATE_EVERY_S = 5.0
+#: A run that has not ended after this many seconds per metre of route has failed.
+TIME_PER_METRE_S = 12.0
+
+
+class Activity(StrEnum):
+    IDLE = "idle"
+    DELIVERING = "delivering"
+    PAUSED = "paused"
+    DOCKING = "docking"
+    CHARGING = "charging"
+    ESTOP = "estop"
+    FAULT = "fault"
+
+
+class Link(Protocol):
+    """What the service needs of the broker link (``MqttLink``)."""
+
+    @property
+    def online(self) -> bool: ...
+
+    def commands(self) -> list[schema.Command]: ...
+
+    def publish_state(self, payload: bytes) -> None: ...
+
+    def publish_telemetry(self, payload: bytes) -> None: ...
+
+    def publish_event(self, payload: bytes) -> None: ...
+
+
+@dataclass(frozen=True, slots=True)
+class Place:
+    """Where the robot is between runs: at a station, or in a hallway facing ``ahead``."""
+
+    station: str | None = None
+    behind: str | None = None
+    ahead: str | None = None
+
+    def describe(self) -> str:
+        return self.station or f"between {self.behind} and {self.ahead}"
+
+
+@dataclass(slots=True)
+class _Run:
+    """One drive of the runner: to a job's destination, or to a dock."""
+
+    runner: Runner
+    route: Route
+    job: int | None
+    deadline_t: float
+    leg: int = 0
+
+
+class Service:
+    def __init__(
+        self,
+        robot: Robot,
+        clock: Clock,
+        config: Config,
+        tmap: TunnelMap,
+        jobs: JobStore,
+        *,
+        at: Place,
+        link: Link | None = None,
+        ir_profile: str | None = None,
+    ) -> None:
+        self.robot = robot
+        self.clock = clock
+        self.config = config
+        self.tmap = tmap
+        self.jobs = jobs
+        self.link = link
+        self.place = at
+        self.world = World(tmap)
+        self.ctx = TreeContext(
+            tmap, self.world.geometry, gains=WallFollowGains.from_config(config.wall_follow)
+        )
+        profile = PROFILES[ir_profile or config.ir.profile]
+        self.perception = Perception(config, {mac: b for b, mac in tmap.beacons.items()}, profile=profile)
+        self.localiser = Localiser(tmap, self.world, config)
+        self.run: _Run | None = None
+        self.paused = False
+        self.estop = False
+        self.fault: str | None = None
+        self.frame: SensorFrame | None = None
+        self._idle_mode: OiMode | None = None
+        self._next_job_poll_t = -math.inf
+        self._next_state_t = -math.inf
+        self._next_telemetry_t = -math.inf
+        self._last_state: dict[str, Any] | None = None
+        self._pose_known = False
+        self._recover()
+
+    # ------------------------------------------------------------------ the tick
+
+    def step(self) -> None:
+        now = self.clock.now()
+        self._take_commands(now)
+        run = self.run
+        if run is not None and not self.paused and not self.estop:
+            self.frame = run.runner.tick()
+            self._follow(run)
+        else:
+            self.frame = self.robot.read()
+            self.perception.update(self.frame)
+            if run is not None:
+                self.robot.drive(STOP)  # paused or e-stopped mid-run: hold still, in Full
+            elif self._idle_mode is not OiMode.PASSIVE:
+                self.robot.set_mode(OiMode.PASSIVE)
+                self._idle_mode = OiMode.PASSIVE
+            self.clock.sleep_until(self.frame.t + PERIOD_S)
+        self._publish(self.clock.now())
+
+    # ------------------------------------------------------------------ commands and jobs
+
+    def _take_commands(self, now: float) -> None:
+        if self.link is not None:
+            for command in self.link.commands():
+                try:
+                    self.execute(command)
+                except MailbotError as exc:
+                    log.warning("command %s refused: %s", type(command).__name__.lower(), exc)
+                    self._event("rejected", {"request_id": command.request_id, "reason": str(exc)})
+        if now >= self._next_job_poll_t:
+            self._next_job_poll_t = now + JOB_POLL_S
+            if self.run is None and not self.paused and not self.estop and self.fault is None:
+                job = self.jobs.next_queued()
+                if job is not None:
+                    self._start_job(job)
+
+    def execute(self, command: schema.Command) -> None:
+        """Carry out one command; a command that cannot be carried out raises ``MailbotError``."""
+        if isinstance(command, schema.Deliver):
+            destination = self._station(command.to)
+            origin = self._station(command.from_) if command.from_ else None
+            job = self.jobs.add(
+                destination,
+                origin=origin,
+                request_id=command.request_id,
+                sender=command.sender,
+                recipient=command.recipient,
+            )
+            self._event("accepted", {"request_id": command.request_id, "job": job.as_dict()})
+        elif isinstance(command, schema.Cancel):
+            self._cancel(command.job)
+        elif isinstance(command, schema.Pause):
+            self._pause()
+        elif isinstance(command, schema.Resume):
+            self._resume()
+        elif isinstance(command, schema.Estop):
+            self.estop = command.engaged
+            if self.run is not None:
+                self.run.runner.estop = command.engaged
+            log.warning("e-stop %s", "engaged" if command.engaged else "released")
+            self._event("fault" if command.engaged else "job", {"estop": command.engaged})
+        elif isinstance(command, schema.Dock):
+            self._dock(command.station)
+
+    def _station(self, name: str) -> str:
+        try:
+            return self.tmap.junction(name).id
+        except Exception as exc:  # MapError, KeyError: the map's own one-line message
+            raise MailbotError(f"unknown station {name!r}: {exc}") from None
+
+    def _cancel(self, job_id: int | None) -> None:
+        current = self.jobs.current()
+        target = job_id if job_id is not None else (current.id if current is not None else None)
+        if target is None:
+            raise MailbotError("no job to cancel")
+        job = self.jobs.transition(target, JobState.CANCELLED, reason="cancelled by command")
+        log.info("job %d cancelled", job.id)
+        self._event("job", {"job": job.as_dict()})
+        if self.run is not None and self.run.job == target:
+            self._end_run(stopped=True)
+        if current is not None and current.id == target:
+            self.paused = False
+
+    def _pause(self) -> None:
+        job = self.jobs.current()
+        if job is None or self.run is None:
+            raise MailbotError("nothing to pause: no delivery under way")
+        if job.state is JobState.RUNNING:
+            job = self.jobs.transition(job.id, JobState.PAUSED, reason="paused by command")
+        self.paused = True
+        self.robot.drive(STOP)
+        self._event("job", {"job": job.as_dict()})
+
+    def _resume(self) -> None:
+        job = self.jobs.current()
+        if job is None or job.state is not JobState.PAUSED:
+            raise MailbotError("nothing to resume: no paused job")
+        if self.estop:
+            raise MailbotError("the e-stop is engaged: release it first")
+        self.paused = False
+        if self.run is None or self.run.job != job.id:  # paused by a restart: drive on from where it is
+            self._start_job(job)
+        else:
+            job = self.jobs.transition(job.id, JobState.RUNNING, reason="resumed by command")
+            self._event("job", {"job": job.as_dict()})
+
+    def _dock(self, station: str | None) -> None:
+        if self.run is not None:
+            raise MailbotError(f"busy with job {self.run.job}: cancel it before docking")
+        docks = {j for j in self.tmap.junctions if self.tmap.junctions[j].dock}
+        if station is not None:
+            target = self._station(station)
+            if target not in docks:
+                raise MailbotError(f"station {target!r} has no dock")
+        else:
+            if not docks:
+                raise MailbotError("the map has no docks")
+            target = min(docks, key=lambda d: self._route_to(d).length_m or math.inf)
+        if self.place.station == target and self.frame is not None and self.frame.base.home_base:
+            return
+        self._start_run(self._route_to(target), job=None)
+
+    def _route_to(self, destination: str) -> Route:
+        place = self.place
+        if place.station is not None:
+            return plan(self.tmap, place.station, destination)
+        assert place.behind is not None and place.ahead is not None
+        return plan_from_hallway(self.tmap, place.behind, place.ahead, destination)
+
+    def _start_job(self, job: Job) -> None:
+        stops = [s for s in (job.origin, job.destination) if s is not None]
+        if self.place.station == stops[0] and len(stops) > 1:
+            stops = stops[1:]
+        if self.place.station == stops[-1] and len(stops) == 1:
+            job = self.jobs.transition(job.id, JobState.RUNNING, reason="started")
+            self._finish(job, delivered=True, reason="already at the destination")
+            return
+        # A pickup at ``origin`` comes first; the job's destination is the last stop.
+        route = self._route_to(stops[0])
+        job = self.jobs.transition(job.id, JobState.RUNNING, reason=f"driving to {route.destination}")
+        log.info("job %d: %s → %s via %s", job.id, self.place.describe(), job.destination, route.path)
+        self._event("job", {"job": job.as_dict(), "path": list(route.path)})
+        self._start_run(route, job=job.id)
+
+    def _start_run(self, route: Route, job: int | None) -> None:
+        if not self._pose_known:
+            self._place_pose(route)
+        py_trees.blackboard.Blackboard.clear()
+        tree = py_trees.trees.BehaviourTree(create_root(self.ctx))
+        runner = Runner(self.robot, self.clock, self.perception, self.localiser, tree, self.tmap)
+        runner.estop = self.estop
+        runner.start(route, self.config.service.max_speed_mps)
+        limit = max(120.0, (route.length_m or 100.0) * TIME_PER_METRE_S)
+        self.run = _Run(runner, route, job, self.clock.now() + limit)
+        self._idle_mode = None
+
+    def _place_pose(self, route: Route) -> None:
+        """The map pose at the start of the first run: on the station's dock when the robot is on
+        its contacts, else in the lane of the route's first hallway."""
+        start, towards = route.path[0], route.path[1]
+        dock = dock_poses(self.tmap, self.world.geometry).get(start)
+        if dock is not None and self.frame is not None and self.frame.base.home_base:
+            x, y, facing = dock
+            heading = (facing + 2 * math.pi) % (2 * math.pi) - math.pi
+            self.localiser.reset(x + 0.19 * math.cos(facing), y + 0.19 * math.sin(facing), heading)
+        else:
+            along = self.ctx.square_m(start) / 2 + 0.3
+            self.localiser.reset(*self.world.hallway_pose(start, towards, along, self.ctx.lane_offset_m))
+        self._pose_known = True
+
+    # ------------------------------------------------------------------ a run under way
+
+    def _follow(self, run: _Run) -> None:
+        leg = self._leg(run)
+        if run.job is not None and leg is not None and leg != run.leg:
+            run.leg = leg
+            step = current_step(run.runner.route, leg)
+            passed = step[0] if step is not None else None
+            self.jobs.progress(run.job, leg, passed)
+            self._event("junction", {"job": run.job, "leg": leg, "passed": passed})
+        outcome = run.runner.outcome
+        if outcome is None and self.clock.now() > run.deadline_t:
+            self._end_run(stopped=True)
+            self._close_job(run, delivered=False, reason="timeout")
+            return
+        if outcome is not None:
+            self._end_run(stopped=not outcome.delivered, arrived=outcome.delivered)
+            self._close_job(run, delivered=outcome.delivered, reason=outcome.reason)
+
+    def _leg(self, run: _Run) -> int | None:
+        value = run.runner.leg
+        return int(value) if value is not None else None
+
+    def _end_run(self, *, stopped: bool, arrived: bool = False) -> None:
+        run, self.run = self.run, None
+        if run is None:
+            return
+        self.robot.drive(STOP)
+        route = run.runner.route or run.route
+        if arrived:
+            self.place = Place(station=route.destination)
+        else:
+            pose = self.localiser.pose
+            if pose.hallway is not None:
+                self.place = Place(behind=pose.hallway[0], ahead=pose.hallway[1])
+        self.paused = False
+
+    def _close_job(self, run: _Run, *, delivered: bool, reason: str) -> None:
+        if run.job is None:
+            return
+        job = self.jobs.get(run.job)
+        if job is None or job.state not in (JobState.RUNNING, JobState.PAUSED):
+            return
+        if delivered and job.origin is not None and self.place.station == job.origin != job.destination:
+            # The pickup is done; the delivery itself follows.
+            self._event("job", {"job": job.as_dict(), "picked_up": job.origin})
+            self._start_run(self._route_to(job.destination), job=job.id)
+            return
+        self._finish(job, delivered=delivered, reason=reason)
+
+    def _finish(self, job: Job, *, delivered: bool, reason: str) -> None:
+        state = JobState.DELIVERED if delivered else JobState.FAILED
+        job = self.jobs.transition(job.id, state, reason=reason)
+        (log.info if delivered else log.warning)("job %d %s: %s", job.id, state, reason)
+        self._event("job", {"job": job.as_dict()})
+
+    def _recover(self) -> None:
+        """A job left running by a killed service is paused, with its progress, until resumed."""
+        job = self.jobs.current()
+        if job is not None and job.state is JobState.RUNNING:
+            where = f" after {job.last_junction}" if job.last_junction else ""
+            job = self.jobs.transition(
+                job.id, JobState.PAUSED, reason=f"service restarted mid-delivery (leg {job.leg}{where})"
+            )
+            log.warning("job %d was running when the service stopped: paused; resume to continue", job.id)
+        if job is not None:
+            self.paused = False  # nothing is running in this process yet
+
+    # ------------------------------------------------------------------ what the world sees
+
+    @property
+    def activity(self) -> Activity:
+        if self.estop:
+            return Activity.ESTOP
+        if self.fault is not None:
+            return Activity.FAULT
+        current = self.jobs.current()
+        if current is not None and current.state is JobState.PAUSED:
+            return Activity.PAUSED
+        if self.run is not None:
+            return Activity.DELIVERING if self.run.job is not None else Activity.DOCKING
+        if self.frame is not None and self.frame.base.charging_state in (2, 3):
+            return Activity.CHARGING
+        return Activity.IDLE
+
+    def state(self) -> dict[str, Any]:
+        current = self.jobs.current()
+        base = self.frame.base if self.frame is not None else None
+        return {
+            "activity": str(self.activity),
+            "mode": base.mode.name.lower() if base is not None else "unknown",
+            "battery_fraction": round(base.battery_fraction, 2) if base is not None else None,
+            "docked": bool(base is not None and base.home_base),
+            "job": current.as_dict() if current is not None else None,
+            "queued": len(self.jobs.jobs([JobState.QUEUED])),
+            "place": self.place.describe(),
+        }
+
+    def _publish(self, now: float) -> None:
+        if self.link is None:
+            return
+        state = self.state()
+        if state != self._last_state or now >= self._next_state_t:
+            self.link.publish_state(
+                schema.state_payload(
+                    robot=self.config.service.robot_id,
+                    t=now,
+                    activity=state["activity"],
+                    mode=state["mode"],
+                    battery_fraction=state["battery_fraction"],
+                    docked=state["docked"],
+                    job=state["job"],
+                    queued=state["queued"],
+                )
+            )
+            self._last_state = state
+            self._next_state_t = now + STATE_EVERY_S
+        if now >= self._next_telemetry_t:
+            self._next_telemetry_t = now + 1.0 / self.config.service.telemetry_hz
+            pose = self.localiser.pose
+            sensed = self.run.runner.perception_state if self.run is not None else None
+            wall = sensed.wall if sensed is not None and sensed.wall.visible else None
+            self.link.publish_telemetry(
+                schema.telemetry_payload(
+                    t=now,
+                    x_m=pose.x,
+                    y_m=pose.y,
+                    heading_rad=pose.heading,
+                    speed_mps=self.perception.last_motion[0] / PERIOD_S if self.run is not None else 0.0,
+                    wall_m=wall.distance_m if wall is not None else None,
+                    hallway=pose.hallway,
+                    leg=self.run.leg if self.run is not None else None,
+                )
+            )
+
+    def _event(self, kind: str, detail: dict[str, Any]) -> None:
+        if self.link is not None:
+            self.link.publish_event(schema.event_payload(self.clock.now(), kind, detail))

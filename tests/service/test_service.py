@@ -1,0 +1,205 @@
+"""The service's loop in-process: a SimRobot on a simulated clock, a real SQLite job file, the
+real tree and runner. Commands go in through ``execute`` (the broker's path) or the job file."""
+
+from __future__ import annotations
+
+import json
+from collections.abc import Iterator
+from pathlib import Path
+
+import pytest
+
+from mailbot.clock import SimClock
+from mailbot.commands.emulate import build_robot
+from mailbot.config import Config
+from mailbot.errors import MailbotError
+from mailbot.messages import OiMode
+from mailbot.service import schema
+from mailbot.service.jobs import JobState, JobStore
+from mailbot.service.service import Activity, Place, Service
+from mailbot.sim.robot import SensorNoise, SimRobot
+from mapping import store
+from mapping.model import TunnelMap
+
+
+class RecordingLink:
+    """The broker link's interface, keeping what the service published (the real link and a real
+    broker are tested in test_mqtt.py and test_run_cli.py)."""
+
+    online = True
+
+    def __init__(self) -> None:
+        self.queued: list[schema.Command] = []
+        self.states: list[dict[str, object]] = []
+        self.telemetry: list[dict[str, object]] = []
+        self.events: list[dict[str, object]] = []
+
+    def commands(self) -> list[schema.Command]:
+        taken, self.queued = self.queued, []
+        return taken
+
+    def publish_state(self, payload: bytes) -> None:
+        self.states.append(json.loads(payload))
+
+    def publish_telemetry(self, payload: bytes) -> None:
+        self.telemetry.append(json.loads(payload))
+
+    def publish_event(self, payload: bytes) -> None:
+        self.events.append(json.loads(payload))
+
+
+@pytest.fixture(scope="module")
+def tmap() -> TunnelMap:
+    return store.load("carleton").require_valid()
+
+
+@pytest.fixture
+def jobs(tmp_path: Path) -> Iterator[JobStore]:
+    with JobStore.open(tmp_path / "jobs.sqlite") as store_:
+        yield store_
+
+
+def make_service(
+    tmap: TunnelMap, jobs: JobStore, at: str = "CTTC"
+) -> tuple[Service, SimRobot, RecordingLink, SimClock]:
+    clock = SimClock()
+    sim = build_robot(tmap, at, seed=4, clock=clock, noise=SensorNoise.NOMINAL)
+    link = RecordingLink()
+    service = Service(sim, clock, Config(), tmap, jobs, at=Place(station=at), link=link)
+    return service, sim, link, clock
+
+
+def run_until(service: Service, condition: object, limit_s: float) -> None:
+    end = service.clock.now() + limit_s
+    while service.clock.now() < end:
+        service.step()
+        if callable(condition) and condition():
+            return
+    raise AssertionError(f"not reached within {limit_s} simulated seconds")
+
+
+def test_a_queued_job_is_driven_to_its_destination_and_the_robot_left_passive(
+    tmap: TunnelMap, jobs: JobStore
+) -> None:
+    service, sim, link, _ = make_service(tmap, jobs)
+    job = jobs.add("Robertson")
+    service.step()
+    assert jobs.get(job.id).state is JobState.RUNNING  # picked up from the job file on the first tick
+    assert service.activity is Activity.DELIVERING
+    run_until(service, lambda: jobs.get(job.id).state is not JobState.RUNNING, 400)
+    done = jobs.get(job.id)
+    assert done.state is JobState.DELIVERED, done.reason
+    assert service.place == Place(station="Robertson")
+    service.step()
+    assert sim.mode is OiMode.PASSIVE  # idle on the dock: charging
+    assert [h[1] for h in jobs.history(job.id)] == ["queued", "running", "delivered"]
+    assert sim.collisions == 0
+    kinds = [e["kind"] for e in link.events]
+    assert kinds[0] == "job" and kinds[-1] == "job"
+    assert link.states[-1]["activity"] in ("idle", "charging")
+    assert link.states[-1]["job"] is None
+    assert any(t["speed_mps"] > 0.2 for t in link.telemetry)
+
+
+def test_deliver_command_adds_one_job_even_when_redelivered(tmap: TunnelMap, jobs: JobStore) -> None:
+    service, _, link, _ = make_service(tmap, jobs)
+    command = schema.Deliver(to="robertson", request_id="r-1")  # a station by name, any case
+    service.execute(command)
+    service.execute(command)  # QoS 1 may deliver a command twice
+    assert [j.destination for j in jobs.jobs()] == ["Robertson"]
+    assert [e["kind"] for e in link.events] == ["accepted", "accepted"]
+    with pytest.raises(MailbotError, match="unknown station 'Atlantis'"):
+        service.execute(schema.Deliver(to="Atlantis"))
+
+
+def test_a_refused_command_from_the_broker_becomes_a_rejected_event(tmap: TunnelMap, jobs: JobStore) -> None:
+    service, _, link, _ = make_service(tmap, jobs)
+    link.queued = [schema.Resume(request_id="r-9")]
+    service.step()
+    rejected = [e for e in link.events if e["kind"] == "rejected"]
+    assert len(rejected) == 1
+    assert rejected[0]["detail"]["request_id"] == "r-9"
+    assert "no paused job" in rejected[0]["detail"]["reason"]
+
+
+def test_pause_holds_the_robot_still_and_resume_drives_on(tmap: TunnelMap, jobs: JobStore) -> None:
+    service, sim, _, _ = make_service(tmap, jobs)
+    job = jobs.add("Robertson")
+    run_until(
+        service,
+        lambda: (
+            sim.truth.x != build_robot(tmap, "CTTC", seed=4, clock=SimClock(), noise=SensorNoise.NONE).truth.x
+        ),
+        30,
+    )
+    run_until(service, lambda: service.clock.now() >= 20, 30)
+    service.execute(schema.Pause())
+    assert jobs.get(job.id).state is JobState.PAUSED
+    assert service.activity is Activity.PAUSED
+    for _ in range(40):  # the wheels ramp down from cruise within 0.6 s
+        service.step()
+        assert sim._command.linear_mps == 0.0 and sim._command.angular_radps == 0.0
+    held = sim.truth
+    for _ in range(160):  # and then it stands
+        service.step()
+        assert sim._command.linear_mps == 0.0 and sim._command.angular_radps == 0.0
+    assert abs(sim.truth.x - held.x) + abs(sim.truth.y - held.y) < 0.001
+    service.execute(schema.Resume())
+    assert jobs.get(job.id).state is JobState.RUNNING
+    run_until(service, lambda: jobs.get(job.id).state is not JobState.RUNNING, 400)
+    assert jobs.get(job.id).state is JobState.DELIVERED
+
+
+def test_estop_zeroes_motion_in_the_same_tick_and_release_continues(tmap: TunnelMap, jobs: JobStore) -> None:
+    service, sim, link, _ = make_service(tmap, jobs)
+    jobs.add("Robertson")
+    run_until(service, lambda: service.clock.now() > 20, 30)
+    assert sim._command.linear_mps > 0
+    link.queued = [schema.Estop(engaged=True)]
+    service.step()
+    assert sim._command.linear_mps == 0.0 and sim._command.angular_radps == 0.0
+    assert service.activity is Activity.ESTOP
+    for _ in range(100):
+        service.step()
+        assert sim._command.linear_mps == 0.0 and sim._command.angular_radps == 0.0
+    service.execute(schema.Pause())
+    with pytest.raises(MailbotError, match="e-stop is engaged"):
+        service.execute(schema.Resume())
+    link.queued = [schema.Estop(engaged=False)]
+    service.step()
+    service.execute(schema.Resume())
+    run_until(service, lambda: sim._command.linear_mps > 0, 5)
+
+
+def test_cancel_stops_the_run_and_the_next_job_starts_from_the_hallway(
+    tmap: TunnelMap, jobs: JobStore
+) -> None:
+    service, sim, _, _ = make_service(tmap, jobs)
+    first = jobs.add("Robertson")
+    run_until(service, lambda: service.clock.now() > 40, 50)
+    service.execute(schema.Cancel())
+    assert jobs.get(first.id).state is JobState.CANCELLED
+    assert service.run is None
+    assert service.place == Place(behind="CTTC", ahead="Robertson")
+    back = jobs.add("CTTC")
+    run_until(service, lambda: jobs.get(back.id).state not in (JobState.QUEUED, JobState.RUNNING), 400)
+    assert jobs.get(back.id).state is JobState.DELIVERED, jobs.get(back.id).reason
+    assert sim.collisions == 0
+
+
+def test_a_job_left_running_by_a_killed_service_is_paused_with_its_progress(
+    tmap: TunnelMap, jobs: JobStore
+) -> None:
+    job = jobs.add("Frontenac")
+    jobs.transition(job.id, JobState.RUNNING)
+    jobs.progress(job.id, 1, "Nicol")
+    service, _, _, _ = make_service(tmap, jobs, at="CTTC")
+    paused = jobs.get(job.id)
+    assert paused.state is JobState.PAUSED
+    assert (paused.leg, paused.last_junction) == (1, "Nicol")
+    assert "service restarted mid-delivery (leg 1 after Nicol)" in (paused.reason or "")
+    for _ in range(100):
+        service.step()
+    assert jobs.get(job.id).state is JobState.PAUSED  # waits for a resume; nothing else starts
+    service.execute(schema.Resume())
+    assert jobs.get(job.id).state is JobState.RUNNING
