@@ -10,7 +10,7 @@ import pytest
 from mailbot import config
 from mailbot.config import BleConfig, Config
 from mailbot.errors import MailbotError
-from tests.conftest import LINEAGE
+from tests.conftest import LINEAGE, REPO
 
 
 def test_missing_file_means_defaults(tmp_path: Path) -> None:
@@ -76,3 +76,11 @@ def test_ble_defaults_are_the_documented_fit() -> None:
     defaults = analyse(LINEAGE)["defaults"]
     expected = {k: v for k, v in dataclasses.asdict(BleConfig()).items() if k != "rssi_at_1m_by_beacon"}
     assert defaults == expected
+
+
+def test_the_deployed_example_config_loads_and_says_what_it_sets() -> None:
+    loaded = config.load(REPO / "deploy" / "mailbot.toml")
+    assert loaded.service.serial_port == "/dev/create2"
+    assert loaded.service.home == "UC"
+    assert loaded.service.robot_id == "robot-1"
+    assert loaded.ir.profile == "gp2y0a41"

@@ -164,8 +164,11 @@ def _run(args: argparse.Namespace) -> int:
     closers.append(jobs.close)
     stopping = threading.Event()
 
+    received: list[int] = []
+
     def stop(signum: int, frame: FrameType | None) -> None:
         log.info("%s: stopping", signal.Signals(signum).name)
+        received.append(signum)
         stopping.set()
 
     previous = {sig: signal.signal(sig, stop) for sig in (signal.SIGTERM, signal.SIGINT)}
@@ -182,6 +185,7 @@ def _run(args: argparse.Namespace) -> int:
         )
         while not stopping.is_set():
             service.step()
+        service.stop(signal.Signals(received[0]).name if received else "stopped")
     finally:
         for close in closers:
             try:

@@ -375,6 +375,17 @@ class Service:
         if job is not None:
             self.paused = False  # nothing is running in this process yet
 
+    def stop(self, reason: str) -> None:
+        """The service is stopping: stop the wheels, and pause a job under way with its progress
+        (it waits for ``resume`` at the next start, as after a crash)."""
+        self.robot.drive(STOP)
+        job = self.jobs.current()
+        if job is not None and job.state is JobState.RUNNING:
+            job = self.jobs.transition(job.id, JobState.PAUSED, reason=f"service stopped ({reason})")
+            self._event("job", {"job": job.as_dict()})
+        self.run = None
+        self._publish(self.clock.now())
+
     # ------------------------------------------------------------------ what the world sees
 
     @property
