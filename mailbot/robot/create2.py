@@ -8,6 +8,8 @@ caller's loop must keep calling ``read()`` (or ``service()``) — the runner doe
 - stream watchdog: no valid frame for ``stream_timeout_s`` re-sends Start, the mode and Stream;
 - motion watchdog: a non-zero drive not renewed within ``motion_timeout_s`` is replaced by a stop
   (the OI itself has no command timeout);
+- blind stop: while no valid frame has come for ``stream_timeout_s``, ``drive`` sends a stop in
+  place of a moving command, so a robot whose stream has stopped does not drive on stale sensors;
 - reconnection: a ``SerialException`` or ``OSError`` closes the port and reopens its path (a
   symlink is resolved afresh each time) with a growing backoff, then starts the robot again.
 
@@ -34,6 +36,7 @@ from mailbot.config import Config
 from mailbot.errors import MailbotError
 from mailbot.messages import STOP, BaseSensors, DriveCommand, OiMode, SensorFrame
 from mailbot.robot import oi
+from mailbot.robot.consistency import ConsistencyGate
 from mailbot.robot.stream import StreamParser
 
 #: Errors that mean the serial link is gone (SerialTimeoutException is a SerialException).
@@ -97,7 +100,10 @@ class Create2:
     ``opener`` replaces pyserial for a path. Counters: ``frames``, ``corrupt``, ``unconfirmed`` and
     ``skipped_bytes`` from the stream parser; ``bad_values`` (frames whose values ``oi.base_sensors``
     refused, e.g. an unknown charging state: the previous frame is kept); ``reconnects``;
-    ``stream_restarts``; ``motion_stops`` (stops sent by the motion watchdog).
+    ``stream_restarts``; ``motion_stops`` (stops sent by the motion watchdog); ``blind_stops``
+    (moving commands refused because the stream was stale); ``gate.held`` and ``gate.confirmed``
+    (checksum-valid frames the robot could not have sent, and changes confirmed by the next frame:
+    ``mailbot.robot.consistency``).
     """
 
     def __init__(
@@ -123,11 +129,15 @@ class Create2:
         self._opener = opener
         self._mode_report_offset = mode_report_offset
         self.parser = StreamParser(oi.BASE_SENSOR_IDS)
+        self.gate = ConsistencyGate()
         self._port: SerialLink | None = None
         self._closed = False
         self._started = False  # connect() has been called
         self._latest: BaseSensors | None = None
         self._last_frame_t = 0.0  # when the last valid frame (or a (re)start) was
+        self._fresh_t = 0.0  # when the last valid frame was
+        self._blind = False  # drive() is holding the wheels because the stream is stale
+        self.blind_stops = 0  # moving commands replaced by a stop because the stream was stale
         self._disconnected_t: float | None = None
         self._next_attempt_t = 0.0
         self._backoff_s = self.timing.reconnect_backoff_s[0]
@@ -254,8 +264,22 @@ class Create2:
         return SensorFrame(self.clock.now(), self._latest)
 
     def drive(self, command: DriveCommand) -> None:
-        """Drive Direct with ``command``'s wheel speeds (the OI takes the right wheel first)."""
-        self._command, self._command_t = command, self.clock.now()
+        """Drive Direct with ``command``'s wheel speeds (the OI takes the right wheel first).
+
+        While the stream is stale (no valid frame for ``stream_timeout_s``) the wheels are sent a
+        stop instead: the caller is steering on sensors that no longer come, and the robot has no
+        timeout of its own. The command takes effect again with the next valid frame.
+        """
+        now = self.clock.now()
+        self._command, self._command_t = command, now
+        if _is_moving(command) and now - self._fresh_t > self.timing.stream_timeout_s:
+            if self._wheels_commanded or not self._blind:
+                self.blind_stops += 1
+            self._blind = True
+            self._wheels_commanded = False
+            self._send(oi.drive_direct(0, 0))
+            return
+        self._blind = False
         self._wheels_commanded = _is_moving(command)
         self._send(self._drive_bytes(command))
 
@@ -293,8 +317,11 @@ class Create2:
         if streaming and now - self._last_frame_t > self.timing.stream_timeout_s:
             self.stream_restarts += 1
             self._start_robot()
-            if self._wheels_commanded:  # the restart stopped the wheels; a fresh command resumes
-                self._send(self._drive_bytes(self._command))
+            # The mode change stops the wheels too; drive() holds them until frames return.
+            if self._wheels_commanded:
+                self._wheels_commanded = False
+                self.blind_stops += 1
+                self._send(oi.drive_direct(0, 0))
         if self._wheels_commanded and now - self._command_t > self.timing.motion_timeout_s:
             self._wheels_commanded = False
             self._command = STOP
@@ -334,15 +361,16 @@ class Create2:
                 newest += self.parser.feed(chunk)
         except LINK_ERRORS:
             self._lose_link()
-        for values in reversed(newest):
+        now = self.clock.now()
+        for values in newest:
             try:
                 base = oi.base_sensors(values, mode_report_offset=self._mode_report_offset)
             except ValueError:
                 self.bad_values += 1
                 continue
-            self._latest = base
-            self._last_frame_t = self.clock.now()
-            break
+            if self.gate.offer(values, now) is not None:
+                self._latest = base
+                self._last_frame_t = self._fresh_t = now
 
     def _send(self, data: bytes) -> None:
         if self._port is None or not data:
@@ -374,6 +402,7 @@ class Create2:
             return
         self._disconnected_t = None
         self.reconnects += 1
+        self.gate.reset()
         self._start_robot()
 
 

@@ -296,12 +296,15 @@ def test_the_motion_watchdog_stops_on_the_first_read_after_200_ms() -> None:
     create.read()
     create.drive(DriveCommand(0.2, 0.0))
     port.take()
-    clock.advance(0.195)
+    clock.advance(0.1)
+    port.incoming += frame_of(BaseSensors(0, 0, mode=OiMode.FULL))  # the stream goes on
+    create.service()
+    clock.advance(0.095)
     create.service()
     assert port.take() == b""
     clock.advance(0.01)
     create.service()
-    assert port.take().endswith(oi.drive_direct(0, 0)) and create.motion_stops == 1
+    assert port.take() == oi.drive_direct(0, 0) and create.motion_stops == 1
     clock.advance(1.0)
     create.drive(DriveCommand())  # a stop needs no watchdog
     clock.advance(1.0)
@@ -342,3 +345,34 @@ def test_a_lost_injected_port_holds_the_last_frame_then_raises() -> None:
     with pytest.raises(MailbotError, match="lost the Create 2"):
         create.read()
     create.close()
+
+
+def test_a_stale_stream_stops_the_wheels_and_holds_them_until_frames_return() -> None:
+    create, port, clock = fake_driver()
+    port.incoming += frame_of(BaseSensors(0, 0, mode=OiMode.FULL))
+    create.read()
+    moving = DriveCommand(0.2, 0.0)
+    create.drive(moving)
+    assert port.take().endswith(oi.drive_direct(200, 200))
+    # The robot's TX goes quiet; the loop keeps commanding every 15 ms on the frame it last had.
+    sent = b""
+    while clock.now() < 0.195:
+        clock.advance(PERIOD_S)
+        create.read()
+        create.drive(moving)
+        sent += port.take()
+    assert oi.drive_direct(0, 0) not in sent  # fresh enough until 200 ms
+    clock.advance(0.015)
+    create.read()  # 0.21 s: the stream watchdog restarts the robot and stops the wheels
+    assert port.take() == oi.start() + oi.full() + oi.stream(oi.BASE_SENSOR_IDS) + oi.drive_direct(0, 0)
+    for _ in range(10):
+        clock.advance(PERIOD_S)
+        create.read()
+        create.drive(moving)
+        assert port.take().endswith(oi.drive_direct(0, 0))  # held: never the moving command
+    assert create.blind_stops == 2  # the restart's stop and the first refused command
+    port.incoming += frame_of(BaseSensors(0, 0, mode=OiMode.FULL))
+    clock.advance(PERIOD_S)
+    create.read()
+    create.drive(moving)
+    assert port.take().endswith(oi.drive_direct(200, 200))  # frames again: it drives
