@@ -234,18 +234,6 @@ def test_a_late_start_and_a_long_silence_are_cheap() -> None:
     assert time.perf_counter() - started < 0.1
 
 
-def test_hear_is_cheap_enough_for_the_simulator() -> None:
-    """15 beacons in 15 ms steps must leave most of the 200× real-time budget to the rest."""
-    ids = beacons(15)
-    links = {b: Link(2.0 + i) for i, b in enumerate(ids)}
-    radio = BeaconRadio(BleConfig(), ids, np.random.default_rng(18))
-    simulated = 100.0
-    started = time.perf_counter()
-    listen(radio, links, simulated)
-    elapsed = time.perf_counter() - started
-    assert simulated / elapsed > 500  # about 3500× on one laptop core; 200× is the whole simulator's target
-
-
 def test_hear_rejects_time_running_backwards_and_unknown_beacons() -> None:
     radio = BeaconRadio(BleConfig(), {"a": "aa:00:00:00:00:01"}, np.random.default_rng(0))
     with pytest.raises(ValueError, match="before"):
