@@ -167,7 +167,8 @@ def _run(args: argparse.Namespace) -> int:
     received: list[int] = []
 
     def stop(signum: int, frame: FrameType | None) -> None:
-        log.info("%s: stopping", signal.Signals(signum).name)
+        if not received:  # a second signal (a process group's, a repeated Ctrl-C) changes nothing
+            log.info("%s: stopping", signal.Signals(signum).name)
         received.append(signum)
         stopping.set()
 
