@@ -15,7 +15,7 @@ import logging
 import math
 from dataclasses import dataclass
 from enum import StrEnum
-from typing import Any, Protocol
+from typing import Any
 
 import py_trees
 
@@ -29,6 +29,7 @@ from mailbot.perception.pipeline import Perception
 from mailbot.runner import PERIOD_S, Robot, Runner
 from mailbot.service import schema
 from mailbot.service.jobs import Job, JobState, JobStore
+from mailbot.service.reporting import Link, Reporter
 from mailbot.sim.world import World
 from mapping.geometry import dock_poses
 from mapping.model import TunnelMap
@@ -42,8 +43,6 @@ log = logging.getLogger("mailbot.service")
 
 #: The job file is polled for jobs other processes added this often (seconds).
 JOB_POLL_S = 0.5
-#: State is published on every change and at least this often.
-STATE_EVERY_S = 5.0
 #: A run that has not ended after this many seconds per metre of route has failed.
 TIME_PER_METRE_S = 12.0
 
@@ -56,21 +55,6 @@ class Activity(StrEnum):
     CHARGING = "charging"
     ESTOP = "estop"
     FAULT = "fault"
-
-
-class Link(Protocol):
-    """What the service needs of the broker link (``MqttLink``)."""
-
-    @property
-    def online(self) -> bool: ...
-
-    def commands(self) -> list[schema.Command]: ...
-
-    def publish_state(self, payload: bytes) -> None: ...
-
-    def publish_telemetry(self, payload: bytes) -> None: ...
-
-    def publish_event(self, payload: bytes) -> None: ...
 
 
 @dataclass(frozen=True, slots=True)
@@ -130,9 +114,7 @@ class Service:
         self.frame: SensorFrame | None = None
         self._idle_mode: OiMode | None = None
         self._next_job_poll_t = -math.inf
-        self._next_state_t = -math.inf
-        self._next_telemetry_t = -math.inf
-        self._last_state: dict[str, Any] | None = None
+        self.reporter = Reporter(link, config.service.robot_id, config.service.telemetry_hz)
         self._pose_known = False
         self._recover()
 
@@ -417,42 +399,20 @@ class Service:
         }
 
     def _publish(self, now: float) -> None:
-        if self.link is None:
+        self.reporter.state(now, self.state())
+        if not self.reporter.telemetry_due(now):
             return
-        state = self.state()
-        if state != self._last_state or now >= self._next_state_t:
-            self.link.publish_state(
-                schema.state_payload(
-                    robot=self.config.service.robot_id,
-                    t=now,
-                    activity=state["activity"],
-                    mode=state["mode"],
-                    battery_fraction=state["battery_fraction"],
-                    docked=state["docked"],
-                    job=state["job"],
-                    queued=state["queued"],
-                )
-            )
-            self._last_state = state
-            self._next_state_t = now + STATE_EVERY_S
-        if now >= self._next_telemetry_t:
-            self._next_telemetry_t = now + 1.0 / self.config.service.telemetry_hz
-            pose = self.localiser.pose
-            sensed = self.run.runner.perception_state if self.run is not None else None
-            wall = sensed.wall if sensed is not None and sensed.wall.visible else None
-            self.link.publish_telemetry(
-                schema.telemetry_payload(
-                    t=now,
-                    x_m=pose.x,
-                    y_m=pose.y,
-                    heading_rad=pose.heading,
-                    speed_mps=self.perception.last_motion[0] / PERIOD_S if self.run is not None else 0.0,
-                    wall_m=wall.distance_m if wall is not None else None,
-                    hallway=pose.hallway,
-                    leg=self.run.leg if self.run is not None else None,
-                )
-            )
+        pose = self.localiser.pose
+        sensed = self.run.runner.perception_state if self.run is not None else None
+        wall = sensed.wall if sensed is not None and sensed.wall.visible else None
+        self.reporter.telemetry(
+            now,
+            pose=(pose.x, pose.y, pose.heading),
+            speed_mps=self.perception.last_motion[0] / PERIOD_S if self.run is not None else 0.0,
+            wall_m=wall.distance_m if wall is not None else None,
+            hallway=pose.hallway,
+            leg=self.run.leg if self.run is not None else None,
+        )
 
     def _event(self, kind: str, detail: dict[str, Any]) -> None:
-        if self.link is not None:
-            self.link.publish_event(schema.event_payload(self.clock.now(), kind, detail))
+        self.reporter.event(self.clock.now(), kind, detail)

@@ -1,0 +1,92 @@
+"""What the service tells the world, and how often: state on every change (and every few seconds,
+so a late subscriber's retained copy is fresh), telemetry at the configured rate, events as they
+happen. The payloads are ``schema``'s; the link is the broker's (``MqttLink``) or none."""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping, Sequence
+from typing import Any, Protocol
+
+from mailbot.service import schema
+
+#: State is published on every change and at least this often.
+STATE_EVERY_S = 5.0
+
+
+class Link(Protocol):
+    """What the service needs of the broker link (``MqttLink``)."""
+
+    @property
+    def online(self) -> bool: ...
+
+    def commands(self) -> list[schema.Command]: ...
+
+    def publish_state(self, payload: bytes) -> None: ...
+
+    def publish_telemetry(self, payload: bytes) -> None: ...
+
+    def publish_event(self, payload: bytes) -> None: ...
+
+
+class Reporter:
+    def __init__(self, link: Link | None, robot_id: str, telemetry_hz: float) -> None:
+        self.link = link
+        self.robot_id = robot_id
+        self.telemetry_period_s = 1.0 / telemetry_hz
+        self._last_state: dict[str, Any] | None = None
+        self._next_state_t = -math.inf
+        self._next_telemetry_t = -math.inf
+
+    def state(self, now: float, state: dict[str, Any]) -> None:
+        """``state`` as ``Service.state()`` gives it; published when it changed or is due."""
+        if self.link is None or (state == self._last_state and now < self._next_state_t):
+            return
+        self.link.publish_state(
+            schema.state_payload(
+                robot=self.robot_id,
+                t=now,
+                activity=state["activity"],
+                mode=state["mode"],
+                battery_fraction=state["battery_fraction"],
+                docked=state["docked"],
+                job=state["job"],
+                queued=state["queued"],
+            )
+        )
+        self._last_state = state
+        self._next_state_t = now + STATE_EVERY_S
+
+    def telemetry_due(self, now: float) -> bool:
+        return self.link is not None and now >= self._next_telemetry_t
+
+    def telemetry(
+        self,
+        now: float,
+        *,
+        pose: tuple[float, float, float],
+        speed_mps: float,
+        wall_m: float | None,
+        hallway: Sequence[str] | None,
+        leg: int | None,
+    ) -> None:
+        if self.link is None:
+            return
+        self._next_telemetry_t = now + self.telemetry_period_s
+        x, y, heading = pose
+        self.link.publish_telemetry(
+            schema.telemetry_payload(
+                t=now,
+                x_m=x,
+                y_m=y,
+                heading_rad=heading,
+                speed_mps=speed_mps,
+                wall_m=wall_m,
+                hallway=hallway,
+                leg=leg,
+            )
+        )
+
+    def event(self, now: float, kind: str, detail: Mapping[str, Any]) -> None:
+        if self.link is not None:
+            self.link.publish_event(schema.event_payload(now, kind, detail))
