@@ -41,6 +41,8 @@ from mailbot.robot.stream import StreamParser
 
 #: Errors that mean the serial link is gone (SerialTimeoutException is a SerialException).
 LINK_ERRORS = (serial.SerialException, OSError)
+#: The song slot ``beep()`` stores its note in (the OI has slots 0–3).
+BEEP_SLOT = 3
 #: Reads a single ``read()`` call makes at most, so a babbling line cannot hold the caller.
 MAX_READS_PER_CALL = 64
 
@@ -282,6 +284,31 @@ class Create2:
         self._blind = False
         self._wheels_commanded = _is_moving(command)
         self._send(self._drive_bytes(command))
+
+    def seek_dock(self) -> None:
+        """The robot's own docking behaviour (it switches the OI to Passive as it starts)."""
+        self._wheels_commanded = False
+        self._command = STOP
+        self.mode = OiMode.PASSIVE
+        self._send(oi.seek_dock())
+
+    def leds(self, *, dock: bool = False, check_robot: bool = False, power: tuple[int, int] = (0, 0)) -> None:
+        """The dock and check-robot LEDs, and the power LED as (colour 0 green–255 red, intensity)."""
+        self._send(
+            oi.leds(dock=dock, check_robot=check_robot, power_colour=power[0], power_intensity=power[1])
+        )
+
+    def song(self, number: int, notes: list[tuple[int, int]]) -> None:
+        """Store a song: (MIDI note, duration in 1/64 s) pairs."""
+        self._send(oi.song(number, notes))
+
+    def play(self, number: int) -> None:
+        """Play a stored song (the OI plays only in Safe or Full mode)."""
+        self._send(oi.play(number))
+
+    def beep(self) -> None:
+        """A short A5 beep, stored in the last song slot."""
+        self._send(oi.song(BEEP_SLOT, [(81, 8)]) + oi.play(BEEP_SLOT))
 
     def set_mode(self, mode: OiMode) -> None:
         """Switch the OI's mode (Start first when the robot is, or may be, Off).

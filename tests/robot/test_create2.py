@@ -376,3 +376,20 @@ def test_a_stale_stream_stops_the_wheels_and_holds_them_until_frames_return() ->
     create.read()
     create.drive(moving)
     assert port.take().endswith(oi.drive_direct(200, 200))  # frames again: it drives
+
+
+def test_seek_dock_leds_songs_and_beep_reach_the_robot(emulator: OiEmulator, driver: Create2) -> None:
+    driver.read()
+    driver.leds(dock=True, power=(255, 128))
+    driver.song(0, [(60, 16), (64, 16)])
+    driver.play(0)
+    driver.beep()
+    loop(driver, 0.06)
+    assert emulator.leds == (0b0100, 255, 128)
+    assert emulator.songs[0] == ((60, 16), (64, 16))
+    assert emulator.songs[3] == ((81, 8),)
+    assert emulator.played == [0, 3]
+    driver.seek_dock()
+    loop(driver, 0.06)
+    assert emulator.seek_dock_requests == 1
+    assert emulator.robot.mode is OiMode.PASSIVE and driver.mode is OiMode.PASSIVE
