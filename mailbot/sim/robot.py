@@ -208,11 +208,13 @@ class SimRobot:
         x, y = p.x + v * dt * math.cos(mid), p.y + v * dt * math.sin(mid)
         before = self._clearance
         moved = math.hypot(x - p.x, y - p.y)
-        if before - moved > radius + 0.01:
-            # Far from everything: no contact is possible this step, and the clearance can only
-            # have shrunk by the distance moved (a lower bound is enough until it gets close).
+        people = self._people_gap(x, y)
+        if before - moved > radius + 0.01 and people > radius + 0.01:
+            # Far from everything: no contact is possible this step. Walls cannot have come
+            # nearer than the distance moved (a lower bound is enough until it gets close);
+            # people move by themselves, so their distance is taken afresh every step.
             self._pose = TruePose(x, y, (heading + math.pi) % (2 * math.pi) - math.pi)
-            self._clearance = before - moved
+            self._clearance = min(before - moved, people)
             self._bump = (False, False)
             return
         before, _ = self.world.nearest_contact(p.x, p.y)
@@ -237,6 +239,15 @@ class SimRobot:
         if any(bump) and not any(self._bump):
             self.collisions += 1
         self._bump = bump
+
+    def _people_gap(self, x: float, y: float) -> float:
+        """Distance from (x, y) to the nearest person's edge (inf without a crowd)."""
+        if self._crowd is None:
+            return math.inf
+        discs = self._crowd.positions()
+        if not len(discs):
+            return math.inf
+        return float(np.min(np.hypot(discs[:, 0] - x, discs[:, 1] - y) - discs[:, 2]))
 
     def _battery(self, dt: float, docked: bool) -> None:
         params = self.params

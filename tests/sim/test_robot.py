@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import math
 
+import numpy as np
 import pytest
 
 from mailbot.config import RobotGeometry
@@ -135,3 +136,33 @@ def test_runs_are_a_function_of_the_seed() -> None:
 
     assert trace(3) == trace(3)
     assert trace(3) != trace(4)
+
+
+class _PersonWalkingAt:
+    """One person walking along y = 0 towards -x at 1.2 m/s (the crowd's interface)."""
+
+    def __init__(self, x: float) -> None:
+        self.x = x
+
+    def step(self, dt: float, robot_xy: tuple[float, float]) -> None:
+        self.x -= 1.2 * dt
+
+    def positions(self) -> np.ndarray:
+        return np.array([[self.x, 0.0, 0.25]])
+
+
+def test_a_person_walking_up_to_a_standing_robot_is_seen_and_touches_it() -> None:
+    """People move by themselves: the robot's clearance (which decides when the light bumper is
+    cast and contact checked) must follow them, not only the robot's own motion."""
+    robot, clock = robot_in(hallway_map(width=3.0), TruePose(5.0, 0.0, 0.0), noise=SensorNoise.NONE)
+    person = _PersonWalkingAt(9.0)
+    robot._crowd = person  # type: ignore[assignment]
+    seen_at = None
+    while clock.now() < 4.0 and not robot.read().base.bumped:
+        gap = person.x - 5.0 - 0.25 - 0.17
+        if seen_at is None and robot.read().base.light_bumper[2] > 10:
+            seen_at = gap
+        clock.advance(0.015)
+    assert seen_at is not None and 0.2 < seen_at <= 0.3  # inside the light bumper's 0.3 m reach
+    assert robot.read().base.bump_left and robot.read().base.bump_right  # head on: both bumpers
+    assert robot.collisions == 1
