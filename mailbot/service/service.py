@@ -192,6 +192,10 @@ class Service:
     def _cancel(self, job_id: int | None) -> None:
         current = self.jobs.current()
         target = job_id if job_id is not None else (current.id if current is not None else None)
+        if target is None and self.run is not None and self.run.job is None:
+            log.info("drive to %s cancelled", self.run.route.destination)
+            self._end_run(stopped=True)  # a drive to a dock, for no job
+            return
         if target is None:
             raise MailbotError("no job to cancel")
         job = self.jobs.transition(target, JobState.CANCELLED, reason="cancelled by command")

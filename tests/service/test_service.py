@@ -203,3 +203,30 @@ def test_a_job_left_running_by_a_killed_service_is_paused_with_its_progress(
     assert jobs.get(job.id).state is JobState.PAUSED  # waits for a resume; nothing else starts
     service.execute(schema.Resume())
     assert jobs.get(job.id).state is JobState.RUNNING
+
+
+def test_a_job_with_an_origin_collects_there_first(tmap: TunnelMap, jobs: JobStore) -> None:
+    service, sim, link, _ = make_service(tmap, jobs, at="CTTC")
+    job = jobs.add("CTTC", origin="Robertson")  # fetch from Robertson, bring it back here
+    run_until(service, lambda: jobs.get(job.id).state not in (JobState.QUEUED, JobState.RUNNING), 800)
+    assert jobs.get(job.id).state is JobState.DELIVERED, jobs.get(job.id).reason
+    picked = [e for e in link.events if e["kind"] == "job" and e["detail"].get("picked_up")]
+    assert [e["detail"]["picked_up"] for e in picked] == ["Robertson"]
+    assert service.place == Place(station="CTTC")
+    assert sim.collisions == 0
+
+
+def test_dock_drives_to_the_nearest_dock_and_cancel_stops_it(tmap: TunnelMap, jobs: JobStore) -> None:
+    service, sim, _, _ = make_service(tmap, jobs, at="CTTC")
+    with pytest.raises(MailbotError, match="station 'CTTC' has no dock"):
+        service.execute(schema.Dock(station="CTTC"))
+    service.execute(schema.Dock())
+    assert service.run is not None
+    assert tmap.junctions[service.run.route.destination].dock
+    assert service.activity is Activity.DOCKING
+    run_until(service, lambda: sim._command.linear_mps > 0.2, 30)
+    service.execute(schema.Cancel())
+    assert service.run is None and service.activity is not Activity.DOCKING
+    for _ in range(60):
+        service.step()
+    assert sim._command.linear_mps == 0.0
