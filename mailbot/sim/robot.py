@@ -96,6 +96,8 @@ class SimRobot:
         self.noise = noise
         self._rng = rng
         self._crowd = crowd
+        if crowd is not None:
+            world.set_moving_discs(crowd.positions())
         profile_name = "lineage" if noise is SensorNoise.LINEAGE else self.config.ir.profile
         self.ir_profile = PROFILES[profile_name]
         self._ir = [IrSensor(self.ir_profile, rng) for _ in range(2)]
@@ -242,9 +244,7 @@ class SimRobot:
 
     def _people_gap(self, x: float, y: float) -> float:
         """Distance from (x, y) to the nearest person's edge (inf without a crowd)."""
-        if self._crowd is None:
-            return math.inf
-        discs = self._crowd.positions()
+        discs = self.world.moving_discs  # the crowd's positions, set after its last step
         if not len(discs):
             return math.inf
         return float(np.min(np.hypot(discs[:, 0] - x, discs[:, 1] - y) - discs[:, 2]))

@@ -165,6 +165,10 @@ class World:
         """Discs that move (pedestrians) as an (n, 3) array of x, y, radius, for this step."""
         self._moving = discs
 
+    @property
+    def moving_discs(self) -> np.ndarray:
+        return self._moving
+
     # ------------------------------------------------------------------ queries
 
     def _near(self, x: float, y: float) -> list[tuple[float, float, float, float, float]]:
