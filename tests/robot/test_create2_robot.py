@@ -157,9 +157,10 @@ def test_create2_robot_reads_base_ir_and_beacons_and_drives(
         robot.close()
     # The wheels turned: 0.1 m/s for most of 1.5 s is about 300 counts of 0.445 mm.
     assert 150 < moved < 400
-    # Both sensors report, each reading with the sensor's own conversion, at about a tick's rate.
+    # Both sensors report, each reading with the sensor's own conversion.
     assert {s.sensor for s in ir} == {0, 1}
-    assert len(ir) > 0.5 * 2 * 1.5 / PERIOD_S
+    # A round per sensor period (16.5 ms) lands every other 15 ms tick: one sample per tick in all.
+    assert len(ir) >= 0.8 * 1.5 / PERIOD_S
     # The robot starts on the CTTC dock: its beacon, at the junction, is heard and nothing else is
     # passed on that is not on the map's list.
     assert heard and {s.mac for s in heard} <= set(macs)
