@@ -29,7 +29,7 @@ import numpy as np
 from mailbot.clock import MonotonicClock, SimClock
 from mailbot.commands.emulate import build_robot
 from mailbot.messages import DriveCommand
-from mailbot.robot import oi
+from mailbot.robot import packets
 from mailbot.robot.consistency import ConsistencyGate
 from mailbot.robot.create2 import Create2
 from mailbot.robot.emulator import Faults, OiEmulator
@@ -103,7 +103,7 @@ def corruption(frames: int, rate: float, seed: int) -> dict[str, float | int]:
     emulator.sent_frames = deque(maxlen=None)
     driver = Create2(emulator.device, clock=clock)
     driver.connect()
-    recorder = RecordingParser(oi.BASE_SENSOR_IDS)
+    recorder = RecordingParser(packets.BASE_SENSOR_IDS)
     gate = RecordingGate()
     driver.parser, driver.gate = recorder, gate
     try:
@@ -116,7 +116,7 @@ def corruption(frames: int, rate: float, seed: int) -> dict[str, float | int]:
     finally:
         driver.close()
         emulator.close()
-    clean = StreamParser(oi.BASE_SENSOR_IDS)
+    clean = StreamParser(packets.BASE_SENSOR_IDS)
     sent = [values for frame in emulator.sent_frames for values in clean.feed(frame)]
     sent_keys = {tuple(sorted(v.items())) for v in sent}
     decoded = recorder.decoded

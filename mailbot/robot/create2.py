@@ -1,7 +1,7 @@
 """The Create 2 serial driver: the ``Robot`` that the one loop drives on the real robot.
 
 ``Create2`` opens the OI's serial port, starts the robot in the requested mode, streams
-``oi.BASE_SENSOR_IDS`` and turns the stream into ``SensorFrame``s; ``drive`` sends Drive Direct.
+``packets.BASE_SENSOR_IDS`` and turns the stream into ``SensorFrame``s; ``drive`` sends Drive Direct.
 It keeps the link alive by itself, on the caller's thread and with no thread of its own, so the
 caller's loop must keep calling ``read()`` (or ``service()``) — the runner does every 15 ms:
 
@@ -35,7 +35,7 @@ from mailbot.clock import Clock
 from mailbot.config import Config
 from mailbot.errors import MailbotError
 from mailbot.messages import STOP, BaseSensors, DriveCommand, OiMode, SensorFrame
-from mailbot.robot import oi
+from mailbot.robot import oi, packets
 from mailbot.robot.consistency import ConsistencyGate
 from mailbot.robot.stream import StreamParser
 
@@ -100,7 +100,7 @@ class Create2:
     ``port`` is a device path, or an open serial-like object (tests); the driver cannot reopen an
     object, so with one a lost link ends in ``MailbotError`` after ``disconnected_timeout_s``.
     ``opener`` replaces pyserial for a path. Counters: ``frames``, ``corrupt``, ``unconfirmed`` and
-    ``skipped_bytes`` from the stream parser; ``bad_values`` (frames whose values ``oi.base_sensors``
+    ``skipped_bytes`` from the stream parser; ``bad_values`` (frames whose values ``packets.base_sensors``
     refused, e.g. an unknown charging state: the previous frame is kept); ``reconnects``;
     ``stream_restarts``; ``motion_stops`` (stops sent by the motion watchdog); ``blind_stops``
     (moving commands refused because the stream was stale); ``gate.held`` and ``gate.confirmed``
@@ -130,7 +130,7 @@ class Create2:
         self.timing = timing or DriverTiming()
         self._opener = opener
         self._mode_report_offset = mode_report_offset
-        self.parser = StreamParser(oi.BASE_SENSOR_IDS)
+        self.parser = StreamParser(packets.BASE_SENSOR_IDS)
         self.gate = ConsistencyGate()
         self._port: SerialLink | None = None
         self._closed = False
@@ -214,7 +214,7 @@ class Create2:
         return (oi.start() if from_off else b"") + oi.set_mode(mode)
 
     def _stream_bytes(self) -> bytes:
-        return oi.stream(oi.BASE_SENSOR_IDS) if self.mode is not OiMode.OFF else b""
+        return oi.stream(packets.BASE_SENSOR_IDS) if self.mode is not OiMode.OFF else b""
 
     def close(self) -> None:
         """Stop the wheels, pause the stream, go Passive (so the battery charges) and close the port.
@@ -391,7 +391,7 @@ class Create2:
         now = self.clock.now()
         for values in newest:
             try:
-                base = oi.base_sensors(values, mode_report_offset=self._mode_report_offset)
+                base = packets.base_sensors(values, mode_report_offset=self._mode_report_offset)
             except ValueError:
                 self.bad_values += 1
                 continue

@@ -40,7 +40,7 @@ from types import TracebackType
 import numpy as np
 
 from mailbot.messages import BaseSensors, DriveCommand, OiMode
-from mailbot.robot import oi
+from mailbot.robot import oi, packets
 from mailbot.robot.sensor_link import SensorLinkServer
 from mailbot.robot.stream import build_frame
 from mailbot.sim.robot import SimRobot
@@ -108,7 +108,7 @@ class Faults:
 
 def _fit(packet_id: int, value: int) -> int:
     """Clamp to what the packet's bytes hold (a current or a charge can exceed them)."""
-    spec = oi.PACKETS[packet_id]
+    spec = packets.PACKETS[packet_id]
     bits = 8 * spec.size
     low, high = (-(1 << (bits - 1)), (1 << (bits - 1)) - 1) if spec.signed else (0, (1 << bits) - 1)
     return max(low, min(high, value))
@@ -351,14 +351,14 @@ class OiEmulator:
         elif op is oi.Opcode.SENSORS or op is oi.Opcode.QUERY_LIST:
             ids = tuple(data) if op is oi.Opcode.SENSORS else tuple(data[1:])
             try:
-                oi.expand(ids)
+                packets.expand(ids)
             except ValueError:
                 return False
-            self._write(oi.encode_packets(ids, self.packet_values(ids)))
+            self._write(packets.encode_packets(ids, self.packet_values(ids)))
         elif op is oi.Opcode.STREAM:
             ids = tuple(data[1:])
             try:
-                oi.expand(ids)
+                packets.expand(ids)
             except ValueError:
                 return False
             self.stream_ids, self.streaming, self.stream_paused = ids, bool(ids), False
@@ -385,7 +385,7 @@ class OiEmulator:
     def _drive(self, op: oi.Opcode, data: bytes) -> None:
         first = int.from_bytes(data[0:2], "big", signed=True)
         second = int.from_bytes(data[2:4], "big", signed=True)
-        limit = oi.MAX_WHEEL_MMPS
+        limit = packets.MAX_WHEEL_MMPS
         if op is oi.Opcode.DRIVE:
             velocity = max(-limit, min(limit, first))
             radius = int.from_bytes(data[2:4], "big")
@@ -419,7 +419,7 @@ class OiEmulator:
     def packet_values(self, ids: tuple[int, ...]) -> dict[int, int]:
         """Every packet that ``ids`` return, from the latest BaseSensors but the mode, which is
         the robot's now (distance and angle, if asked for, count from their previous report)."""
-        members = oi.expand(ids)
+        members = packets.expand(ids)
         values = dict(base_packet_values(self.latest))
         values.update(
             {
@@ -447,7 +447,7 @@ class OiEmulator:
 
 
 def base_packet_values(base: BaseSensors) -> Mapping[int, int]:
-    """Packet values (OI units) for a BaseSensors: the inverse of ``oi.base_sensors``, plus the
+    """Packet values (OI units) for a BaseSensors: the inverse of ``packets.base_sensors``, plus the
     fixed values of packets the simulator has no source for. Distance and angle (19, 20) are 0
     here; the emulator fills them in from the encoders."""
     bumps = base.bump_right | base.bump_left << 1 | base.wheel_drop_right << 2 | base.wheel_drop_left << 3

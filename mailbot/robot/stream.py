@@ -23,7 +23,7 @@ from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
 
-from mailbot.robot import oi
+from mailbot.robot import packets
 
 HEADER = 19
 
@@ -35,8 +35,8 @@ def checksum(body: bytes) -> int:
 
 def build_frame(ids: Sequence[int], values: Mapping[int, int]) -> bytes:
     """One stream frame as the robot sends it (for the emulator and tests)."""
-    oi.expand(ids)  # unknown or repeated packets
-    body = b"".join(bytes([pid]) + oi.encode_packets([pid], values) for pid in ids)
+    packets.expand(ids)  # unknown or repeated packets
+    body = b"".join(bytes([pid]) + packets.encode_packets([pid], values) for pid in ids)
     frame = bytes([HEADER, len(body)]) + body
     return frame + bytes([checksum(frame)])
 
@@ -54,7 +54,7 @@ class StreamParser:
         self.ids = tuple(ids)
         if not self.ids:
             raise ValueError("a stream needs at least one packet id")
-        oi.expand(self.ids)  # unknown or repeated packets
+        packets.expand(self.ids)  # unknown or repeated packets
         self.confirm = confirm
         # (offset of the id byte, id) and (offset, packet, size, signed) of each value, frame-relative
         self._id_at: list[tuple[int, int]] = []
@@ -63,8 +63,8 @@ class StreamParser:
         for pid in self.ids:
             self._id_at.append((offset, pid))
             offset += 1
-            for member in oi.expand([pid]):
-                spec = oi.PACKETS[member]
+            for member in packets.expand([pid]):
+                spec = packets.PACKETS[member]
                 self._fields.append((offset, member, spec.size, spec.signed))
                 offset += spec.size
         self.n_bytes = offset - 2  # at most 132: packets 7–58 once each, with their ids

@@ -16,7 +16,7 @@ from mailbot.commands.emulate import build_robot
 from mailbot.config import Config
 from mailbot.errors import MailbotError
 from mailbot.messages import BaseSensors, ChargingState, DriveCommand, OiMode
-from mailbot.robot import oi
+from mailbot.robot import oi, packets
 from mailbot.robot.create2 import Create2, DriverTiming
 from mailbot.robot.emulator import Faults, OiEmulator, base_packet_values
 from mailbot.robot.stream import StreamParser, build_frame
@@ -89,7 +89,7 @@ def test_connect_starts_full_streams_and_drive_moves_the_encoders(
 ) -> None:
     first = driver.read()
     assert first.base.mode is OiMode.FULL and emulator.robot.mode is OiMode.FULL
-    assert list(emulator.commands[:3]) == [oi.start(), oi.full(), oi.stream(oi.BASE_SENSOR_IDS)]
+    assert list(emulator.commands[:3]) == [oi.start(), oi.full(), oi.stream(packets.BASE_SENSOR_IDS)]
     seen = loop(driver, 0.5, DriveCommand(0.2, 0.0))
     assert seen[-1].left_encoder - first.base.left_encoder > 100  # 0.1 m at ~0.44 mm a count
     assert seen[-1].right_encoder - first.base.right_encoder > 100
@@ -160,8 +160,8 @@ def test_corrupt_bytes_never_reach_the_base_sensors(tmap: TunnelMap) -> None:
     finally:
         create.close()
         emu.close()
-    ids = oi.BASE_SENSOR_IDS
-    clean = {oi.base_sensors(StreamParser(ids).feed(f + f[:2])[0]) for f in emu.sent_frames}
+    ids = packets.BASE_SENSOR_IDS
+    clean = {packets.base_sensors(StreamParser(ids).feed(f + f[:2])[0]) for f in emu.sent_frames}
     assert set(seen) <= clean
     assert len(set(seen)) > 20  # fresh frames kept coming
     assert create.corrupt + create.unconfirmed > 0 and create.bad_values == 0
@@ -258,7 +258,7 @@ class FakePort:
 
 
 def frame_of(base: BaseSensors) -> bytes:
-    return build_frame(oi.BASE_SENSOR_IDS, base_packet_values(base))
+    return build_frame(packets.BASE_SENSOR_IDS, base_packet_values(base))
 
 
 def fake_driver(**timing: float) -> tuple[Create2, FakePort, SimClock]:
@@ -270,7 +270,7 @@ def fake_driver(**timing: float) -> tuple[Create2, FakePort, SimClock]:
 
 def test_connect_and_drive_write_exactly_these_bytes() -> None:
     create, port, _ = fake_driver()
-    assert port.take() == oi.start() + oi.full() + oi.stream(oi.BASE_SENSOR_IDS)
+    assert port.take() == oi.start() + oi.full() + oi.stream(packets.BASE_SENSOR_IDS)
     create.drive(DriveCommand(0.1, 0.5))  # left 41.25 mm/s, right 158.75 mm/s
     assert port.take() == bytes([145, 0, 159, 0, 41]) == oi.drive_direct(158.75, 41.25)
     create.drive(DriveCommand(0.0, -1.0))  # clockwise: the left wheel forward
@@ -287,7 +287,7 @@ def test_set_mode_sends_start_first_only_when_off() -> None:
     create.set_mode(OiMode.OFF)
     assert port.take() == oi.stop()
     create.set_mode(OiMode.FULL)
-    assert port.take() == oi.start() + oi.full() + oi.stream(oi.BASE_SENSOR_IDS)
+    assert port.take() == oi.start() + oi.full() + oi.stream(packets.BASE_SENSOR_IDS)
 
 
 def test_the_motion_watchdog_stops_on_the_first_read_after_200_ms() -> None:
@@ -317,7 +317,7 @@ def test_a_frame_with_an_unknown_code_is_counted_and_the_last_one_kept() -> None
     good = BaseSensors(10, 20, mode=OiMode.FULL)
     port.incoming += frame_of(good)
     assert create.read().base == good
-    port.incoming += build_frame(oi.BASE_SENSOR_IDS, {**base_packet_values(good), 21: 9, 43: 11})
+    port.incoming += build_frame(packets.BASE_SENSOR_IDS, {**base_packet_values(good), 21: 9, 43: 11})
     clock.advance(PERIOD_S)
     frame = create.read()
     assert frame.base == good and frame.t == clock.now() and create.bad_values == 1
@@ -364,7 +364,7 @@ def test_a_stale_stream_stops_the_wheels_and_holds_them_until_frames_return() ->
     assert oi.drive_direct(0, 0) not in sent  # fresh enough until 200 ms
     clock.advance(0.015)
     create.read()  # 0.21 s: the stream watchdog restarts the robot and stops the wheels
-    assert port.take() == oi.start() + oi.full() + oi.stream(oi.BASE_SENSOR_IDS) + oi.drive_direct(0, 0)
+    assert port.take() == oi.start() + oi.full() + oi.stream(packets.BASE_SENSOR_IDS) + oi.drive_direct(0, 0)
     for _ in range(10):
         clock.advance(PERIOD_S)
         create.read()

@@ -17,7 +17,7 @@ from mailbot.cli import main
 from mailbot.clock import Clock, MonotonicClock, SimClock
 from mailbot.commands.emulate import build_robot
 from mailbot.messages import OiMode
-from mailbot.robot import oi
+from mailbot.robot import oi, packets
 from mailbot.robot.emulator import Faults, OiEmulator, base_packet_values
 from mailbot.robot.stream import StreamParser
 from mailbot.sim.robot import SensorNoise, SimRobot, TruePose
@@ -84,7 +84,7 @@ def forward_of(start: TruePose, now: TruePose) -> float:
 def query(emulator: OiEmulator, client: Client, ids: list[int]) -> dict[int, int]:
     client.send(oi.query_list(ids))
     emulator.step()
-    return oi.decode_packets(ids, client.receive())
+    return packets.decode_packets(ids, client.receive())
 
 
 def test_full_mode_drive_direct_moves_the_robot_forward(emulator: OiEmulator, client: Client) -> None:
@@ -146,13 +146,13 @@ def test_query_list_reply_decodes_to_the_robots_sensors(emulator: OiEmulator, cl
     client.send(oi.start() + oi.full() + oi.drive_direct(150, 100))
     steps(emulator, 30)
     base = emulator.latest
-    ids = list(oi.BASE_SENSOR_IDS)
+    ids = list(packets.BASE_SENSOR_IDS)
     client.send(oi.query_list(ids))
     emulator.step()
-    values = oi.decode_packets(ids, client.receive())
+    values = packets.decode_packets(ids, client.receive())
     expected = base_packet_values(base)
-    assert values == {pid: expected[pid] for pid in oi.expand(ids)}
-    decoded = oi.base_sensors(values)
+    assert values == {pid: expected[pid] for pid in packets.expand(ids)}
+    decoded = packets.base_sensors(values)
     assert (decoded.left_encoder, decoded.right_encoder) == (base.left_encoder, base.right_encoder)
     assert decoded.left_encoder > 0 and decoded.right_encoder > decoded.left_encoder
     assert decoded.mode is OiMode.FULL
@@ -163,8 +163,8 @@ def test_query_list_reply_decodes_to_the_robots_sensors(emulator: OiEmulator, cl
 def test_sensors_reply_for_a_group_packet(emulator: OiEmulator, client: Client) -> None:
     client.send(oi.start() + oi.sensors(6))
     emulator.step()
-    values = oi.decode_packets([6], client.receive())
-    assert len(values) == len(oi.GROUPS[6].members)
+    values = packets.decode_packets([6], client.receive())
+    assert len(values) == len(packets.GROUPS[6].members)
     assert values[35] == OiMode.PASSIVE and values[26] == round(emulator.latest.battery_capacity_ah * 1000)
 
 
@@ -230,7 +230,7 @@ def test_a_query_split_in_its_id_list_waits_for_the_last_id(emulator: OiEmulator
     assert client.receive() == b""
     client.send(command[-1:])
     emulator.step()
-    assert oi.decode_packets([35, 43, 44], client.receive()) == {35: 1, 43: 0, 44: 0}
+    assert packets.decode_packets([35, 43, 44], client.receive()) == {35: 1, 43: 0, 44: 0}
 
 
 def test_unknown_opcodes_are_skipped(emulator: OiEmulator, client: Client) -> None:
@@ -266,7 +266,7 @@ def test_leds_songs_and_play_are_recorded(emulator: OiEmulator, client: Client) 
 
 @pytest.mark.parametrize("fault", ["corrupt=0.01", "drop=0.005", "insert=0.005"])
 def test_the_parser_never_yields_a_frame_the_emulator_did_not_send(tmap: TunnelMap, fault: str) -> None:
-    ids = list(oi.BASE_SENSOR_IDS)
+    ids = list(packets.BASE_SENSOR_IDS)
     emu = OiEmulator(robot_on(tmap, SimClock()), faults=Faults.parse(fault), rng=np.random.default_rng(5))
     client = Client(emu.device)
     try:

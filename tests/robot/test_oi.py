@@ -10,7 +10,7 @@ from hypothesis import given
 from hypothesis import strategies as st
 
 from mailbot.messages import BaseSensors, ChargingState, OiMode
-from mailbot.robot import oi
+from mailbot.robot import oi, packets
 from mailbot.robot.oi import Opcode
 
 # ------------------------------------------------------------------ opcodes and command encoders
@@ -114,7 +114,7 @@ def test_command_length_agrees_with_every_encoder() -> None:
         oi.play(1),
         oi.sensors(7),
         oi.query_list([7, 13, 101]),
-        oi.stream(list(oi.BASE_SENSOR_IDS)),
+        oi.stream(list(packets.BASE_SENSOR_IDS)),
         oi.pause_stream(),
         oi.baud(57600),
     ]
@@ -159,8 +159,8 @@ GROUP_BYTES = {0: 26, 1: 10, 2: 6, 3: 10, 4: 14, 5: 12, 6: 52, 100: 80, 101: 28,
 
 
 def test_table_covers_packets_7_to_58_with_the_notes_sizes_and_signs() -> None:
-    assert sorted(oi.PACKETS) == list(range(7, 59))
-    for pid, spec in oi.PACKETS.items():
+    assert sorted(packets.PACKETS) == list(range(7, 59))
+    for pid, spec in packets.PACKETS.items():
         assert spec.id == pid
         assert spec.size == (2 if pid in TWO_BYTES else 1), pid
         assert spec.signed == (pid in SIGNED), pid
@@ -170,13 +170,13 @@ def test_table_covers_packets_7_to_58_with_the_notes_sizes_and_signs() -> None:
 
 
 def test_group_sizes_are_the_specs() -> None:
-    assert {g: spec.size for g, spec in oi.GROUPS.items()} == GROUP_BYTES
-    assert {g: oi.packet_size(g) for g in GROUP_BYTES} == GROUP_BYTES
-    assert oi.GROUPS[100].members == tuple(range(7, 59))
+    assert {g: spec.size for g, spec in packets.GROUPS.items()} == GROUP_BYTES
+    assert {g: packets.packet_size(g) for g in GROUP_BYTES} == GROUP_BYTES
+    assert packets.GROUPS[100].members == tuple(range(7, 59))
 
 
 def test_documented_ranges() -> None:
-    p = oi.PACKETS
+    p = packets.PACKETS
     assert (p[21].low, p[21].high) == (0, 5)
     assert (p[35].low, p[35].high) == (0, 3)
     assert (p[27].high, p[28].high, p[46].high, p[51].high) == (1023, 4095, 4095, 4095)
@@ -189,92 +189,96 @@ def test_documented_ranges() -> None:
 
 
 def test_sixteen_bit_edges() -> None:
-    assert oi.decode_packet(43, b"\x7f\xff") == 32767
-    assert oi.decode_packet(43, b"\x80\x00") == -32768
-    assert oi.decode_packet(44, b"\xff\xff") == -1
-    assert oi.decode_packet(22, b"\xff\xff") == 65535
-    assert oi.decode_packet(25, b"\x80\x00") == 32768
-    assert oi.decode_packet(24, b"\xff") == -1
-    assert oi.decode_packet(29, b"\x02\x19") == 537
+    assert packets.decode_packet(43, b"\x7f\xff") == 32767
+    assert packets.decode_packet(43, b"\x80\x00") == -32768
+    assert packets.decode_packet(44, b"\xff\xff") == -1
+    assert packets.decode_packet(22, b"\xff\xff") == 65535
+    assert packets.decode_packet(25, b"\x80\x00") == 32768
+    assert packets.decode_packet(24, b"\xff") == -1
+    assert packets.decode_packet(29, b"\x02\x19") == 537
 
 
 def test_decode_refuses_wrong_lengths_and_groups() -> None:
     with pytest.raises(ValueError, match="packet 43 \\(left_encoder\\) has 2 data bytes, got 3"):
-        oi.decode_packet(43, b"\x00\x00\x00")
+        packets.decode_packet(43, b"\x00\x00\x00")
     with pytest.raises(ValueError, match="packet 6 is a group"):
-        oi.decode_packet(6, bytes(52))
+        packets.decode_packet(6, bytes(52))
     with pytest.raises(ValueError, match="have 80 data bytes, got 79"):
-        oi.decode_packets([100], bytes(79))
+        packets.decode_packets([100], bytes(79))
 
 
 def test_decode_packets_splits_a_query_list_reply() -> None:
-    values = oi.decode_packets([7, 29, 13], bytes([0b0011, 0x02, 0x19, 1]))
+    values = packets.decode_packets([7, 29, 13], bytes([0b0011, 0x02, 0x19, 1]))
     assert values == {7: 3, 29: 537, 13: 1}
-    group = oi.decode_packets([101], bytes(range(28)))
+    group = packets.decode_packets([101], bytes(range(28)))
     assert sorted(group) == list(range(43, 59))
     assert group[43] == 0x0001 and group[45] == 4 and group[58] == 27
 
 
-packet_and_value = st.sampled_from(sorted(oi.PACKETS)).flatmap(
-    lambda pid: st.tuples(st.just(pid), st.integers(oi.PACKETS[pid].low, oi.PACKETS[pid].high))
+packet_and_value = st.sampled_from(sorted(packets.PACKETS)).flatmap(
+    lambda pid: st.tuples(st.just(pid), st.integers(packets.PACKETS[pid].low, packets.PACKETS[pid].high))
 )
 
 
 @given(packet_and_value)
 def test_encode_decode_round_trip(pv: tuple[int, int]) -> None:
     pid, value = pv
-    data = oi.encode_packet(pid, value)
-    assert len(data) == oi.PACKETS[pid].size
-    assert oi.decode_packet(pid, data) == value
+    data = packets.encode_packet(pid, value)
+    assert len(data) == packets.PACKETS[pid].size
+    assert packets.decode_packet(pid, data) == value
 
 
 @given(st.lists(packet_and_value, min_size=1, max_size=20, unique_by=lambda pv: pv[0]))
 def test_encode_decode_round_trip_of_lists(pvs: list[tuple[int, int]]) -> None:
     ids = [pid for pid, _ in pvs]
     values = dict(pvs)
-    assert oi.decode_packets(ids, oi.encode_packets(ids, values)) == values
+    assert packets.decode_packets(ids, packets.encode_packets(ids, values)) == values
 
 
 def test_encode_refuses_values_that_do_not_fit() -> None:
     with pytest.raises(ValueError, match="packet 43 \\(left_encoder\\) value 40000 does not fit 2 signed"):
-        oi.encode_packet(43, 40000)
+        packets.encode_packet(43, 40000)
     with pytest.raises(ValueError, match="value -1 does not fit 1 unsigned"):
-        oi.encode_packet(7, -1)
-    assert oi.encode_packet(35, 4) == b"\x04"  # an emulator must be able to send the mode quirk
+        packets.encode_packet(7, -1)
+    assert packets.encode_packet(35, 4) == b"\x04"  # an emulator must be able to send the mode quirk
 
 
 # ------------------------------------------------------------------ bit fields and codes
 
 
 def test_bumps_and_wheel_drops_bits() -> None:
-    assert oi.BumpsAndWheelDrops.from_byte(0b0001) == oi.BumpsAndWheelDrops(True, False, False, False)
-    assert oi.BumpsAndWheelDrops.from_byte(0b1010) == oi.BumpsAndWheelDrops(False, True, False, True)
-    assert oi.BumpsAndWheelDrops.from_byte(0b0100).wheel_drop_right
+    assert packets.BumpsAndWheelDrops.from_byte(0b0001) == packets.BumpsAndWheelDrops(
+        True, False, False, False
+    )
+    assert packets.BumpsAndWheelDrops.from_byte(0b1010) == packets.BumpsAndWheelDrops(
+        False, True, False, True
+    )
+    assert packets.BumpsAndWheelDrops.from_byte(0b0100).wheel_drop_right
 
 
 def test_light_bumper_bits_run_left_to_right() -> None:
-    assert oi.light_bumper_bits(0b000001) == (True, False, False, False, False, False)
-    assert oi.light_bumper_bits(0b100100) == (False, False, True, False, False, True)
+    assert packets.light_bumper_bits(0b000001) == (True, False, False, False, False, False)
+    assert packets.light_bumper_bits(0b100100) == (False, False, True, False, False, True)
 
 
 def test_codes() -> None:
-    assert oi.charging_state(3) is ChargingState.TRICKLE_CHARGING
-    assert oi.CHARGING_STATE_NAMES[oi.charging_state(5)] == "charging fault"
-    assert len(oi.CHARGING_STATE_NAMES) == len(ChargingState)
+    assert packets.charging_state(3) is ChargingState.TRICKLE_CHARGING
+    assert packets.CHARGING_STATE_NAMES[packets.charging_state(5)] == "charging fault"
+    assert len(packets.CHARGING_STATE_NAMES) == len(ChargingState)
     with pytest.raises(ValueError, match="charging state 6"):
-        oi.charging_state(6)
-    assert oi.oi_mode(2) is OiMode.SAFE
-    assert oi.oi_mode(4, report_offset=1) is OiMode.FULL
+        packets.charging_state(6)
+    assert packets.oi_mode(2) is OiMode.SAFE
+    assert packets.oi_mode(4, report_offset=1) is OiMode.FULL
     with pytest.raises(ValueError, match="OI mode 4"):
-        oi.oi_mode(4)
-    assert oi.on_home_base(2) and oi.on_home_base(3) and not oi.on_home_base(1)
+        packets.oi_mode(4)
+    assert packets.on_home_base(2) and packets.on_home_base(3) and not packets.on_home_base(1)
 
 
 # ------------------------------------------------------------------ base sensors
 
 
 def _packets(**changes: int) -> dict[int, int]:
-    values = {pid: 0 for pid in oi.BASE_SENSOR_IDS}
+    values = {pid: 0 for pid in packets.BASE_SENSOR_IDS}
     values.update({int(k[1:]): v for k, v in changes.items()})
     return values
 
@@ -300,7 +304,7 @@ def test_base_sensors_convert_units_once() -> None:
         p50=5,
         p51=4095,
     )
-    base = oi.base_sensors(values)
+    base = packets.base_sensors(values)
     # x / 1000 rounds correctly, so it equals the decimal literal exactly.
     assert base == BaseSensors(
         left_encoder=-5,
@@ -324,8 +328,10 @@ def test_base_sensors_convert_units_once() -> None:
 
 
 def test_base_sensors_from_a_group_100_reply() -> None:
-    values = oi.decode_packets([100], oi.encode_packets([100], {pid: 0 for pid in range(7, 59)} | {35: 1}))
-    base = oi.base_sensors(values)
+    values = packets.decode_packets(
+        [100], packets.encode_packets([100], {pid: 0 for pid in range(7, 59)} | {35: 1})
+    )
+    base = packets.base_sensors(values)
     assert base.mode is OiMode.PASSIVE and not base.cliff and not base.bumped
 
 
@@ -333,9 +339,9 @@ def test_base_sensors_need_every_packet() -> None:
     values = _packets()
     del values[7], values[44]
     with pytest.raises(ValueError, match="base sensors need packets \\[7, 44\\]"):
-        oi.base_sensors(values)
+        packets.base_sensors(values)
 
 
 def test_base_sensor_stream_fits_the_link() -> None:
-    assert oi.stream_frame_bytes(oi.BASE_SENSOR_IDS) == 57
-    assert oi.stream(oi.BASE_SENSOR_IDS)[:2] == bytes([148, len(oi.BASE_SENSOR_IDS)])
+    assert oi.stream_frame_bytes(packets.BASE_SENSOR_IDS) == 57
+    assert oi.stream(packets.BASE_SENSOR_IDS)[:2] == bytes([148, len(packets.BASE_SENSOR_IDS)])

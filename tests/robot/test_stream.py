@@ -9,24 +9,24 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from mailbot.robot import oi
+from mailbot.robot import oi, packets
 from mailbot.robot.stream import HEADER, StreamParser, build_frame, checksum
 
 SPEC_EXAMPLE = bytes([19, 5, 29, 2, 25, 13, 0, 163])
-BASE = oi.BASE_SENSOR_IDS
+BASE = packets.BASE_SENSOR_IDS
 ID_LISTS: list[tuple[int, ...]] = [(29, 13), (7,), (13, 29), BASE, (43, 44, 106), (100,), (35, 19, 20)]
 
 
 def frame_from_data(ids: Sequence[int], data: bytes) -> tuple[bytes, dict[int, int]]:
     """A frame whose packets carry ``data`` (all the ids' data bytes, back to back)."""
-    values = oi.decode_packets(ids, data)
+    values = packets.decode_packets(ids, data)
     return build_frame(ids, values), values
 
 
 def random_frames(
     ids: Sequence[int], count: int, rng: np.random.Generator
 ) -> list[tuple[bytes, dict[int, int]]]:
-    size = sum(oi.packet_size(p) for p in ids)
+    size = sum(packets.packet_size(p) for p in ids)
     return [frame_from_data(ids, rng.integers(0, 256, size, dtype=np.uint8).tobytes()) for _ in range(count)]
 
 
@@ -71,7 +71,9 @@ def test_flush_releases_a_frame_the_line_went_quiet_after() -> None:
 
 
 def test_checksum_and_frame_bytes() -> None:
-    frame = build_frame(BASE, {pid: 4000 if oi.PACKETS[pid].size == 2 else 1 for pid in oi.expand(BASE)})
+    frame = build_frame(
+        BASE, {pid: 4000 if packets.PACKETS[pid].size == 2 else 1 for pid in packets.expand(BASE)}
+    )
     assert len(frame) == oi.stream_frame_bytes(BASE) == StreamParser(BASE).frame_length == 57
     assert sum(frame) % 256 == 0 and frame[-1] == checksum(frame[:-1])
 
@@ -135,7 +137,7 @@ def test_a_shifted_frame_end_passing_the_checksum_is_caught_by_confirmation() ->
     frame_19, _ = frame_from_data([13, 29], bytes([0, 0x12, 0x13]))
     dropped = frame_19[:-2] + frame_19[-1:]
     for broken, nxt in ((inserted, frame), (dropped, frame_19)):
-        real = oi.decode_packets([13, 29], nxt[3:4] + nxt[5:7])
+        real = packets.decode_packets([13, 29], nxt[3:4] + nxt[5:7])
         fooled = StreamParser([13, 29], confirm=False).feed(broken + nxt[:1])
         assert len(fooled) == 1 and fooled[0] != real
         parser = StreamParser([13, 29])
@@ -161,7 +163,7 @@ def corrupted_streams(
     row (the checksum's promise covers one error in a frame and its next header); which frames
     stayed intact (with the next frame's first two bytes); and the stream cut into chunks."""
     ids = draw(st.sampled_from(ID_LISTS))
-    size = sum(oi.packet_size(p) for p in ids)
+    size = sum(packets.packet_size(p) for p in ids)
     frames = [
         frame_from_data(ids, d) for d in draw(st.lists(st.binary(min_size=size, max_size=size), max_size=25))
     ]
