@@ -15,6 +15,7 @@ from mailbot.commands.run import add_service_options, jobs_path, load_config
 from mailbot.errors import MailbotError
 
 if TYPE_CHECKING:
+    from mailbot.config import Config
     from mailbot.service.jobs import JobStore
 
 
@@ -45,20 +46,10 @@ def register(verbs: argparse._SubParsersAction[argparse.ArgumentParser]) -> None
     show.set_defaults(handler=_show)
 
 
-def _store(args: argparse.Namespace) -> JobStore:
+def _store(args: argparse.Namespace, cfg: Config | None = None) -> JobStore:
     from mailbot.service.jobs import JobStore
 
-    return JobStore.open(jobs_path(args, load_config(args)))
-
-
-def _station(args: argparse.Namespace, name: str) -> str:
-    from mapping import store
-
-    tmap = store.load(load_config(args).service.map).require_valid()
-    try:
-        return tmap.junction(name).id
-    except Exception as exc:
-        raise MailbotError(f"unknown station {name!r}: {exc}") from None
+    return JobStore.open(jobs_path(args, cfg or load_config(args)))
 
 
 def _when(t: float) -> str:
@@ -66,9 +57,14 @@ def _when(t: float) -> str:
 
 
 def _add(args: argparse.Namespace) -> int:
-    destination = _station(args, args.to)
-    origin = _station(args, args.origin) if args.origin else None
-    with _store(args) as jobs:
+    from mailbot.service.jobs import station_id
+    from mapping import store
+
+    cfg = load_config(args)
+    tmap = store.load(cfg.service.map).require_valid()
+    destination = station_id(tmap, args.to)
+    origin = station_id(tmap, args.origin) if args.origin else None
+    with _store(args, cfg) as jobs:
         job = jobs.add(destination, origin=origin, sender=args.sender, recipient=args.recipient)
     if args.json:
         print(json.dumps(job.as_dict()))

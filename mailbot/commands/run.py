@@ -109,8 +109,6 @@ def _station(tmap: TunnelMap, name: str | None, cfg: Config) -> str:
 
 
 def _run(args: argparse.Namespace) -> int:
-    import threading
-
     from mailbot.clock import MonotonicClock, SimClock
     from mailbot.commands.emulate import build_robot
     from mailbot.messages import STOP, OiMode
@@ -140,7 +138,7 @@ def _run(args: argparse.Namespace) -> int:
     ir_profile = None
     if args.sim:
         sim = build_robot(tmap, at, seed=args.seed, clock=clock, noise=noise_of(args), config=cfg)
-        robot, ir_profile = sim, next(k for k, v in _profiles().items() if v is sim.ir_profile)
+        robot, ir_profile = sim, sim.ir_profile
 
         def close_sim() -> None:
             sim.drive(STOP)
@@ -162,15 +160,12 @@ def _run(args: argparse.Namespace) -> int:
         link.start()
         closers.append(link.close)
     closers.append(jobs.close)
-    stopping = threading.Event()
-
-    received: list[int] = []
+    received: list[int] = []  # the signals that asked the loop to end
 
     def stop(signum: int, frame: FrameType | None) -> None:
         if not received:  # a second signal (a process group's, a repeated Ctrl-C) changes nothing
             log.info("%s: stopping", signal.Signals(signum).name)
         received.append(signum)
-        stopping.set()
 
     previous = {sig: signal.signal(sig, stop) for sig in (signal.SIGTERM, signal.SIGINT)}
     try:
@@ -184,9 +179,9 @@ def _run(args: argparse.Namespace) -> int:
             jobs.path,
             "offline (no broker)" if link is None else f"broker {link.address}",
         )
-        while not stopping.is_set():
+        while not received:
             service.step()
-        service.stop(signal.Signals(received[0]).name if received else "stopped")
+        service.stop(signal.Signals(received[0]).name)
     finally:
         for close in closers:
             try:
@@ -197,9 +192,3 @@ def _run(args: argparse.Namespace) -> int:
             signal.signal(sig, handler)
     log.info("stopped; the robot is in Passive")
     return 0
-
-
-def _profiles() -> dict[str, object]:
-    from mailbot.ir import PROFILES
-
-    return dict(PROFILES)

@@ -26,8 +26,18 @@ from pathlib import Path
 from typing import Any
 
 from mailbot.errors import MailbotError
+from mapping.errors import MapError
+from mapping.model import TunnelMap
 
 SCHEMA_VERSION = 1
+
+
+def station_id(tmap: TunnelMap, name: str) -> str:
+    """The id of the station a job or command names, by id or by name (the map's lookup)."""
+    try:
+        return tmap.junction(name).id
+    except MapError as exc:
+        raise MailbotError(f"unknown station {name!r}: {exc}") from None
 
 
 class JobState(StrEnum):

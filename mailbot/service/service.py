@@ -22,16 +22,16 @@ import py_trees
 from mailbot.clock import Clock
 from mailbot.config import Config
 from mailbot.errors import MailbotError
-from mailbot.ir import PROFILES
+from mailbot.ir import PROFILES, IrProfile
 from mailbot.messages import STOP, OiMode, SensorFrame
 from mailbot.perception.localiser import Localiser
 from mailbot.perception.pipeline import Perception
 from mailbot.runner import PERIOD_S, Robot, Runner
 from mailbot.service import schema
-from mailbot.service.jobs import Job, JobState, JobStore
+from mailbot.service.jobs import Job, JobState, JobStore, station_id
 from mailbot.service.reporting import Link, Reporter
 from mailbot.sim.world import World
-from mapping.geometry import dock_poses
+from mailbot.simulation import CHARGING, TIME_PER_METRE_S, dock_start_pose, start_pose
 from mapping.model import TunnelMap
 from mapping.planner import Route, plan, plan_from_hallway
 from trees.context import TreeContext
@@ -43,8 +43,6 @@ log = logging.getLogger("mailbot.service")
 
 #: The job file is polled for jobs other processes added this often (seconds).
 JOB_POLL_S = 0.5
-#: A run that has not ended after this many seconds per metre of route has failed.
-TIME_PER_METRE_S = 12.0
 
 
 class Activity(StrEnum):
@@ -54,7 +52,6 @@ class Activity(StrEnum):
     DOCKING = "docking"
     CHARGING = "charging"
     ESTOP = "estop"
-    FAULT = "fault"
 
 
 @dataclass(frozen=True, slots=True)
@@ -91,8 +88,9 @@ class Service:
         *,
         at: Place,
         link: Link | None = None,
-        ir_profile: str | None = None,
+        ir_profile: IrProfile | None = None,
     ) -> None:
+        """``ir_profile`` is the sensor model the robot's readings follow (default the config's)."""
         self.robot = robot
         self.clock = clock
         self.config = config
@@ -104,13 +102,12 @@ class Service:
         self.ctx = TreeContext(
             tmap, self.world.geometry, gains=WallFollowGains.from_config(config.wall_follow)
         )
-        profile = PROFILES[ir_profile or config.ir.profile]
+        profile = ir_profile or PROFILES[config.ir.profile]
         self.perception = Perception(config, {mac: b for b, mac in tmap.beacons.items()}, profile=profile)
         self.localiser = Localiser(tmap, self.world, config)
         self.run: _Run | None = None
         self.paused = False
         self.estop = False
-        self.fault: str | None = None
         self.frame: SensorFrame | None = None
         self._idle_mode: OiMode | None = None
         self._next_job_poll_t = -math.inf
@@ -150,7 +147,7 @@ class Service:
                     self._event("rejected", {"request_id": command.request_id, "reason": str(exc)})
         if now >= self._next_job_poll_t:
             self._next_job_poll_t = now + JOB_POLL_S
-            if self.run is None and not self.paused and not self.estop and self.fault is None:
+            if self.run is None and not self.paused and not self.estop:
                 job = self.jobs.next_queued()
                 if job is not None:
                     self._start_job(job)
@@ -158,8 +155,8 @@ class Service:
     def execute(self, command: schema.Command) -> None:
         """Carry out one command; a command that cannot be carried out raises ``MailbotError``."""
         if isinstance(command, schema.Deliver):
-            destination = self._station(command.to)
-            origin = self._station(command.from_) if command.from_ else None
+            destination = station_id(self.tmap, command.to)
+            origin = station_id(self.tmap, command.from_) if command.from_ else None
             job = self.jobs.add(
                 destination,
                 origin=origin,
@@ -183,18 +180,12 @@ class Service:
         elif isinstance(command, schema.Dock):
             self._dock(command.station)
 
-    def _station(self, name: str) -> str:
-        try:
-            return self.tmap.junction(name).id
-        except Exception as exc:  # MapError, KeyError: the map's own one-line message
-            raise MailbotError(f"unknown station {name!r}: {exc}") from None
-
     def _cancel(self, job_id: int | None) -> None:
         current = self.jobs.current()
         target = job_id if job_id is not None else (current.id if current is not None else None)
         if target is None and self.run is not None and self.run.job is None:
             log.info("drive to %s cancelled", self.run.route.destination)
-            self._end_run(stopped=True)  # a drive to a dock, for no job
+            self._end_run()  # a drive to a dock, for no job
             return
         if target is None:
             raise MailbotError("no job to cancel")
@@ -202,9 +193,7 @@ class Service:
         log.info("job %d cancelled", job.id)
         self._event("job", {"job": job.as_dict()})
         if self.run is not None and self.run.job == target:
-            self._end_run(stopped=True)
-        if current is not None and current.id == target:
-            self.paused = False
+            self._end_run()
 
     def _pause(self) -> None:
         job = self.jobs.current()
@@ -234,7 +223,7 @@ class Service:
             raise MailbotError(f"busy with job {self.run.job}: cancel it before docking")
         docks = {j for j in self.tmap.junctions if self.tmap.junctions[j].dock}
         if station is not None:
-            target = self._station(station)
+            target = station_id(self.tmap, station)
             if target not in docks:
                 raise MailbotError(f"station {target!r} has no dock")
         else:
@@ -275,7 +264,7 @@ class Service:
         runner = Runner(self.robot, self.clock, self.perception, self.localiser, tree, self.tmap)
         runner.estop = self.estop
         runner.start(route, self.config.service.max_speed_mps)
-        limit = max(120.0, (route.length_m or 100.0) * TIME_PER_METRE_S)
+        limit = max(120.0, (route.length_m or 100.0) * TIME_PER_METRE_S)  # as simulate() allows
         self.run = _Run(runner, route, job, self.clock.now() + limit)
         self._idle_mode = None
 
@@ -283,20 +272,17 @@ class Service:
         """The map pose at the start of the first run: on the station's dock when the robot is on
         its contacts, else in the lane of the route's first hallway."""
         start, towards = route.path[0], route.path[1]
-        dock = dock_poses(self.tmap, self.world.geometry).get(start)
-        if dock is not None and self.frame is not None and self.frame.base.home_base:
-            x, y, facing = dock
-            heading = (facing + 2 * math.pi) % (2 * math.pi) - math.pi
-            self.localiser.reset(x + 0.19 * math.cos(facing), y + 0.19 * math.sin(facing), heading)
-        else:
-            along = self.ctx.square_m(start) / 2 + 0.3
-            self.localiser.reset(*self.world.hallway_pose(start, towards, along, self.ctx.lane_offset_m))
+        docked = self.frame is not None and self.frame.base.home_base
+        pose = (dock_start_pose(self.world, start) if docked else None) or start_pose(
+            self.world, self.ctx, start, towards
+        )
+        self.localiser.reset(pose.x, pose.y, pose.heading)
         self._pose_known = True
 
     # ------------------------------------------------------------------ a run under way
 
     def _follow(self, run: _Run) -> None:
-        leg = self._leg(run)
+        leg = run.runner.leg
         if run.job is not None and leg is not None and leg != run.leg:
             run.leg = leg
             step = current_step(run.runner.route, leg)
@@ -305,18 +291,14 @@ class Service:
             self._event("junction", {"job": run.job, "leg": leg, "passed": passed})
         outcome = run.runner.outcome
         if outcome is None and self.clock.now() > run.deadline_t:
-            self._end_run(stopped=True)
+            self._end_run()
             self._close_job(run, delivered=False, reason="timeout")
             return
         if outcome is not None:
-            self._end_run(stopped=not outcome.delivered, arrived=outcome.delivered)
+            self._end_run(arrived=outcome.delivered)
             self._close_job(run, delivered=outcome.delivered, reason=outcome.reason)
 
-    def _leg(self, run: _Run) -> int | None:
-        value = run.runner.leg
-        return int(value) if value is not None else None
-
-    def _end_run(self, *, stopped: bool, arrived: bool = False) -> None:
+    def _end_run(self, *, arrived: bool = False) -> None:
         run, self.run = self.run, None
         if run is None:
             return
@@ -358,8 +340,6 @@ class Service:
                 job.id, JobState.PAUSED, reason=f"service restarted mid-delivery (leg {job.leg}{where})"
             )
             log.warning("job %d was running when the service stopped: paused; resume to continue", job.id)
-        if job is not None:
-            self.paused = False  # nothing is running in this process yet
 
     def stop(self, reason: str) -> None:
         """The service is stopping: stop the wheels, and pause a job under way with its progress
@@ -376,16 +356,16 @@ class Service:
 
     @property
     def activity(self) -> Activity:
+        return self._activity(self.jobs.current())
+
+    def _activity(self, current: Job | None) -> Activity:
         if self.estop:
             return Activity.ESTOP
-        if self.fault is not None:
-            return Activity.FAULT
-        current = self.jobs.current()
         if current is not None and current.state is JobState.PAUSED:
             return Activity.PAUSED
         if self.run is not None:
             return Activity.DELIVERING if self.run.job is not None else Activity.DOCKING
-        if self.frame is not None and self.frame.base.charging_state in (2, 3):
+        if self.frame is not None and self.frame.base.charging_state in CHARGING:
             return Activity.CHARGING
         return Activity.IDLE
 
@@ -393,13 +373,12 @@ class Service:
         current = self.jobs.current()
         base = self.frame.base if self.frame is not None else None
         return {
-            "activity": str(self.activity),
+            "activity": str(self._activity(current)),
             "mode": base.mode.name.lower() if base is not None else "unknown",
             "battery_fraction": round(base.battery_fraction, 2) if base is not None else None,
             "docked": bool(base is not None and base.home_base),
             "job": current.as_dict() if current is not None else None,
             "queued": len(self.jobs.jobs([JobState.QUEUED])),
-            "place": self.place.describe(),
         }
 
     def _publish(self, now: float) -> None:
