@@ -37,7 +37,7 @@ REFERENCE_RSSI_DBM = -90.0
 MIN_RSSI_DBM = -127.0
 
 _PLOT_FORMATS = {".png": "png", ".svg": "svg"}
-_MAX_PROBLEMS = 20
+MAX_PROBLEMS = 20
 
 FloatArray = npt.NDArray[np.float64]
 
@@ -110,7 +110,7 @@ def read_rssi_csv(path: Path) -> tuple[FloatArray, FloatArray]:
     is reported as ``FILE:LINE: message`` (up to 20 of them), so a hand-typed file can be fixed
     in one pass.
     """
-    text = _read_text(path)
+    text = read_text(path)
     problems: list[str] = []
     distances: list[float] = []
     readings: list[float] = []
@@ -123,14 +123,14 @@ def read_rssi_csv(path: Path) -> tuple[FloatArray, FloatArray]:
         cells = [cell.strip() for cell in next(csv.reader([line]))]
         if first:
             first = False
-            if len(cells) == 2 and not any(_is_number(cell) for cell in cells):
+            if len(cells) == 2 and not any(is_number(cell) for cell in cells):
                 continue  # header
         where = f"{path}:{number}"
         if len(cells) != 2:
             problems.append(f"{where}: expected 2 columns (distance_m,rssi), found {len(cells)}")
             continue
-        distance = _number(cells[0])
-        rssi = _number(cells[1])
+        distance = parse_number(cells[0])
+        rssi = parse_number(cells[1])
         if distance is None:
             problems.append(f"{where}: distance {cells[0]!r} is not a number")
         elif distance <= 0:
@@ -147,8 +147,8 @@ def read_rssi_csv(path: Path) -> tuple[FloatArray, FloatArray]:
         if distance is not None and distance > 0 and rssi is not None and MIN_RSSI_DBM <= rssi < 0:
             distances.append(distance)
             readings.append(rssi)
-        if len(problems) >= _MAX_PROBLEMS:
-            problems.append(f"{path}: stopped after {_MAX_PROBLEMS} problems")
+        if len(problems) >= MAX_PROBLEMS:
+            problems.append(f"{path}: stopped after {MAX_PROBLEMS} problems")
             break
     if problems:
         raise MailbotError(problems)
@@ -231,7 +231,7 @@ def read_ping_log(path: Path) -> tuple[FloatArray, list[str], FloatArray]:
     Timestamps are ISO 8601; one without a zone is taken as UTC, which is how the lineage's
     scanner wrote them. Bad rows raise ``FILE:LINE: message``.
     """
-    text = _read_text(path)
+    text = read_text(path)
     problems: list[str] = []
     times: list[float] = []
     macs: list[str] = []
@@ -253,14 +253,14 @@ def read_ping_log(path: Path) -> tuple[FloatArray, list[str], FloatArray]:
             continue
         if stamp.tzinfo is None:
             stamp = stamp.replace(tzinfo=dt.UTC)
-        rssi = _number(cells[2])
+        rssi = parse_number(cells[2])
         if rssi is None or not MIN_RSSI_DBM <= rssi < 0:
             problems.append(f"{where}: rssi {cells[2]!r} is not a negative dBm value")
             continue
         times.append(stamp.timestamp())
         macs.append(cells[1].lower())
         readings.append(rssi)
-        if len(problems) >= _MAX_PROBLEMS:
+        if len(problems) >= MAX_PROBLEMS:
             break
     if problems:
         raise MailbotError(problems)
@@ -374,7 +374,8 @@ def _write_atomically(path: Path, data: bytes) -> None:
         raise MailbotError(f"{path}: cannot write: {exc.strerror}") from None
 
 
-def _read_text(path: Path) -> str:
+def read_text(path: Path) -> str:
+    """A hand-made CSV's text (a UTF-8 BOM allowed); unreadable or not UTF-8 is one line."""
     try:
         return path.read_text(encoding="utf-8-sig")
     except OSError as exc:
@@ -383,7 +384,8 @@ def _read_text(path: Path) -> str:
         raise MailbotError(f"{path}: not UTF-8 text") from None
 
 
-def _number(cell: str) -> float | None:
+def parse_number(cell: str) -> float | None:
+    """The cell as a finite number, or None."""
     try:
         value = float(cell)
     except ValueError:
@@ -391,7 +393,8 @@ def _number(cell: str) -> float | None:
     return value if math.isfinite(value) else None
 
 
-def _is_number(cell: str) -> bool:
+def is_number(cell: str) -> bool:
+    """Whether the cell reads as a number at all (inf and nan too): a header has none."""
     try:
         float(cell)
     except ValueError:

@@ -24,7 +24,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 import numpy.typing as npt
 
-from mailbot.calibration import _is_number, _number, _read_text
+from mailbot.calibration import MAX_PROBLEMS, FloatArray, is_number, parse_number, read_text
 from mailbot.errors import MailbotError
 from mailbot.ir import IrProfile, volts
 
@@ -40,9 +40,6 @@ MIN_GOOD_DISTANCES = 4
 MIN_GOOD_COVERAGE = 0.5
 
 _SENSOR_NAMES = {"front": "front", "rear": "rear", "0": "front", "1": "rear"}
-_MAX_PROBLEMS = 20
-
-FloatArray = npt.NDArray[np.float64]
 
 
 @dataclass(frozen=True, slots=True)
@@ -103,7 +100,7 @@ def read_ir_csv(path: Path, sensor: str | None = None) -> dict[str, IrReadings]:
     """
     if sensor is not None and sensor not in SENSORS:
         raise MailbotError(f"unknown sensor {sensor!r} (known: {', '.join(SENSORS)})")
-    text = _read_text(path)
+    text = read_text(path)
     problems: list[str] = []
     rows: dict[str, list[tuple[float, float]]] = {}
     last_lines: dict[str, int] = {}
@@ -123,7 +120,7 @@ def read_ir_csv(path: Path, sensor: str | None = None) -> dict[str, IrReadings]:
                     f"found {len(cells)}"
                 )
             columns = len(cells)
-            if not any(_is_number(cell) for cell in cells) and cells[0].lower() not in _SENSOR_NAMES:
+            if not any(is_number(cell) for cell in cells) and cells[0].lower() not in _SENSOR_NAMES:
                 continue  # header
         if len(cells) != columns:
             layout = "distance_m,volts" if columns == 2 else "sensor,distance_m,volts"
@@ -139,7 +136,7 @@ def read_ir_csv(path: Path, sensor: str | None = None) -> dict[str, IrReadings]:
             )
         else:
             name = sensor
-        distance, v = _number(cells[-2]), _number(cells[-1])
+        distance, v = parse_number(cells[-2]), parse_number(cells[-1])
         if distance is None:
             problems.append(f"{where}: distance {cells[-2]!r} is not a number")
         elif distance <= 0:
@@ -148,8 +145,8 @@ def read_ir_csv(path: Path, sensor: str | None = None) -> dict[str, IrReadings]:
             problems.append(f"{where}: volts {cells[-1]!r} is not a number")
         elif not 0 < v <= MAX_VOLTS:
             problems.append(f"{where}: volts {cells[-1]} is outside 0–{MAX_VOLTS:g} V (0 V is no return)")
-        if len(problems) >= _MAX_PROBLEMS:
-            problems.append(f"{path}: stopped after {_MAX_PROBLEMS} problems")
+        if len(problems) >= MAX_PROBLEMS:
+            problems.append(f"{path}: stopped after {MAX_PROBLEMS} problems")
             break
         if problems or name is None or distance is None or v is None:
             continue

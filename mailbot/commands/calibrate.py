@@ -21,20 +21,7 @@ def register(verbs: argparse._SubParsersAction[argparse.ArgumentParser]) -> None
         "(a header is optional).",
     )
     rssi.add_argument("file", metavar="FILE.csv")
-    rssi.add_argument(
-        "--plot",
-        metavar="FILE",
-        help="where to write the plot of the fit (.png or .svg; default: STEM-fit.png here)",
-    )
-    rssi.add_argument("--no-plot", action="store_true", help="do not write a plot")
-    rssi.add_argument(
-        "--write-config",
-        nargs="?",
-        const="",
-        metavar="CONFIG",
-        help="store the fit in the robot config's [ble] section (default: the robot's config file)",
-    )
-    rssi.add_argument("--json", action="store_true")
+    _add_output_options(rssi, "ble")
     rssi.set_defaults(handler=_rssi)
     ir = kinds.add_parser(
         "ir",
@@ -50,21 +37,39 @@ def register(verbs: argparse._SubParsersAction[argparse.ArgumentParser]) -> None
         choices=("front", "rear"),
         help="whose rows these are (needed without a sensor column; with one, fit only this sensor)",
     )
-    ir.add_argument(
+    _add_output_options(ir, "ir")
+    ir.set_defaults(handler=_ir)
+
+
+def _add_output_options(parser: argparse.ArgumentParser, section: str) -> None:
+    """The plot, config and JSON options every fit has; ``section`` is the config table written."""
+    parser.add_argument(
         "--plot",
         metavar="FILE",
         help="where to write the plot of the fit (.png or .svg; default: STEM-fit.png here)",
     )
-    ir.add_argument("--no-plot", action="store_true", help="do not write a plot")
-    ir.add_argument(
+    parser.add_argument("--no-plot", action="store_true", help="do not write a plot")
+    parser.add_argument(
         "--write-config",
         nargs="?",
         const="",
         metavar="CONFIG",
-        help="store the fit in the robot config's [ir] section (default: the robot's config file)",
+        help=f"store the fit in the robot config's [{section}] section (default: the robot's config file)",
     )
-    ir.add_argument("--json", action="store_true")
-    ir.set_defaults(handler=_ir)
+    parser.add_argument("--json", action="store_true")
+
+
+def _plot_path(args: argparse.Namespace) -> Path | None:
+    return None if args.no_plot else Path(args.plot or f"{Path(args.file).stem}-fit.png")
+
+
+def _config_target(args: argparse.Namespace) -> Path | None:
+    """The config file ``--write-config`` names (its default: the robot's), or None without it."""
+    from mailbot import config
+
+    if args.write_config is None:
+        return None
+    return Path(args.write_config) if args.write_config else config.default_path()
 
 
 def _rssi(args: argparse.Namespace) -> int:
@@ -73,12 +78,12 @@ def _rssi(args: argparse.Namespace) -> int:
 
     distances, rssi = read_rssi_csv(Path(args.file))
     fit = fit_path_loss(distances, rssi)
-    plot = None if args.no_plot else Path(args.plot or f"{Path(args.file).stem}-fit.png")
+    plot = _plot_path(args)
     if plot is not None:
         plot_fit(fit, distances, rssi, plot)
     written = None
-    if args.write_config is not None:
-        target = Path(args.write_config) if args.write_config else config.default_path()
+    target = _config_target(args)
+    if target is not None:
         config.update(target, "ble", fit.config_values())
         written = str(target)
     if args.json:
@@ -107,14 +112,12 @@ def _ir(args: argparse.Namespace) -> int:
     from mailbot.plot import check_plot_path
 
     path = Path(args.file)
-    target = None
-    if args.write_config is not None:
-        target = Path(args.write_config) if args.write_config else config.default_path()
+    target = _config_target(args)
     robot = config.load(target)  # the profile the robot uses sets the valid range checked against
     profile = PROFILES.get(robot.ir.profile)
     if profile is None:
         raise MailbotError(f"unknown IR profile {robot.ir.profile!r} (known: {', '.join(PROFILES)})")
-    plot = None if args.no_plot else Path(args.plot or f"{path.stem}-fit.png")
+    plot = _plot_path(args)
     if plot is not None:
         check_plot_path(plot)
     readings = read_ir_csv(path, args.only_sensor)
