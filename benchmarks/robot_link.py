@@ -118,10 +118,10 @@ def corruption(frames: int, rate: float, seed: int) -> dict[str, float | int]:
         emulator.close()
     clean = StreamParser(packets.BASE_SENSOR_IDS)
     sent = [values for frame in emulator.sent_frames for values in clean.feed(frame)]
-    sent_keys = {tuple(sorted(v.items())) for v in sent}
+    sent_keys = {_key(v) for v in sent}
     decoded = recorder.decoded
-    wrong = sum(tuple(sorted(v.items())) not in sent_keys for v in decoded)
-    acted_wrongly = sum(tuple(sorted(v.items())) not in sent_keys for v in gate.committed)
+    wrong = sum(_key(v) not in sent_keys for v in decoded)
+    acted_wrongly = sum(_key(v) not in sent_keys for v in gate.committed)
     undamaged = faults.damaged.count(False)
     return {
         "frames_sent": len(sent),
@@ -137,6 +137,10 @@ def corruption(frames: int, rate: float, seed: int) -> dict[str, float | int]:
         "acted_on": len(gate.committed),
         "acted_on_wrongly": acted_wrongly,
     }
+
+
+def _key(values: dict[int, int]) -> tuple[tuple[int, int], ...]:
+    return tuple(sorted(values.items()))
 
 
 def _wheels_zero(emulator: OiEmulator) -> bool:
