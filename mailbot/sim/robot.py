@@ -356,11 +356,8 @@ class SimRobot:
         if not self.world.beacons:
             return ()
         p = self._pose
-        people = None
-        if self._crowd is not None:
-            discs = self._crowd.positions()
-            if len(discs):
-                people = float(np.min(np.hypot(discs[:, 0] - p.x, discs[:, 1] - p.y)))
+        discs = self.world.moving_discs  # the crowd's positions, set after its last step
+        people = float(np.min(np.hypot(discs[:, 0] - p.x, discs[:, 1] - p.y))) if len(discs) else None
         links = self.world.links(p.x, p.y, people)
         heard = self._radio.hear(self._beacons_heard_to, now, links)
         self._beacons_heard_to = now
