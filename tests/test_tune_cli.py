@@ -40,6 +40,7 @@ def run(capsys: pytest.CaptureFixture[str], *argv: str) -> tuple[int, str, str]:
     return code, out, err
 
 
+@pytest.mark.slow
 def test_json_plot_and_config(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     target = tmp_path / "robot.toml"
     target.write_text('[ir]\nprofile = "gp2y0a21"\n')

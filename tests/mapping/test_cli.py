@@ -183,6 +183,7 @@ def test_bundled_maps_are_read_only(capsys: pytest.CaptureFixture[str]) -> None:
     assert "read-only" in err
 
 
+@pytest.mark.slow
 def test_malformed_file_is_reported_by_line_with_exit_1(tmp_path: Path) -> None:
     path = tmp_path / "bad.csv"
     path.write_text(HEADER + "\n1,none,2,none,none\n2,none,none,none,none,none,1,none,none\n2,x,y\n")
@@ -195,6 +196,7 @@ def test_malformed_file_is_reported_by_line_with_exit_1(tmp_path: Path) -> None:
         assert "Traceback" not in text
 
 
+@pytest.mark.slow
 def test_usage_errors_exit_2(tmp_path: Path) -> None:
     for argv in (
         ["validate"],
@@ -213,6 +215,7 @@ def test_unknown_map_is_one_clear_line(capsys: pytest.CaptureFixture[str]) -> No
     assert err.count("\n") == 1 and err.startswith("no-such-map: no such map")
 
 
+@pytest.mark.slow
 def test_every_verb_has_help() -> None:
     for verb in (
         "validate",

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import string
 
+import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
@@ -242,6 +243,7 @@ def junction_lists(draw: st.DrawFn) -> list[Junction]:
     return junctions
 
 
+@pytest.mark.slow
 @settings(max_examples=150, deadline=None)
 @given(
     junctions=junction_lists(),
@@ -265,6 +267,7 @@ def test_junction_files_round_trip(junctions: list[Junction], dialect: Dialect) 
 _macs = st.lists(st.integers(0, 255), min_size=6, max_size=6).map(lambda b: ":".join(f"{x:02x}" for x in b))
 
 
+@pytest.mark.slow
 @settings(max_examples=150, deadline=None)
 @given(
     beacons=st.dictionaries(_ids, _macs, max_size=10).filter(lambda d: len(set(d.values())) == len(d)),

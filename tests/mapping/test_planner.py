@@ -184,6 +184,7 @@ def _independent_actions(path: list[str], rows: dict[str, list[str]]) -> list[st
     return actions
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("relative", ["2021-22/map.csv", "2022-23/development_map.csv"])
 def test_cli_all_routes_on_lineage_maps_follow_the_turn_rule(relative: str) -> None:
     path = lineage_file(relative)

@@ -64,6 +64,7 @@ def test_svg_without_route_has_no_actions(tmp_path: Path) -> None:
     assert not {"straight", "left", "arrive", "start"} & set(texts)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("suffix", [".svg", ".png"])
 def test_same_map_renders_to_same_bytes(tmp_path: Path, suffix: str) -> None:
     tmap = placed_map()
@@ -96,6 +97,7 @@ def _reddish_pixels(path: Path) -> int:
     return int(np.count_nonzero((red > 0.75) & (green < 0.5) & (blue < 0.5)))
 
 
+@pytest.mark.slow
 def test_png_route_is_drawn(tmp_path: Path) -> None:
     tmap = placed_map()
     plain, routed = tmp_path / "plain.png", tmp_path / "routed.png"
@@ -175,6 +177,7 @@ def test_empty_and_disconnected_maps_render(tmp_path: Path) -> None:
     assert "lonely" in svg_texts(tmp_path / "apart.svg")
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("name", ["2021-22/map.csv", "2022-23/development_map.csv"])
 def test_lineage_files_render(tmp_path: Path, name: str) -> None:
     source = lineage_file(name)

@@ -5,6 +5,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
+import pytest
 
 from mailbot.messages import BeaconEventKind, BeaconSighting
 from mailbot.perception.beacons import BeaconTracker, white_noise_q
@@ -68,6 +69,7 @@ def test_a_pass_gives_approaching_closest_leaving_then_lost() -> None:
     assert closest.t > closest.peak_t  # it is known only after the peak
 
 
+@pytest.mark.slow
 def test_peak_time_error_over_many_passes_at_the_seed_drop_out_rate() -> None:
     errors = []
     for seed in range(30):

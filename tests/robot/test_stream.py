@@ -202,6 +202,7 @@ def corrupted_streams(
     return ids, [v for _, v in frames], intact, chunks
 
 
+@pytest.mark.slow
 @settings(max_examples=300, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(corrupted_streams(), st.booleans())
 def test_corruption_never_yields_a_frame_that_was_not_sent(

@@ -67,6 +67,7 @@ def processes() -> Iterator[list[subprocess.Popen[bytes]]]:
             process.wait(10)
 
 
+@pytest.mark.slow
 def test_kill_9_mid_delivery_and_a_restart_find_the_job_with_its_state(
     tmp_path: Path, env: dict[str, str], processes: list[subprocess.Popen[bytes]]
 ) -> None:
@@ -104,6 +105,7 @@ def test_kill_9_mid_delivery_and_a_restart_find_the_job_with_its_state(
     assert json.loads(shown.stdout)["state"] == "paused"
 
 
+@pytest.mark.slow
 def test_sigterm_mid_delivery_pauses_the_job_and_exits_0(
     tmp_path: Path, env: dict[str, str], processes: list[subprocess.Popen[bytes]]
 ) -> None:
@@ -124,6 +126,7 @@ def test_sigterm_mid_delivery_pauses_the_job_and_exits_0(
     assert paused.reason == "service stopped (SIGTERM)"
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize(
     ("args", "config", "message"),
     [
@@ -155,6 +158,7 @@ def test_bad_arguments_and_config_give_one_line(
     assert "Traceback" not in result.stderr + result.stdout
 
 
+@pytest.mark.slow
 def test_a_command_sent_while_the_service_was_away_arrives_when_it_reconnects(
     tmp_path: Path, env: dict[str, str], broker: Mosquitto, processes: list[subprocess.Popen[bytes]]
 ) -> None:
@@ -212,6 +216,7 @@ def test_a_command_sent_while_the_service_was_away_arrives_when_it_reconnects(
     assert retained and retained[-1]["activity"] in ("idle", "charging")
 
 
+@pytest.mark.slow
 def test_hardware_in_the_loop_delivery_over_the_oi_emulator(
     tmp_path: Path, env: dict[str, str], processes: list[subprocess.Popen[bytes]]
 ) -> None:
