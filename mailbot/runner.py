@@ -1,4 +1,4 @@
-"""The one loop (DESIGN.md §3), for the simulator and the robot alike.
+"""The one loop (docs/architecture.md), for the simulator and the robot alike.
 
 Each tick: read the robot, update perception and the map pose, write them to the blackboard,
 tick the tree, pass its command through the safety filter, drive, record. Nothing else loops;
@@ -15,17 +15,21 @@ from pathlib import Path
 from typing import IO, Any, Protocol
 
 import py_trees
+from py_trees.blackboard import Client
 
 from mailbot.clock import Clock
 from mailbot.messages import DriveCommand, OiMode, PerceptionState, SensorFrame
 from mailbot.perception.localiser import Localiser
 from mailbot.perception.pipeline import Perception
 from mapping.model import TunnelMap
-from mapping.planner import Route
+from mapping.planner import Leg, Route
 from trees import keys
-from trees.intersection import current_step
 
 PERIOD_S = 0.015
+#: The keys the runner writes every tick (the sensed inputs, and the stop a tick starts from),
+#: the relocation it clears once done, and what it reads.
+WRITES = (keys.FRAME, keys.PERCEPTION, keys.POSE, keys.NOW, keys.ESTOP, keys.COMMAND, keys.RELOCATE)
+READS = (keys.ROUTE, keys.LEG, keys.MANOEUVRE, keys.RECOVERY, keys.MODE, keys.OUTCOME, keys.JUNCTIONS)
 
 
 class Robot(Protocol):
@@ -102,15 +106,6 @@ def _jsonable(value: Any) -> Any:
 
 
 @dataclass(slots=True)
-class TickLog:
-    t: float
-    x: float
-    y: float
-    command: DriveCommand
-    events: tuple[str, ...] = ()
-
-
-@dataclass(slots=True)
 class Runner:
     robot: Robot
     clock: Clock
@@ -123,7 +118,7 @@ class Runner:
     on_tick: Callable[[Runner, SensorFrame], None] | None = None
     period_s: float = PERIOD_S
     estop: bool = False
-    _bb: Any = None
+    _bb: Client = field(init=False)
     _bumped: bool = False
     _mode: OiMode | None = None
     _beacon_junction: dict[str, str] = field(default_factory=dict)
@@ -131,36 +126,25 @@ class Runner:
     perception_state: PerceptionState | None = None
 
     def __post_init__(self) -> None:
-        self._bb = keys.client("runner", write=keys.ALL)
-        self._beacon_junction = {}
-        for junction in self.tmap.junctions:
-            beacon = self.tmap.junction_beacon(junction)
-            if beacon is not None:
-                self._beacon_junction[beacon] = junction
+        self._bb = keys.client("runner", read=READS, write=WRITES)
+        self._beacon_junction = self.tmap.beacon_junctions()
 
     def start(self, route: Route, max_speed: float) -> None:
-        keys.put(self._bb, keys.ROUTE, route)
-        keys.put(self._bb, keys.RELOCATE, None)
-        keys.put(self._bb, keys.LEG, 0)
-        keys.put(self._bb, keys.MANOEUVRE, None)
-        keys.put(self._bb, keys.JUNCTIONS, [])
-        keys.put(self._bb, keys.OUTCOME, None)
-        keys.put(self._bb, keys.BATTERY_STOP, None)
-        keys.put(self._bb, keys.DESTINATION, None)
-        keys.put(self._bb, keys.CHARGE_CHECKED, None)
-        keys.put(self._bb, keys.DOCKING, None)
-        keys.put(self._bb, keys.UNDOCK, None)
-        keys.put(self._bb, keys.BUMPS, [])
-        keys.put(self._bb, keys.RECOVERY, None)
-        keys.put(self._bb, keys.MAX_SPEED, max_speed)
-        keys.put(self._bb, keys.MODE, OiMode.FULL)
-        keys.put(self._bb, keys.COMMAND, DriveCommand())
+        """Begin a run of ``self.tree`` along ``route``: every key at its start (``keys.reset``).
+        A new tree after a cleared blackboard needs the runner's client registered again, so it
+        is, every start."""
+        self._bb = keys.client("runner", read=READS, write=WRITES)
+        self._bumped = False
+        self._mode = None
+        self.ticks = 0
+        self.perception_state = None
+        keys.reset(route, max_speed)
         self.safety = SafetyFilter(max_speed_mps=max(max_speed, 0.1))
 
     def _hallway(self) -> None:
-        step = current_step(keys.get(self._bb, keys.ROUTE), keys.get(self._bb, keys.LEG))
-        if step is not None:
-            self.localiser.set_hallway(step[0], step[1])
+        leg = keys.leg_ahead(self._bb)
+        if leg is not None:
+            self.localiser.set_hallway(leg.previous, leg.junction)
 
     def _in_hallway(self) -> bool:
         """Between junctions, not in a manoeuvre: where the wall seen is the hallway's own."""
@@ -170,12 +154,8 @@ class Runner:
         if pose.hallway is None:
             return False
         margin = 1.0
-        start, end = (self._square(j) / 2 + margin for j in pose.hallway)
+        start, end = (self.localiser.geometry.square_m(j) / 2 + margin for j in pose.hallway)
         return start <= pose.along_m <= pose.length_m - end
-
-    def _square(self, junction: str) -> float:
-        area = self.localiser.geometry.junction_areas.get(junction)
-        return float(area.area) ** 0.5 if area is not None else 2.0
 
     def tick(self) -> SensorFrame:
         frame = self.robot.read()
@@ -194,18 +174,17 @@ class Runner:
         keys.put(self._bb, keys.POSE, self.localiser.pose)
         keys.put(self._bb, keys.NOW, frame.t)
         keys.put(self._bb, keys.ESTOP, self.estop)
+        keys.put(self._bb, keys.COMMAND, DriveCommand())  # a tick that writes none stops
         self._tick_tree()
         relocation = keys.get(self._bb, keys.RELOCATE)
         if relocation is not None:
             self.localiser.relocate(relocation.came_from, relocation.junction, relocation.peak_t)
             keys.put(self._bb, keys.RELOCATE, None)
-        mode = keys.get(self._bb, keys.MODE, OiMode.FULL)
+        mode = keys.get(self._bb, keys.MODE)
         if mode is not self._mode:
             self.robot.set_mode(mode)
             self._mode = mode
-        command = self.safety(
-            keys.get(self._bb, keys.COMMAND, DriveCommand()), frame, self._bumped, self.estop
-        )
+        command = self.safety(keys.get(self._bb, keys.COMMAND), frame, self._bumped, self.estop)
         self._bumped = frame.base.bumped
         self.robot.drive(command)
         if self.recorder is not None:
@@ -226,23 +205,28 @@ class Runner:
         tree.root.tick_once()
         tree.count += 1
 
+    # (Read between runs too, by the service: None until a start.)
+
     @property
     def outcome(self) -> keys.Outcome | None:
-        result: keys.Outcome | None = keys.get(self._bb, keys.OUTCOME)
-        return result
+        return keys.get(self._bb, keys.OUTCOME, None)
 
     @property
     def route(self) -> Route | None:
         """The route being driven now (a charge stop, or a replan, replaces the one started)."""
-        result: Route | None = keys.get(self._bb, keys.ROUTE)
-        return result
+        return keys.get(self._bb, keys.ROUTE, None)
 
     @property
     def leg(self) -> int | None:
         """The index of the route step ahead (route progress, kept across preemption)."""
-        result: int | None = keys.get(self._bb, keys.LEG)
-        return result
+        return keys.get(self._bb, keys.LEG, None)
+
+    @property
+    def current_leg(self) -> Leg | None:
+        """The route's leg the robot is on: the hallway it drives, and the junction ahead."""
+        route, leg = self.route, self.leg
+        return route.leg(leg) if route is not None and leg is not None else None
 
     @property
     def junctions(self) -> list[dict[str, Any]]:
-        return list(keys.get(self._bb, keys.JUNCTIONS, []))
+        return [*keys.get(self._bb, keys.JUNCTIONS, [])]

@@ -2,7 +2,7 @@
 
 A route minimises hallway length when every hallway's length is known and hop count otherwise
 (mixing metres with hops would prefer unmeasured hallways). At each junction the action follows
-from the side the robot enters by and the side it leaves by (DESIGN.md §5); the destination's
+from the side the robot enters by and the side it leaves by (``turn``); the destination's
 action is ``arrive``. The origin has no action: the robot leaves it through :attr:`Route.depart`.
 """
 
@@ -56,6 +56,17 @@ class Step:
 
 
 @dataclass(frozen=True, slots=True)
+class Leg:
+    """One leg of a route: the hallway from ``previous`` to ``junction``, and what to do there
+    (``following`` is the junction after it, None at the destination)."""
+
+    previous: str
+    junction: str
+    following: str | None
+    action: Action
+
+
+@dataclass(frozen=True, slots=True)
 class Route:
     origin: str
     destination: str
@@ -63,6 +74,18 @@ class Route:
     steps: tuple[Step, ...]
     length_m: float | None
     depart: Side | None
+
+    def leg(self, index: int) -> Leg | None:
+        """Leg ``index``: the one leading to ``steps[index]``; None past the last step (and for a
+        step with no junction before it on the path)."""
+        if index >= len(self.steps):
+            return None
+        step = self.steps[index]
+        at = self.path.index(step.junction, index)
+        if at == 0:
+            return None
+        following = self.path[at + 1] if at + 1 < len(self.path) else None
+        return Leg(self.path[at - 1], step.junction, following, step.action)
 
     def to_json(self) -> dict[str, Any]:
         return {

@@ -12,11 +12,11 @@ is below ``need_ah`` the robot diverts to the nearest dock: nearest by route fro
 ahead (the rest of this hallway, then the route from that junction, which may begin with a
 u-turn there). The final destination is kept in ``keys.DESTINATION``, the dock in
 ``keys.BATTERY_STOP``, and the route is replaced by one to the dock whose path begins with the
-junction behind the robot (so ``trees.intersection.current_step`` goes on from the same hallway,
-leg 0). The delivery then drives it and docks (``trees.docking``); on the contacts this subtree
-charges in Passive (``keys.MODE``) until ``CHARGED_FRACTION`` (90 %), routes from the dock to the
-final destination, and the delivery undocks in Full and goes on. On the contacts already (a
-mission that starts on a dock) the robot charges where it is.
+junction behind the robot (so its leg 0, :meth:`mapping.planner.Route.leg`, goes on from the
+same hallway). The delivery then drives it and docks (``trees.docking``); on the contacts this
+subtree charges in Passive (``keys.MODE``) until ``CHARGED_FRACTION`` (90 %), routes from the
+dock to the final destination, and the delivery undocks (``trees.undock``) in Full and goes
+on. On the contacts already (a mission that starts on a dock) the robot charges where it is.
 
 No divert when the nearest dock is the destination itself: the robot docks, and so charges,
 there. A check waits while a junction manoeuvre, a docking or an undocking is under way (the
@@ -33,15 +33,13 @@ from itertools import pairwise
 import py_trees
 from py_trees.common import Status
 
-from mailbot.messages import DriveCommand, OiMode, SensorFrame
-from mailbot.perception.localiser import MapPose
+from mailbot.messages import DriveCommand, MapPose, OiMode
 from mapping.errors import MapError
 from mapping.model import TunnelMap
 from mapping.planner import Route, entry_side, plan, replan
 from trees import keys
 from trees.common import report_junction
 from trees.context import TreeContext
-from trees.intersection import current_step
 
 CHECK_PERIOD_S = 10.0
 ASSUMED_SPEED_MPS = 0.4
@@ -76,10 +74,10 @@ def to_junction_ahead(tmap: TunnelMap, pose: MapPose, behind: str, ahead: str) -
 
 def remaining_m(tmap: TunnelMap, route: Route, leg: int, pose: MapPose) -> float:
     """The rest of the route from the pose: to the junction ahead, then the hallways after it."""
-    step = current_step(route, leg)
+    step = route.leg(leg)
     if step is None:
         return 0.0
-    behind, ahead = step[0], step[1]
+    behind, ahead = step.previous, step.junction
     index = route.path.index(ahead, leg)
     return to_junction_ahead(tmap, pose, behind, ahead) + path_m(tmap, route.path[index:])
 
@@ -92,10 +90,10 @@ def needed_ah(remaining: float, capacity_ah: float) -> float:
 def route_to_nearest_dock(ctx: TreeContext, route: Route, leg: int, pose: MapPose) -> Route | None:
     """The route to the nearest dock from the pose, beginning with the junction behind the robot
     (leg 0 is the junction ahead); None when no dock can be reached."""
-    step = current_step(route, leg)
+    step = route.leg(leg)
     if step is None:
         return None
-    behind, ahead = step[0], step[1]
+    behind, ahead = step.previous, step.junction
     tmap = ctx.map
     entered = entry_side(tmap, ahead, behind)
     start = to_junction_ahead(tmap, pose, behind, ahead)
@@ -123,9 +121,9 @@ class CheckBattery(py_trees.behaviour.Behaviour):
         super().__init__(name)
         self.ctx = ctx
         watched = (keys.MANOEUVRE, keys.DOCKING, keys.UNDOCK, keys.OUTCOME, keys.BATTERY_STOP)
-        self.bb = keys.client(
-            name,
-            read=(keys.FRAME, keys.POSE, keys.NOW, keys.ROUTE, keys.LEG, keys.CHARGE_CHECKED, *watched),
+        self.bb = keys.attach(
+            self,
+            read=(keys.FRAME, keys.POSE, keys.NOW, *watched),
             write=(
                 keys.ROUTE,
                 keys.LEG,
@@ -137,9 +135,9 @@ class CheckBattery(py_trees.behaviour.Behaviour):
         )
 
     def update(self) -> Status:
-        frame: SensorFrame | None = keys.get(self.bb, keys.FRAME)
-        pose: MapPose | None = keys.get(self.bb, keys.POSE)
-        route: Route | None = keys.get(self.bb, keys.ROUTE)
+        frame = keys.get(self.bb, keys.FRAME, None)
+        pose = keys.get(self.bb, keys.POSE, None)
+        route = keys.get(self.bb, keys.ROUTE)
         if (
             frame is None
             or pose is None
@@ -149,15 +147,15 @@ class CheckBattery(py_trees.behaviour.Behaviour):
             or keys.get(self.bb, keys.BATTERY_STOP) is not None
         ):
             return Status.FAILURE
-        now = float(keys.get(self.bb, keys.NOW, 0.0))
-        checked: float | None = keys.get(self.bb, keys.CHARGE_CHECKED)
+        now = keys.get(self.bb, keys.NOW, 0.0)
+        checked = keys.get(self.bb, keys.CHARGE_CHECKED)
         if checked is not None and now - checked < CHECK_PERIOD_S:
             return Status.FAILURE
         if any(keys.get(self.bb, key) is not None for key in (keys.MANOEUVRE, keys.DOCKING, keys.UNDOCK)):
             self.feedback_message = "check waits for the manoeuvre"
             return Status.FAILURE
         keys.put(self.bb, keys.CHARGE_CHECKED, now)
-        leg = int(keys.get(self.bb, keys.LEG, 0))
+        leg = keys.get(self.bb, keys.LEG)
         base = frame.base
         need = needed_ah(remaining_m(self.ctx.map, route, leg, pose), base.battery_capacity_ah)
         self.feedback_message = f"charge {base.battery_charge_ah:.3f} Ah, need {need:.3f} Ah"
@@ -195,10 +193,10 @@ class IsChargeStop(py_trees.behaviour.Behaviour):
 
     def __init__(self, name: str = "IsChargeStop?") -> None:
         super().__init__(name)
-        self.bb = keys.client(name, read=(keys.FRAME, keys.BATTERY_STOP, keys.DOCKING))
+        self.bb = keys.attach(self, read=(keys.FRAME, keys.BATTERY_STOP, keys.DOCKING))
 
     def update(self) -> Status:
-        frame: SensorFrame | None = keys.get(self.bb, keys.FRAME)
+        frame = keys.get(self.bb, keys.FRAME, None)
         stop = keys.get(self.bb, keys.BATTERY_STOP)
         docking = keys.get(self.bb, keys.DOCKING)
         on_dock = frame is not None and frame.base.home_base
@@ -212,9 +210,9 @@ class Charge(py_trees.behaviour.Behaviour):
     def __init__(self, ctx: TreeContext, name: str = "Charge") -> None:
         super().__init__(name)
         self.ctx = ctx
-        self.bb = keys.client(
-            name,
-            read=(keys.FRAME, keys.NOW, keys.BATTERY_STOP, keys.DESTINATION, keys.ROUTE, keys.JUNCTIONS),
+        self.bb = keys.attach(
+            self,
+            read=(keys.FRAME, keys.NOW),
             write=(
                 keys.JUNCTIONS,
                 keys.MODE,
@@ -230,8 +228,8 @@ class Charge(py_trees.behaviour.Behaviour):
         )
 
     def update(self) -> Status:
-        frame: SensorFrame | None = keys.get(self.bb, keys.FRAME)
-        stop: str | None = keys.get(self.bb, keys.BATTERY_STOP)
+        frame = keys.get(self.bb, keys.FRAME, None)
+        stop = keys.get(self.bb, keys.BATTERY_STOP)
         if frame is None or stop is None:
             return Status.FAILURE
         keys.put(self.bb, keys.COMMAND, DriveCommand())
@@ -240,19 +238,20 @@ class Charge(py_trees.behaviour.Behaviour):
             keys.put(self.bb, keys.MODE, OiMode.PASSIVE)
             self.feedback_message = f"charging at {stop}: {fraction:.0%}"
             return Status.RUNNING
-        route: Route | None = keys.get(self.bb, keys.ROUTE)
+        route = keys.get(self.bb, keys.ROUTE)
         destination = keys.get(self.bb, keys.DESTINATION) or (route.destination if route else None)
         keys.put(self.bb, keys.BATTERY_STOP, None)
         keys.put(self.bb, keys.DESTINATION, None)
-        keys.put(self.bb, keys.CHARGE_CHECKED, float(keys.get(self.bb, keys.NOW, 0.0)))
+        keys.put(self.bb, keys.CHARGE_CHECKED, keys.get(self.bb, keys.NOW, 0.0))
         report_junction(self.bb, stop, "charge")
         if destination is None or destination == stop:
-            keys.put(self.bb, keys.OUTCOME, keys.Outcome(True, "docked"))
+            keys.put(self.bb, keys.OUTCOME, keys.Outcome(True, keys.OutcomeReason.DOCKED))
             return Status.SUCCESS
         try:
             onward = plan(self.ctx.map, stop, destination)
         except MapError as exc:
-            keys.put(self.bb, keys.OUTCOME, keys.Outcome(False, f"no route on from {stop}: {exc}"))
+            no_route = keys.Outcome(False, keys.OutcomeReason.NO_ROUTE, f"{stop}: {exc}")
+            keys.put(self.bb, keys.OUTCOME, no_route)
             return Status.FAILURE
         keys.put(self.bb, keys.ROUTE, onward)
         keys.put(self.bb, keys.LEG, 0)

@@ -14,8 +14,7 @@ from dataclasses import dataclass, replace
 import py_trees
 from py_trees.common import Status
 
-from mailbot.messages import DriveCommand
-from mailbot.perception.localiser import MapPose
+from mailbot.messages import DriveCommand, MapPose
 from trees import keys
 from trees.motion import turn_towards
 
@@ -45,10 +44,10 @@ class IsCollision(py_trees.behaviour.Behaviour):
 
     def __init__(self, name: str = "IsCollision?") -> None:
         super().__init__(name)
-        self.bb = keys.client(name, read=(keys.FRAME, keys.RECOVERY))
+        self.bb = keys.attach(self, read=(keys.FRAME, keys.RECOVERY))
 
     def update(self) -> Status:
-        frame = keys.get(self.bb, keys.FRAME)
+        frame = keys.get(self.bb, keys.FRAME, None)
         busy = keys.get(self.bb, keys.RECOVERY) is not None
         return Status.SUCCESS if busy or (frame is not None and frame.base.bumped) else Status.FAILURE
 
@@ -57,36 +56,35 @@ class Recover(py_trees.behaviour.Behaviour):
     def __init__(self, params: RecoveryParams | None = None, name: str = "Recover") -> None:
         super().__init__(name)
         self.params = params or RecoveryParams()
-        self.bb = keys.client(
-            name,
+        self.bb = keys.attach(
+            self,
             read=(keys.FRAME, keys.POSE, keys.NOW, keys.MANOEUVRE),
             write=(keys.RECOVERY, keys.BUMPS, keys.COMMAND, keys.OUTCOME),
         )
 
     def _begin(self, now: float, pose: MapPose) -> Recovery | None:
         p = self.params
-        bumps = [t for t in keys.get(self.bb, keys.BUMPS, []) if t > now - p.window_s] + [now]
+        bumps = [t for t in keys.get(self.bb, keys.BUMPS) if t > now - p.window_s] + [now]
         keys.put(self.bb, keys.BUMPS, bumps)
         if len(bumps) > p.max_bumps:
-            keys.put(
-                self.bb,
-                keys.OUTCOME,
-                keys.Outcome(False, f"stuck: {len(bumps)} collisions in {p.window_s:g} s"),
+            stuck = keys.Outcome(
+                False, keys.OutcomeReason.STUCK, f"{len(bumps)} collisions in {p.window_s:g} s"
             )
+            keys.put(self.bb, keys.OUTCOME, stuck)
             return None
-        frame = keys.get(self.bb, keys.FRAME)
-        left, right = frame.base.bump_left, frame.base.bump_right
+        base = keys.get(self.bb, keys.FRAME).base
+        left, right = base.bump_left, base.bump_right
         turn = 0.0
         if keys.get(self.bb, keys.MANOEUVRE) is None:
             turn = -p.turn_away_rad if left and not right else p.turn_away_rad  # away from the bumped side
         return Recovery(now, pose.x, pose.y, pose.heading, turn)
 
     def update(self) -> Status:
-        now = float(keys.get(self.bb, keys.NOW, 0.0))
-        pose: MapPose | None = keys.get(self.bb, keys.POSE)
+        now = keys.get(self.bb, keys.NOW, 0.0)
+        pose = keys.get(self.bb, keys.POSE, None)
         if pose is None:
             return Status.FAILURE
-        recovery: Recovery | None = keys.get(self.bb, keys.RECOVERY)
+        recovery = keys.get(self.bb, keys.RECOVERY)
         if recovery is None:
             recovery = self._begin(now, pose)
             if recovery is None:

@@ -2,20 +2,18 @@
 
 from __future__ import annotations
 
-from typing import Any
-
 import py_trees
+from py_trees.blackboard import Client
 from py_trees.common import Status
 
 from mailbot.messages import DriveCommand
 from trees import keys
 
 
-def report_junction(bb: Any, junction: str | None, action: str) -> None:
+def report_junction(bb: Client, junction: str | None, action: str) -> None:
     """Add one line to the run's junction reports (``keys.JUNCTIONS``); ``bb`` must write it."""
-    reports = list(keys.get(bb, keys.JUNCTIONS, []))
-    reports.append({"junction": junction, "action": action, "ok": True})
-    keys.put(bb, keys.JUNCTIONS, reports)
+    reports = keys.get(bb, keys.JUNCTIONS)
+    keys.put(bb, keys.JUNCTIONS, [*reports, {"junction": junction, "action": action, "ok": True}])
 
 
 class Halt(py_trees.behaviour.Behaviour):
@@ -23,7 +21,7 @@ class Halt(py_trees.behaviour.Behaviour):
 
     def __init__(self, name: str = "Halt") -> None:
         super().__init__(name)
-        self.bb = keys.client(name, write=(keys.COMMAND,))
+        self.bb = keys.attach(self, write=(keys.COMMAND,))
 
     def update(self) -> Status:
         keys.put(self.bb, keys.COMMAND, DriveCommand())

@@ -4,17 +4,19 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
-from mapping.geometry import TunnelGeometry, dock_poses
+import numpy as np
+
+from mailbot.config import RobotGeometry, WallFollowConfig
+from mapping.geometry import Placement, TunnelGeometry, dock_poses, start_placement
 from mapping.model import TunnelMap
-from trees.motion import WallFollowGains
 
 
 @dataclass(frozen=True, slots=True)
 class TreeContext:
     map: TunnelMap
     geometry: TunnelGeometry
-    gains: WallFollowGains = field(default_factory=WallFollowGains)
-    body_radius_m: float = 0.17
+    gains: WallFollowConfig = field(default_factory=WallFollowConfig)
+    robot: RobotGeometry = field(default_factory=RobotGeometry)
     junction_speed_mps: float = 0.25
     approach_m: float = 1.5  # start a junction's manoeuvre this far before its square
     slow_zone_m: float = 3.0  # slow down this far before a junction's square
@@ -26,18 +28,29 @@ class TreeContext:
         object.__setattr__(self, "docks", dock_poses(self.map, self.geometry))
 
     @property
+    def body_radius_m(self) -> float:
+        return self.robot.body_radius_m
+
+    @property
     def lane_offset_m(self) -> float:
         """The robot's centre from the right wall when following it at the setpoint."""
         return self.body_radius_m + self.gains.setpoint_m
 
-    def square_m(self, junction: str) -> float:
-        area = self.geometry.junction_areas.get(junction)
-        return float(area.area) ** 0.5 if area is not None else 2.0
+    def lane_point(self, a: str, b: str, along_m: float) -> tuple[float, float]:
+        """The point of hallway a → b's lane ``along_m`` from a's centre (negative: behind it)."""
+        pa, pb = self.map.junctions[a].position, self.map.junctions[b].position
+        assert pa is not None and pb is not None
+        u = np.array(pb, dtype=float) - np.array(pa, dtype=float)
+        u /= np.linalg.norm(u)
+        right = np.array([u[1], -u[0]])
+        point = np.array(pa) + u * along_m + right * (self.geometry.width(a, b) / 2 - self.lane_offset_m)
+        return float(point[0]), float(point[1])
+
+    def start_placement(self, path: tuple[str, ...]) -> Placement:
+        """Where a robot starting a route along ``path`` at a station stands: on the dock's
+        contacts when the station has one, else in the lane of the route's first hallway."""
+        return start_placement(self.map, self.geometry, path, self.lane_offset_m)
 
     def dock(self, junction: str) -> tuple[float, float, float] | None:
         """The pose of the dock at ``junction``, or None when it has none."""
         return self.docks.get(junction)
-
-    def width(self, a: str, b: str) -> float:
-        widths = self.geometry.widths
-        return widths.get((a, b), widths.get((b, a), 2.0))

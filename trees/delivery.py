@@ -1,10 +1,10 @@
 """Delivery: drive the route, junction by junction, and arrive at the destination.
 
 Reactive (no memory): every tick asks, in order, whether the mission is over, whether the robot
-is leaving a dock (``trees.docking``: undock, then out to the lane), whether the destination is
-reached (docking there when it has a dock), whether a junction is at hand, and otherwise follows
-the wall. The route's progress is on the blackboard, so any preemption above this subtree loses
-nothing.
+is leaving a dock (``trees.undock``: back off, then out to the lane), whether the destination is
+reached (docking there when it has a dock, ``trees.docking``), whether a junction is at hand,
+and otherwise follows the wall. The route's progress is on the blackboard, so any preemption
+above this subtree loses nothing.
 """
 
 from __future__ import annotations
@@ -12,13 +12,20 @@ from __future__ import annotations
 import py_trees
 from py_trees.common import Status
 
-from mailbot.perception.localiser import MapPose
 from mapping.planner import Action
 from trees import keys
 from trees.common import Halt, report_junction
 from trees.context import TreeContext
-from trees.intersection import DriveManoeuvre, IsJunctionAhead, PlanManoeuvre, current_step, within_approach
+from trees.docking import IsDockDestination, create_docking
+from trees.intersection import (
+    DriveManoeuvre,
+    IsJunctionAhead,
+    PlanManoeuvre,
+    create_intersection,
+    within_approach,
+)
 from trees.route import TrackRoute
+from trees.undock import create_undock
 from trees.wall_follow import create_wall_follow
 
 
@@ -27,7 +34,7 @@ class HasMission(py_trees.behaviour.Behaviour):
 
     def __init__(self, name: str = "HasMission?") -> None:
         super().__init__(name)
-        self.bb = keys.client(name, read=(keys.ROUTE,))
+        self.bb = keys.attach(self, read=(keys.ROUTE,))
 
     def update(self) -> Status:
         return Status.SUCCESS if keys.get(self.bb, keys.ROUTE) is not None else Status.FAILURE
@@ -36,7 +43,7 @@ class HasMission(py_trees.behaviour.Behaviour):
 class IsMissionOver(py_trees.behaviour.Behaviour):
     def __init__(self, name: str = "IsMissionOver?") -> None:
         super().__init__(name)
-        self.bb = keys.client(name, read=(keys.OUTCOME,))
+        self.bb = keys.attach(self, read=(keys.OUTCOME,))
 
     def update(self) -> Status:
         return Status.SUCCESS if keys.get(self.bb, keys.OUTCOME) is not None else Status.FAILURE
@@ -48,33 +55,32 @@ class IsAtDestination(py_trees.behaviour.Behaviour):
     def __init__(self, ctx: TreeContext, name: str = "IsAtDestination?") -> None:
         super().__init__(name)
         self.ctx = ctx
-        self.bb = keys.client(name, read=(keys.ROUTE, keys.LEG, keys.POSE, keys.MANOEUVRE))
+        self.bb = keys.attach(self, read=(keys.ROUTE, keys.LEG, keys.POSE))
 
     def update(self) -> Status:
-        step = current_step(keys.get(self.bb, keys.ROUTE), keys.get(self.bb, keys.LEG))
-        pose: MapPose | None = keys.get(self.bb, keys.POSE)
-        if step is None or step[3] is not Action.ARRIVE:
+        leg = keys.leg_ahead(self.bb)
+        if leg is None or leg.action is not Action.ARRIVE:
             return Status.FAILURE
-        return Status.SUCCESS if within_approach(self.ctx, step[1], pose) else Status.FAILURE
+        pose = keys.get(self.bb, keys.POSE, None)
+        return Status.SUCCESS if within_approach(self.ctx, leg.junction, pose) else Status.FAILURE
 
 
 class Delivered(py_trees.behaviour.Behaviour):
     def __init__(self, name: str = "Delivered") -> None:
         super().__init__(name)
-        self.bb = keys.client(name, read=(keys.ROUTE,), write=(keys.OUTCOME, keys.MANOEUVRE, keys.JUNCTIONS))
+        self.bb = keys.attach(self, read=(keys.ROUTE,), write=(keys.OUTCOME, keys.MANOEUVRE, keys.JUNCTIONS))
 
     def update(self) -> Status:
         route = keys.get(self.bb, keys.ROUTE)
+        assert route is not None  # the arrival was planned from it
         report_junction(self.bb, route.destination, "arrive")
         keys.put(self.bb, keys.MANOEUVRE, None)
-        keys.put(self.bb, keys.OUTCOME, keys.Outcome(True, "delivered"))
+        keys.put(self.bb, keys.OUTCOME, keys.Outcome(True, keys.OutcomeReason.DELIVERED))
         return Status.SUCCESS
 
 
 def create_arrival(ctx: TreeContext) -> py_trees.composites.Selector:
     """Dock where the destination has a dock (``trees.docking``); else drive to the station."""
-    from trees.docking import IsDockDestination, create_docking
-
     root = py_trees.composites.Selector("Arrival", memory=False)
     dock = py_trees.composites.Sequence("ArriveAtDock", memory=False)
     dock.add_children([IsDockDestination(ctx), create_docking(ctx)])
@@ -92,9 +98,6 @@ def create_arrival(ctx: TreeContext) -> py_trees.composites.Selector:
 
 
 def create_delivery(ctx: TreeContext) -> py_trees.composites.Sequence:
-    from trees.docking import create_undock
-    from trees.intersection import create_intersection
-
     mission = py_trees.composites.Sequence("Delivery", memory=False)
     root = py_trees.composites.Selector("Deliver", memory=False)
     over = py_trees.composites.Sequence("MissionOver", memory=False)

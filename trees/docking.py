@@ -1,21 +1,19 @@
-"""Docking at a Home Base, and undocking from one.
-
-**Docking** (the route's destination has a dock, :attr:`TreeContext.docks`):
+"""Docking at a Home Base (the route's destination has a dock, :attr:`TreeContext.docks`).
 
 1. *Staging*: drive, with the junction path driver, to a point ``STAGING_M`` in front of the dock
    on its centre line (by way of the lane just inside the square, clear of the hallway's corner)
    and turn in place to face the dock (heading ``facing + π``).
 2. *Seek*: creep forward (``SEEK_SPEED_MPS``, ``FORCE_FIELD_SPEED_MPS`` inside the force field)
-   steered by the omni receiver's dock character (``frame.base.dock_ir``, create2-oi.md §6). The
-   green lobe lies on the dock's left, which is the robot's right as it faces the dock: seeing
-   green only, the robot is right of the centre line and turns left (counter-clockwise, ω > 0)
-   to cross back; red only, it turns right; both (on the centre line), it drives straight on,
-   holding the dock's heading (by the odometry pose). A turn aims off the dock's heading,
-   towards the line: by ``CROSS_RAD`` (along the dock's wall, at ``CROSS_SPEED_MPS``) until the
-   robot has first been on the line in this attempt (the map pose may put the staging point a
-   metre along the wall from it), by ``STEER_RAD`` after (small corrections); further than
-   ``TURN_IN_PLACE_RAD`` from the aim it turns in place first. Nothing seen: a slow search arc
-   towards where the map puts the dock.
+   steered by the omni receiver's dock character (``frame.base.dock_ir``; the dock's model is in
+   docs/simulator.md). The green lobe lies on the dock's left, which is the robot's right as it
+   faces the dock: seeing green only, the robot is right of the centre line and turns left
+   (counter-clockwise, ω > 0) to cross back; red only, it turns right; both (on the centre
+   line), it drives straight on, holding the dock's heading (by the odometry pose). A turn aims
+   off the dock's heading, towards the line: by ``CROSS_RAD`` (along the dock's wall, at
+   ``CROSS_SPEED_MPS``) until the robot has first been on the line in this attempt (the map
+   pose may put the staging point a metre along the wall from it), by ``STEER_RAD`` after (small
+   corrections); further than ``TURN_IN_PLACE_RAD`` from the aim it turns in place first.
+   Nothing seen: a slow search arc towards where the map puts the dock.
 3. *On the contacts* (``frame.base.home_base``): Passive (the Create charges only in Passive),
    stopped; the mission ends ``docked`` unless this dock is a charge stop (the battery subtree
    then charges and sends the robot on).
@@ -29,10 +27,7 @@ notes where the IR put the dock as the pose sees it (the centre line on first se
 the force field's edge on it) and a retry stages there. The attempt, its phase and those notes
 live in ``keys.DOCKING``, so a preemption loses none of them.
 
-**Undocking** (on the contacts at the start of a mission, or after a charge): Full (Safe on a
-powered dock trips to Passive), reverse ``UNDOCK_M`` by the odometry pose, then drive the path
-driver to the first hallway's lane just outside the square, facing down it, where wall follow
-takes over as from an ordinary station start. The progress lives in ``keys.UNDOCK``.
+Undocking is :mod:`trees.undock`.
 """
 
 from __future__ import annotations
@@ -41,17 +36,16 @@ import math
 from dataclasses import dataclass, replace
 from enum import StrEnum
 
-import numpy as np
 import py_trees
+from py_trees.blackboard import Client
 from py_trees.common import Status
 
-from mailbot.messages import DriveCommand, OiMode, SensorFrame
-from mailbot.perception.localiser import MapPose
-from mapping.planner import Action, Route
+from mailbot.messages import DriveCommand, MapPose, OiMode
+from mapping.planner import Action
 from trees import keys
 from trees.common import report_junction
 from trees.context import TreeContext
-from trees.intersection import DriveManoeuvre, current_step
+from trees.intersection import DriveManoeuvre
 from trees.manoeuvres import Manoeuvre
 from trees.motion import limit, wrap
 
@@ -77,16 +71,9 @@ SEARCH_TURN_RADPS = 0.3
 #: No centre line within this long of the seek's start, or no contact within this long of
 #: finding it: a failed attempt.
 SEEK_TIMEOUT_S = 25.0
-#: The Home Base's force field reaches about this far (create2-oi.md §6; the simulator's 0.6 m).
+#: The Home Base's force field reaches about this far (the simulator's 0.6 m, docs/simulator.md).
 FORCE_FIELD_M = 0.6
 MAX_ATTEMPTS = 3
-#: Undocking: reverse this far by odometry (at most UNDOCK_TIMEOUT_S), then out to this point of
-#: the first hallway's lane beyond the square's edge.
-UNDOCK_M = 0.5
-UNDOCK_SPEED_MPS = 0.1
-UNDOCK_TIMEOUT_S = 10.0
-LANE_BEYOND_SQUARE_M = 0.3
-
 #: The Roomba 600 dock's characters (packet 17): 0xA0 with these bits.
 DOCK_PREFIX, DOCK_PREFIX_MASK = 0xA0, 0xF0
 RED, GREEN, FORCE_FIELD = 0x08, 0x04, 0x01
@@ -114,14 +101,6 @@ class Docking:
     @property
     def centred(self) -> bool:
         return self.centred_t is not None
-
-
-@dataclass(frozen=True, slots=True)
-class Undocking:
-    x: float  # where the reverse began
-    y: float
-    started_t: float
-    reversing: bool = True
 
 
 def dock_heading(ctx: TreeContext, junction: str) -> float:
@@ -156,17 +135,6 @@ def staging_point(
     return from_dock_frame(ctx, junction, shift[0], STAGING_M + shift[1])
 
 
-def lane_point(ctx: TreeContext, a: str, b: str, along_m: float) -> tuple[float, float]:
-    """The point of hallway a → b's lane ``along_m`` from a's centre (negative: behind it)."""
-    pa, pb = ctx.map.junctions[a].position, ctx.map.junctions[b].position
-    assert pa is not None and pb is not None
-    u = np.array(pb, dtype=float) - np.array(pa, dtype=float)
-    u /= np.linalg.norm(u)
-    right = np.array([u[1], -u[0]])
-    point = np.array(pa) + u * along_m + right * (ctx.width(a, b) / 2 - ctx.lane_offset_m)
-    return float(point[0]), float(point[1])
-
-
 def staging_manoeuvre(
     ctx: TreeContext, junction: str, came_from: str | None = None, shift: tuple[float, float] = (0.0, 0.0)
 ) -> Manoeuvre:
@@ -176,8 +144,8 @@ def staging_manoeuvre(
     if came_from is not None:
         pa, pb = ctx.map.junctions[came_from].position, ctx.map.junctions[junction].position
         assert pa is not None and pb is not None
-        edge = math.dist(pa, pb) - ctx.square_m(junction) / 2 + ENTRY_INSIDE_M
-        points.insert(0, lane_point(ctx, came_from, junction, edge))
+        edge = math.dist(pa, pb) - ctx.geometry.square_m(junction) / 2 + ENTRY_INSIDE_M
+        points.insert(0, ctx.lane_point(came_from, junction, edge))
     return Manoeuvre(junction, Action.ARRIVE, tuple(points), dock_heading(ctx, junction))
 
 
@@ -213,8 +181,8 @@ def seek_command(
     return DriveCommand(SEEK_SPEED_MPS if centred or red == green else CROSS_SPEED_MPS, turn)
 
 
-def _destination(bb: object) -> str | None:
-    route: Route | None = keys.get(bb, keys.ROUTE)
+def _destination(bb: Client) -> str | None:
+    route = keys.get(bb, keys.ROUTE)
     return route.destination if route is not None else None
 
 
@@ -227,7 +195,7 @@ class IsDockDestination(py_trees.behaviour.Behaviour):
     def __init__(self, ctx: TreeContext, name: str = "IsDockDestination?") -> None:
         super().__init__(name)
         self.ctx = ctx
-        self.bb = keys.client(name, read=(keys.ROUTE,))
+        self.bb = keys.attach(self, read=(keys.ROUTE,))
 
     def update(self) -> Status:
         destination = _destination(self.bb)
@@ -240,8 +208,8 @@ class BeginDocking(py_trees.behaviour.Behaviour):
     def __init__(self, ctx: TreeContext, name: str = "BeginDocking") -> None:
         super().__init__(name)
         self.ctx = ctx
-        self.bb = keys.client(
-            name,
+        self.bb = keys.attach(
+            self,
             read=(keys.ROUTE, keys.LEG, keys.DOCKING, keys.MANOEUVRE),
             write=(keys.DOCKING, keys.MANOEUVRE),
         )
@@ -250,14 +218,14 @@ class BeginDocking(py_trees.behaviour.Behaviour):
         junction = _destination(self.bb)
         if junction is None or junction not in self.ctx.docks:
             return Status.FAILURE
-        docking: Docking | None = keys.get(self.bb, keys.DOCKING)
+        docking = keys.get(self.bb, keys.DOCKING)
         came_from: str | None = None
         if docking is None or docking.junction != junction:
             docking = Docking(junction)
             keys.put(self.bb, keys.DOCKING, docking)
-            step = current_step(keys.get(self.bb, keys.ROUTE), keys.get(self.bb, keys.LEG))
-            came_from = step[0] if step is not None else None
-        manoeuvre: Manoeuvre | None = keys.get(self.bb, keys.MANOEUVRE)
+            leg = keys.leg_ahead(self.bb)
+            came_from = leg.previous if leg is not None else None
+        manoeuvre = keys.get(self.bb, keys.MANOEUVRE)
         if docking.phase is DockPhase.STAGING and (manoeuvre is None or manoeuvre.junction != junction):
             keys.put(self.bb, keys.MANOEUVRE, staging_manoeuvre(self.ctx, junction, came_from))
         self.feedback_message = f"attempt {docking.attempt}, {docking.phase}"
@@ -267,10 +235,10 @@ class BeginDocking(py_trees.behaviour.Behaviour):
 class IsStaging(py_trees.behaviour.Behaviour):
     def __init__(self, name: str = "IsStaging?") -> None:
         super().__init__(name)
-        self.bb = keys.client(name, read=(keys.DOCKING,))
+        self.bb = keys.attach(self, read=(keys.DOCKING,))
 
     def update(self) -> Status:
-        docking: Docking | None = keys.get(self.bb, keys.DOCKING)
+        docking = keys.get(self.bb, keys.DOCKING)
         return (
             Status.SUCCESS if docking is not None and docking.phase is DockPhase.STAGING else Status.FAILURE
         )
@@ -281,15 +249,15 @@ class StagingReached(py_trees.behaviour.Behaviour):
 
     def __init__(self, name: str = "StagingReached") -> None:
         super().__init__(name)
-        self.bb = keys.client(
-            name, read=(keys.DOCKING, keys.NOW), write=(keys.DOCKING, keys.MANOEUVRE, keys.COMMAND)
+        self.bb = keys.attach(
+            self, read=(keys.DOCKING, keys.NOW), write=(keys.DOCKING, keys.MANOEUVRE, keys.COMMAND)
         )
 
     def update(self) -> Status:
-        docking: Docking | None = keys.get(self.bb, keys.DOCKING)
+        docking = keys.get(self.bb, keys.DOCKING)
         if docking is None:
             return Status.FAILURE
-        now = float(keys.get(self.bb, keys.NOW, 0.0))
+        now = keys.get(self.bb, keys.NOW, 0.0)
         keys.put(self.bb, keys.DOCKING, replace(docking, phase=DockPhase.SEEKING, seek_started_t=now))
         keys.put(self.bb, keys.MANOEUVRE, None)
         keys.put(self.bb, keys.COMMAND, DriveCommand())
@@ -301,10 +269,10 @@ class IsOnDock(py_trees.behaviour.Behaviour):
 
     def __init__(self, name: str = "IsOnDock?") -> None:
         super().__init__(name)
-        self.bb = keys.client(name, read=(keys.FRAME,))
+        self.bb = keys.attach(self, read=(keys.FRAME,))
 
     def update(self) -> Status:
-        frame: SensorFrame | None = keys.get(self.bb, keys.FRAME)
+        frame = keys.get(self.bb, keys.FRAME, None)
         return Status.SUCCESS if frame is not None and frame.base.home_base else Status.FAILURE
 
 
@@ -314,14 +282,14 @@ class Docked(py_trees.behaviour.Behaviour):
 
     def __init__(self, name: str = "Docked") -> None:
         super().__init__(name)
-        self.bb = keys.client(
-            name,
+        self.bb = keys.attach(
+            self,
             read=(keys.ROUTE, keys.DOCKING, keys.BATTERY_STOP, keys.JUNCTIONS),
             write=(keys.MODE, keys.COMMAND, keys.DOCKING, keys.MANOEUVRE, keys.OUTCOME, keys.JUNCTIONS),
         )
 
     def update(self) -> Status:
-        docking: Docking | None = keys.get(self.bb, keys.DOCKING)
+        docking = keys.get(self.bb, keys.DOCKING)
         junction = docking.junction if docking is not None else _destination(self.bb)
         keys.put(self.bb, keys.MODE, OiMode.PASSIVE)
         keys.put(self.bb, keys.COMMAND, DriveCommand())
@@ -330,7 +298,7 @@ class Docked(py_trees.behaviour.Behaviour):
         charge_stop = junction is not None and keys.get(self.bb, keys.BATTERY_STOP) == junction
         if not charge_stop:  # (a charge stop is reported by the battery's Charge, once charged)
             report_junction(self.bb, junction, "arrive")
-            keys.put(self.bb, keys.OUTCOME, keys.Outcome(True, "docked"))
+            keys.put(self.bb, keys.OUTCOME, keys.Outcome(True, keys.OutcomeReason.DOCKED))
         self.feedback_message = f"docked at {junction}" + (" to charge" if charge_stop else "")
         return Status.SUCCESS
 
@@ -341,21 +309,21 @@ class SeekDock(py_trees.behaviour.Behaviour):
     def __init__(self, ctx: TreeContext, name: str = "SeekDock") -> None:
         super().__init__(name)
         self.ctx = ctx
-        self.bb = keys.client(
-            name,
+        self.bb = keys.attach(
+            self,
             read=(keys.FRAME, keys.POSE, keys.NOW, keys.BUMPS, keys.DOCKING, keys.MAX_SPEED),
             write=(keys.COMMAND, keys.DOCKING, keys.MANOEUVRE, keys.OUTCOME),
         )
 
     def update(self) -> Status:
-        docking: Docking | None = keys.get(self.bb, keys.DOCKING)
-        frame: SensorFrame | None = keys.get(self.bb, keys.FRAME)
-        pose: MapPose | None = keys.get(self.bb, keys.POSE)
+        docking = keys.get(self.bb, keys.DOCKING)
+        frame = keys.get(self.bb, keys.FRAME, None)
+        pose = keys.get(self.bb, keys.POSE, None)
         if docking is None or docking.phase is not DockPhase.SEEKING or frame is None or pose is None:
             return Status.FAILURE
-        now = float(keys.get(self.bb, keys.NOW, 0.0))
+        now = keys.get(self.bb, keys.NOW, 0.0)
         started = docking.seek_started_t if docking.seek_started_t is not None else now
-        bumped = any(t >= started for t in keys.get(self.bb, keys.BUMPS, []))
+        bumped = any(t >= started for t in keys.get(self.bb, keys.BUMPS))
         if bumped:
             return self._retry(docking, "bumped")
         if now - (docking.centred_t if docking.centred_t is not None else started) > SEEK_TIMEOUT_S:
@@ -369,7 +337,7 @@ class SeekDock(py_trees.behaviour.Behaviour):
             math.atan2(y - pose.y, x - pose.x),
             centred=docking.centred,
         )
-        keys.put(self.bb, keys.COMMAND, limit(command, float(keys.get(self.bb, keys.MAX_SPEED, 0.35))))
+        keys.put(self.bb, keys.COMMAND, limit(command, keys.get(self.bb, keys.MAX_SPEED), self.ctx.robot))
         self.feedback_message = f"attempt {docking.attempt}: dock IR {frame.base.dock_ir}"
         return Status.RUNNING
 
@@ -392,7 +360,7 @@ class SeekDock(py_trees.behaviour.Behaviour):
         if docking.attempt >= MAX_ATTEMPTS:
             keys.put(self.bb, keys.DOCKING, None)
             keys.put(self.bb, keys.MANOEUVRE, None)
-            keys.put(self.bb, keys.OUTCOME, keys.Outcome(False, "could not dock"))
+            keys.put(self.bb, keys.OUTCOME, keys.Outcome(False, keys.OutcomeReason.COULD_NOT_DOCK))
             self.feedback_message = f"could not dock in {docking.attempt} attempts ({why})"
             # Still, this tick (not FAILURE: the delivery would fall through to wall follow); from
             # the next, the delivery's MissionOver holds the robot.
@@ -414,113 +382,4 @@ def create_docking(ctx: TreeContext) -> py_trees.composites.Sequence:
     staging.add_children([IsStaging(), DriveManoeuvre(ctx, name="DriveToStaging"), StagingReached()])
     phase.add_children([on_dock, staging, SeekDock(ctx)])
     root.add_children([BeginDocking(ctx), phase])
-    return root
-
-
-# ----------------------------------------------------------------------------------- undocking
-
-
-class IsUndocking(py_trees.behaviour.Behaviour):
-    """An undock under way, or on the contacts with the mission to go on (no docking under way,
-    no charge stop holding the robot, no outcome yet)."""
-
-    def __init__(self, name: str = "IsUndocking?") -> None:
-        super().__init__(name)
-        self.bb = keys.client(
-            name, read=(keys.FRAME, keys.UNDOCK, keys.DOCKING, keys.OUTCOME, keys.BATTERY_STOP, keys.ROUTE)
-        )
-
-    def update(self) -> Status:
-        if keys.get(self.bb, keys.UNDOCK) is not None:
-            return Status.SUCCESS
-        frame: SensorFrame | None = keys.get(self.bb, keys.FRAME)
-        ready = (
-            frame is not None
-            and frame.base.home_base
-            and keys.get(self.bb, keys.ROUTE) is not None
-            and keys.get(self.bb, keys.DOCKING) is None
-            and keys.get(self.bb, keys.OUTCOME) is None
-            and keys.get(self.bb, keys.BATTERY_STOP) is None
-        )
-        return Status.SUCCESS if ready else Status.FAILURE
-
-
-class BackOffDock(py_trees.behaviour.Behaviour):
-    """Full mode, and reverse ``UNDOCK_M`` by the odometry pose."""
-
-    def __init__(self, name: str = "BackOffDock") -> None:
-        super().__init__(name)
-        self.bb = keys.client(
-            name, read=(keys.POSE, keys.NOW, keys.UNDOCK), write=(keys.UNDOCK, keys.MODE, keys.COMMAND)
-        )
-
-    def update(self) -> Status:
-        pose: MapPose | None = keys.get(self.bb, keys.POSE)
-        if pose is None:
-            return Status.FAILURE
-        now = float(keys.get(self.bb, keys.NOW, 0.0))
-        undock: Undocking | None = keys.get(self.bb, keys.UNDOCK)
-        if undock is None:
-            undock = Undocking(pose.x, pose.y, now)
-            keys.put(self.bb, keys.UNDOCK, undock)
-        if not undock.reversing:
-            return Status.SUCCESS
-        keys.put(self.bb, keys.MODE, OiMode.FULL)
-        backed = math.hypot(pose.x - undock.x, pose.y - undock.y)
-        if backed < UNDOCK_M and now - undock.started_t < UNDOCK_TIMEOUT_S:
-            keys.put(self.bb, keys.COMMAND, DriveCommand(-UNDOCK_SPEED_MPS, 0.0))
-            self.feedback_message = f"reversing off the dock: {backed:.2f} m"
-            return Status.RUNNING
-        keys.put(self.bb, keys.UNDOCK, replace(undock, reversing=False))
-        keys.put(self.bb, keys.COMMAND, DriveCommand())
-        return Status.SUCCESS
-
-
-class PlanToLane(py_trees.behaviour.Behaviour):
-    """The path from off the dock to the first hallway's lane just beyond the square, facing
-    down the hallway (where a station start would put the robot)."""
-
-    def __init__(self, ctx: TreeContext, name: str = "PlanToLane") -> None:
-        super().__init__(name)
-        self.ctx = ctx
-        self.bb = keys.client(name, read=(keys.ROUTE, keys.LEG, keys.MANOEUVRE), write=(keys.MANOEUVRE,))
-
-    def update(self) -> Status:
-        if keys.get(self.bb, keys.MANOEUVRE) is not None:
-            return Status.SUCCESS
-        step = current_step(keys.get(self.bb, keys.ROUTE), keys.get(self.bb, keys.LEG))
-        if step is None:
-            return Status.FAILURE
-        here, towards = step[0], step[1]
-        pa, pb = self.ctx.map.junctions[here].position, self.ctx.map.junctions[towards].position
-        assert pa is not None and pb is not None
-        points = (
-            lane_point(self.ctx, here, towards, 0.0),  # level with the centre: inside the square
-            lane_point(self.ctx, here, towards, self.ctx.square_m(here) / 2 + LANE_BEYOND_SQUARE_M),
-        )
-        heading = math.atan2(pb[1] - pa[1], pb[0] - pa[0])
-        keys.put(self.bb, keys.MANOEUVRE, Manoeuvre(here, Action.STRAIGHT, points, heading))
-        return Status.SUCCESS
-
-
-class Undocked(py_trees.behaviour.Behaviour):
-    """On the lane: the undock is over; wall follow takes the first leg from here."""
-
-    def __init__(self, name: str = "Undocked") -> None:
-        super().__init__(name)
-        self.bb = keys.client(name, write=(keys.UNDOCK, keys.MANOEUVRE, keys.COMMAND))
-
-    def update(self) -> Status:
-        keys.put(self.bb, keys.UNDOCK, None)
-        keys.put(self.bb, keys.MANOEUVRE, None)
-        keys.put(self.bb, keys.COMMAND, DriveCommand())
-        return Status.SUCCESS
-
-
-def create_undock(ctx: TreeContext) -> py_trees.composites.Sequence:
-    """``Undock = Sequence[IsUndocking?, BackOffDock, PlanToLane, DriveToLane, Undocked]``."""
-    root = py_trees.composites.Sequence("Undock", memory=False)
-    root.add_children(
-        [IsUndocking(), BackOffDock(), PlanToLane(ctx), DriveManoeuvre(ctx, name="DriveToLane"), Undocked()]
-    )
     return root

@@ -15,9 +15,8 @@ from dataclasses import replace
 import py_trees
 from py_trees.common import Status
 
-from mailbot.messages import DriveCommand, PerceptionState
-from mailbot.perception.localiser import MapPose
-from mapping.planner import Action, Route
+from mailbot.messages import DriveCommand, MapPose
+from mapping.planner import Action, Leg
 from trees import keys
 from trees.common import report_junction
 from trees.context import TreeContext
@@ -34,24 +33,11 @@ TURNED_RAD = math.radians(2.0)
 WALL_GUARD_M = 0.08
 
 
-def current_step(route: Route | None, leg: int | None) -> tuple[str, str, str | None, Action] | None:
-    """(previous junction, junction ahead, the one after, action there) for the current leg."""
-    if route is None or leg is None or leg >= len(route.steps):
-        return None
-    step = route.steps[leg]
-    index = route.path.index(step.junction, leg)
-    previous = route.path[index - 1] if index > 0 else None
-    following = route.path[index + 1] if index + 1 < len(route.path) else None
-    if previous is None:
-        return None
-    return previous, step.junction, following, step.action
-
-
 def within_approach(ctx: TreeContext, junction: str, pose: MapPose | None) -> bool:
     """Is the robot within ``approach_m`` of ``junction``'s square, on the hallway leading to it?"""
     if pose is None or pose.hallway is None:
         return False
-    return pose.along_m >= pose.length_m - ctx.square_m(junction) / 2 - ctx.approach_m
+    return pose.along_m >= pose.length_m - ctx.geometry.square_m(junction) / 2 - ctx.approach_m
 
 
 class IsJunctionAhead(py_trees.behaviour.Behaviour):
@@ -60,47 +46,51 @@ class IsJunctionAhead(py_trees.behaviour.Behaviour):
     def __init__(self, ctx: TreeContext, name: str = "IsJunctionAhead?") -> None:
         super().__init__(name)
         self.ctx = ctx
-        self.bb = keys.client(name, read=(keys.ROUTE, keys.LEG, keys.POSE, keys.MANOEUVRE))
+        self.bb = keys.attach(self, read=(keys.ROUTE, keys.LEG, keys.POSE, keys.MANOEUVRE))
 
     def update(self) -> Status:
         if keys.get(self.bb, keys.MANOEUVRE) is not None:
             return Status.SUCCESS
-        step = current_step(keys.get(self.bb, keys.ROUTE), keys.get(self.bb, keys.LEG))
-        pose: MapPose | None = keys.get(self.bb, keys.POSE)
-        if step is None or step[3] is Action.ARRIVE:
+        leg = keys.leg_ahead(self.bb)
+        if leg is None or leg.action is Action.ARRIVE:
             return Status.FAILURE
-        return Status.SUCCESS if within_approach(self.ctx, step[1], pose) else Status.FAILURE
+        pose = keys.get(self.bb, keys.POSE, None)
+        return Status.SUCCESS if within_approach(self.ctx, leg.junction, pose) else Status.FAILURE
 
 
 class PlanManoeuvre(py_trees.behaviour.Behaviour):
-    """Put the junction's path on the blackboard (once: a resumed manoeuvre keeps its own)."""
+    """Put the junction's path on the blackboard (once: a resumed manoeuvre keeps its own).
+
+    The path is :meth:`plan`'s for the leg the robot is on (the undock plans its own)."""
 
     def __init__(self, ctx: TreeContext, name: str = "PlanManoeuvre") -> None:
         super().__init__(name)
         self.ctx = ctx
-        self.bb = keys.client(name, read=(keys.ROUTE, keys.LEG), write=(keys.MANOEUVRE,))
+        self.bb = keys.attach(self, read=(keys.ROUTE, keys.LEG), write=(keys.MANOEUVRE,))
 
     def update(self) -> Status:
         if keys.get(self.bb, keys.MANOEUVRE) is not None:
             return Status.SUCCESS
-        step = current_step(keys.get(self.bb, keys.ROUTE), keys.get(self.bb, keys.LEG))
-        if step is None:
+        leg = keys.leg_ahead(self.bb)
+        if leg is None:
             return Status.FAILURE
-        previous, junction, following, action = step
-        ctx = self.ctx
-        manoeuvre = plan(
-            ctx.map,
-            ctx.geometry.widths,
-            previous=previous,
-            junction=junction,
-            following=following,
-            action=action,
-            lane_offset_m=ctx.lane_offset_m,
-            square_m=ctx.square_m(junction),
-        )
+        manoeuvre = self.plan(leg)
         keys.put(self.bb, keys.MANOEUVRE, manoeuvre)
-        self.feedback_message = f"{action} at {junction}: {len(manoeuvre.points)} points"
+        self.feedback_message = f"{manoeuvre.action} at {manoeuvre.junction}: {len(manoeuvre.points)} points"
         return Status.SUCCESS
+
+    def plan(self, leg: Leg) -> Manoeuvre:
+        """The path through the junction ahead, from the map."""
+        ctx = self.ctx
+        return plan(
+            ctx.map,
+            ctx.geometry,
+            previous=leg.previous,
+            junction=leg.junction,
+            following=leg.following,
+            action=leg.action,
+            lane_offset_m=ctx.lane_offset_m,
+        )
 
 
 class DriveManoeuvre(py_trees.behaviour.Behaviour):
@@ -109,16 +99,16 @@ class DriveManoeuvre(py_trees.behaviour.Behaviour):
     def __init__(self, ctx: TreeContext, name: str = "DriveManoeuvre") -> None:
         super().__init__(name)
         self.ctx = ctx
-        self.bb = keys.client(
-            name, read=(keys.POSE, keys.MAX_SPEED, keys.PERCEPTION), write=(keys.MANOEUVRE, keys.COMMAND)
+        self.bb = keys.attach(
+            self, read=(keys.POSE, keys.MAX_SPEED, keys.PERCEPTION), write=(keys.MANOEUVRE, keys.COMMAND)
         )
 
     def update(self) -> Status:
-        manoeuvre: Manoeuvre | None = keys.get(self.bb, keys.MANOEUVRE)
-        pose: MapPose | None = keys.get(self.bb, keys.POSE)
+        manoeuvre = keys.get(self.bb, keys.MANOEUVRE)
+        pose = keys.get(self.bb, keys.POSE, None)
         if manoeuvre is None or pose is None:
             return Status.FAILURE
-        speed = min(self.ctx.junction_speed_mps, float(keys.get(self.bb, keys.MAX_SPEED, 0.35)))
+        speed = min(self.ctx.junction_speed_mps, keys.get(self.bb, keys.MAX_SPEED))
         while True:
             if manoeuvre.done:
                 command, error = turn_towards(pose.heading, manoeuvre.final_heading)
@@ -153,12 +143,12 @@ class DriveManoeuvre(py_trees.behaviour.Behaviour):
                 manoeuvre = manoeuvre.advanced()
                 keys.put(self.bb, keys.MANOEUVRE, manoeuvre)
                 continue
-            keys.put(self.bb, keys.COMMAND, limit(self._guarded(command), speed))
+            keys.put(self.bb, keys.COMMAND, limit(self._guarded(command), speed, self.ctx.robot))
             self.feedback_message = f"driving to point {manoeuvre.index}, {distance:.2f} m"
             return Status.RUNNING
 
     def _guarded(self, command: DriveCommand) -> DriveCommand:
-        state: PerceptionState | None = keys.get(self.bb, keys.PERCEPTION)
+        state = keys.get(self.bb, keys.PERCEPTION, None)
         if state is None or not state.wall.visible or state.wall.distance_m >= WALL_GUARD_M:
             return command
         wall = state.wall
@@ -171,11 +161,11 @@ class CompleteJunction(py_trees.behaviour.Behaviour):
 
     def __init__(self, name: str = "CompleteJunction") -> None:
         super().__init__(name)
-        self.bb = keys.client(name, read=(keys.ROUTE,), write=(keys.LEG, keys.MANOEUVRE, keys.JUNCTIONS))
+        self.bb = keys.attach(self, write=(keys.LEG, keys.MANOEUVRE, keys.JUNCTIONS))
 
     def update(self) -> Status:
-        manoeuvre: Manoeuvre | None = keys.get(self.bb, keys.MANOEUVRE)
-        leg = int(keys.get(self.bb, keys.LEG, 0))
+        manoeuvre = keys.get(self.bb, keys.MANOEUVRE)
+        leg = keys.get(self.bb, keys.LEG)
         if manoeuvre is not None:
             report_junction(self.bb, manoeuvre.junction, str(manoeuvre.action))
         keys.put(self.bb, keys.MANOEUVRE, None)

@@ -1,82 +1,163 @@
 """Every blackboard key, its type, and who writes it: the one place the tree's data is named.
 
-The runner writes what the robot sensed (``FRAME``, ``PERCEPTION``, ``POSE``) before each tick
-and reads ``COMMAND`` after it. Behaviours read and write only through blackboard clients they
-register in ``__init__`` with :func:`client`. State that must survive a preemption (the route
-leg, the junction manoeuvre, recovery and docking attempts) lives here rather than in composites.
+A key is typed: ``get(bb, ROUTE)`` is a ``Route | None`` and ``put(bb, LEG, ...)`` takes an
+``int``, for mypy as for the reader. :func:`reset` writes every key's start-of-run value (the
+runner's :meth:`~mailbot.runner.Runner.start`, and the test rigs); the runner then writes what the
+robot sensed (``FRAME``, ``PERCEPTION``, ``POSE``, ``NOW``, ``ESTOP``) and a stop ``COMMAND``
+before each tick, and reads ``COMMAND`` and ``MODE`` after it. So during a run every key is on the
+blackboard: :func:`get` without a default needs it there, and only the runner's per-tick inputs
+are read with a default (a behaviour ticked alone, in a test or a tuning scenario, may not have
+them).
+
+Behaviours read and write only through blackboard clients attached to them in ``__init__`` with
+:func:`attach`, registered with exactly the keys they declare, so py_trees knows who owns what.
+A key's ``writers`` name the subtrees whose behaviours write it during a run (a behaviour belongs
+to the innermost of the root's subtrees above it: safety, collision recovery, battery, route
+tracking, delivery, undock, docking, intersection, wall follow, idle) and the runner;
+``tests/trees/test_keys.py`` derives them from the registered clients and fails when they differ.
+State that must survive a preemption (the route leg, the junction manoeuvre, recovery and docking
+attempts) lives here rather than in composites.
 """
 
 from __future__ import annotations
 
+from collections.abc import Iterable
 from dataclasses import dataclass
-from typing import Any
+from enum import StrEnum
+from typing import TYPE_CHECKING, Any, Generic, TypeVar, overload
 
 import py_trees
+from py_trees.blackboard import Blackboard, Client
 from py_trees.common import Access
+
+from mailbot.messages import DriveCommand, OiMode
+
+if TYPE_CHECKING:
+    from mailbot.messages import MapPose, PerceptionState, SensorFrame
+    from mapping.planner import Leg, Route
+    from trees.collision import Recovery
+    from trees.docking import Docking
+    from trees.manoeuvres import Manoeuvre
+    from trees.route import Relocation
+    from trees.undock import Undocking
+
+T = TypeVar("T")
+D = TypeVar("D")
 
 
 @dataclass(frozen=True, slots=True)
-class Key:
+class Key(Generic[T]):
     path: str
-    kind: object  # the value's type, or its name where importing it here would loop
-    writer: str
+    kind: str  # the value's type, as the key's annotation below writes it
+    writers: tuple[str, ...]
     doc: str
-
-    @property
-    def name(self) -> str:
-        """The attribute name on a client (the path without its slashes)."""
-        return self.path.strip("/").replace("/", "_")
 
 
 # -- written by the runner, every tick -------------------------------------------------------
-FRAME = Key("/sensors/frame", "SensorFrame", "runner", "what the robot read this tick")
-PERCEPTION = Key("/perception/state", "PerceptionState", "runner", "odometry, wall estimate, beacons")
-POSE = Key("/perception/pose", "MapPose", "runner", "the robot's pose on the map (localiser)")
-NOW = Key("/clock/now", float, "runner", "seconds, from the injected clock")
-ESTOP = Key("/safety/estop", bool, "runner", "an emergency stop is held (service or dashboard)")
+FRAME: Key[SensorFrame] = Key("/sensors/frame", "SensorFrame", ("runner",), "what the robot read this tick")
+PERCEPTION: Key[PerceptionState] = Key(
+    "/perception/state", "PerceptionState", ("runner",), "odometry, wall estimate, beacons"
+)
+POSE: Key[MapPose] = Key(
+    "/perception/pose", "MapPose", ("runner",), "the robot's pose on the map (localiser)"
+)
+NOW: Key[float] = Key("/clock/now", "float", ("runner",), "seconds, from the injected clock")
+ESTOP: Key[bool] = Key(
+    "/safety/estop", "bool", ("runner",), "an emergency stop is held (service or dashboard)"
+)
 
 # -- the mission ------------------------------------------------------------------------------
-ROUTE = Key("/route/plan", "Route | None", "runner, route tracking, battery", "the route being driven")
-LEG = Key("/route/leg", int, "route tracking, battery", "index in the route's steps of the junction ahead")
-MANOEUVRE = Key(
-    "/route/manoeuvre", "Manoeuvre | None", "intersection, docking", "the junction (or dock) path in progress"
+ROUTE: Key[Route | None] = Key(
+    "/route/plan", "Route | None", ("route tracking", "battery"), "the route being driven"
 )
-JUNCTIONS = Key("/route/junctions", list, "route tracking", "reports of junctions taken, in order")
-OUTCOME = Key(
-    "/mission/outcome", "Outcome | None", "delivery, docking, safety, recovery", "how the mission ended"
+LEG: Key[int] = Key(
+    "/route/leg",
+    "int",
+    ("route tracking", "battery", "intersection"),
+    "index in the route's steps of the junction ahead",
 )
-BATTERY_STOP = Key("/mission/charge_stop", "str | None", "battery", "a dock to charge at before going on")
-DESTINATION = Key(
+MANOEUVRE: Key[Manoeuvre | None] = Key(
+    "/route/manoeuvre",
+    "Manoeuvre | None",
+    ("battery", "route tracking", "delivery", "undock", "docking", "intersection"),
+    "the junction (or dock) path in progress",
+)
+JUNCTIONS: Key[list[dict[str, Any]]] = Key(
+    "/route/junctions",
+    "list[dict[str, Any]]",
+    ("battery", "delivery", "docking", "intersection"),
+    "reports of junctions taken, in order",
+)
+OUTCOME: Key[Outcome | None] = Key(
+    "/mission/outcome",
+    "Outcome | None",
+    ("collision recovery", "battery", "delivery", "docking"),
+    "how the mission ended",
+)
+BATTERY_STOP: Key[str | None] = Key(
+    "/mission/charge_stop", "str | None", ("battery",), "a dock to charge at before going on"
+)
+DESTINATION: Key[str | None] = Key(
     "/mission/destination",
     "str | None",
-    "battery",
+    ("battery",),
     "where the mail goes, kept while a charge stop has the route",
 )
-CHARGE_CHECKED = Key(
-    "/battery/checked_t", "float | None", "battery", "when the charge was last held against the route"
+CHARGE_CHECKED: Key[float | None] = Key(
+    "/battery/checked_t", "float | None", ("battery",), "when the charge was last held against the route"
 )
 
 # -- docking ----------------------------------------------------------------------------------
-DOCKING = Key(
-    "/docking/state", "Docking | None", "docking", "the docking in progress: attempt, phase, seek start"
+DOCKING: Key[Docking | None] = Key(
+    "/docking/state", "Docking | None", ("docking",), "the docking in progress: attempt, phase, seek start"
 )
-UNDOCK = Key(
-    "/docking/undock", "Undocking | None", "undock", "the undock in progress: where the reverse began"
+UNDOCK: Key[Undocking | None] = Key(
+    "/docking/undock", "Undocking | None", ("undock",), "the undock in progress: where the reverse began"
 )
 
 # -- commands ---------------------------------------------------------------------------------
-COMMAND = Key("/command/drive", "DriveCommand", "behaviours", "the motion wanted this tick")
-MODE = Key("/command/mode", "OiMode", "behaviours", "the OI mode wanted (Full to drive, Passive to charge)")
-MAX_SPEED = Key("/config/max_speed", float, "runner", "cruise speed limit, m/s")
+COMMAND: Key[DriveCommand] = Key(
+    "/command/drive",
+    "DriveCommand",
+    (
+        "runner",
+        "safety",
+        "collision recovery",
+        "battery",
+        "delivery",
+        "undock",
+        "docking",
+        "intersection",
+        "wall follow",
+        "idle",
+    ),
+    "the motion wanted this tick (the runner's stop, unless a behaviour writes another)",
+)
+MODE: Key[OiMode] = Key(
+    "/command/mode",
+    "OiMode",
+    ("battery", "undock", "docking"),
+    "the OI mode wanted (Full to drive, Passive to charge)",
+)
+MAX_SPEED: Key[float] = Key(
+    "/config/max_speed", "float", (), "cruise speed limit, m/s (the run's: only reset writes it)"
+)
 
 # -- recovery ---------------------------------------------------------------------------------
-RELOCATE = Key(
-    "/route/relocate", "Relocation | None", "route tracking", "put the map pose at a junction heard"
+RELOCATE: Key[Relocation | None] = Key(
+    "/route/relocate",
+    "Relocation | None",
+    ("runner", "route tracking"),
+    "put the map pose at a junction heard (the runner does, and clears it)",
 )
-BUMPS = Key("/recovery/bumps", list, "collision recovery", "times of recent collisions")
-RECOVERY = Key("/recovery/state", "Recovery | None", "collision recovery", "a back-off in progress")
+BUMPS: Key[list[float]] = Key(
+    "/recovery/bumps", "list[float]", ("collision recovery",), "times of recent collisions"
+)
+RECOVERY: Key[Recovery | None] = Key(
+    "/recovery/state", "Recovery | None", ("collision recovery",), "a back-off in progress"
+)
 
-ALL: tuple[Key, ...] = (
+ALL: tuple[Key[Any], ...] = (
     RELOCATE,
     FRAME,
     PERCEPTION,
@@ -101,30 +182,120 @@ ALL: tuple[Key, ...] = (
 )
 
 
+class OutcomeReason(StrEnum):
+    """Why a mission ended (``TIMEOUT``: the runner's caller gave up on it)."""
+
+    DELIVERED = "delivered"
+    DOCKED = "docked"
+    COULD_NOT_DOCK = "could not dock"
+    STUCK = "stuck"  # detail: "N collisions in W s"
+    NO_ROUTE = "no route"  # detail: "<the dock charged at>: <why>"
+    TIMEOUT = "timeout"
+
+
+#: What joins a reason and its detail in :attr:`Outcome.text` (": " unless named here).
+_JOINS = {OutcomeReason.NO_ROUTE: " on from "}
+
+
 @dataclass(frozen=True, slots=True)
 class Outcome:
     delivered: bool
-    reason: str
+    reason: OutcomeReason
+    detail: str = ""
+
+    @property
+    def text(self) -> str:
+        """The outcome as the run reports it: ``"docked"``, ``"stuck: 7 collisions in 60 s"``."""
+        if not self.detail:
+            return str(self.reason)
+        return f"{self.reason}{_JOINS.get(self.reason, ': ')}{self.detail}"
+
+    def __str__(self) -> str:
+        return self.text
 
 
-def client(name: str, *, read: tuple[Key, ...] = (), write: tuple[Key, ...] = ()) -> Any:
-    """A blackboard client for a behaviour, with exactly the keys it declares."""
-    bb = py_trees.blackboard.Client(name=name)
+def _register(bb: Client, read: Iterable[Key[Any]], write: Iterable[Key[Any]]) -> Client:
+    written = tuple(write)
     for key in read:
-        if key not in write:
+        if key not in written:
             bb.register_key(key=key.path, access=Access.READ)
-    for key in write:
+    for key in written:
         bb.register_key(key=key.path, access=Access.WRITE)
     return bb
 
 
-def get(bb: Any, key: Key, default: Any = None) -> Any:
-    """A key's value, or ``default`` when it has not been written yet."""
+def attach(
+    behaviour: py_trees.behaviour.Behaviour,
+    *,
+    read: Iterable[Key[Any]] = (),
+    write: Iterable[Key[Any]] = (),
+) -> Client:
+    """A client attached to ``behaviour`` (named after it, in its ``blackboards``), with exactly
+    the keys it declares (a key written may be read too)."""
+    return _register(behaviour.attach_blackboard_client(name=behaviour.name), read, write)
+
+
+def client(name: str, *, read: Iterable[Key[Any]] = (), write: Iterable[Key[Any]] = ()) -> Client:
+    """A client of no behaviour's (the runner's, a test's, a tool's), with exactly these keys."""
+    return _register(py_trees.blackboard.Client(name=name), read, write)
+
+
+class _Required:
+    """``get``'s default when none is given: the key must be on the blackboard."""
+
+
+_REQUIRED = _Required()
+
+
+@overload
+def get(bb: Client, key: Key[T]) -> T: ...
+@overload
+def get(bb: Client, key: Key[T], default: D) -> T | D: ...
+def get(bb: Client, key: Key[Any], default: Any = _REQUIRED) -> Any:
+    """A key's value; ``default`` when it has not been written yet (without one: KeyError)."""
     try:
         return bb.get(key.path)
     except KeyError:
+        if default is _REQUIRED:
+            raise
         return default
 
 
-def put(bb: Any, key: Key, value: Any) -> None:
+def put(bb: Client, key: Key[T], value: T) -> None:
     bb.set(key.path, value, overwrite=True)
+
+
+def leg_ahead(bb: Client) -> Leg | None:
+    """The route's leg the robot is on (``ROUTE`` at ``LEG``): None without a route or past its
+    end. ``bb`` must read both keys."""
+    route = get(bb, ROUTE)
+    return route.leg(get(bb, LEG)) if route is not None else None
+
+
+def _start(key: Key[T], value: T) -> None:
+    Blackboard.set(key.path, value)
+
+
+def reset(route: Route | None, max_speed: float) -> None:
+    """Every key's start-of-run value, for a run along ``route`` (None: no mission, the tree
+    idles) at ``max_speed``: nothing under way, nothing reported, Full mode, a stop command.
+
+    Written through no client (a start is nobody's write): ``writers`` are who writes a key during
+    the run. The runner's per-tick inputs (``FRAME`` to ``ESTOP``) have no start value.
+    """
+    _start(ROUTE, route)
+    _start(LEG, 0)
+    _start(MANOEUVRE, None)
+    _start(JUNCTIONS, [])
+    _start(OUTCOME, None)
+    _start(BATTERY_STOP, None)
+    _start(DESTINATION, None)
+    _start(CHARGE_CHECKED, None)
+    _start(DOCKING, None)
+    _start(UNDOCK, None)
+    _start(COMMAND, DriveCommand())
+    _start(MODE, OiMode.FULL)
+    _start(MAX_SPEED, max_speed)
+    _start(RELOCATE, None)
+    _start(BUMPS, [])
+    _start(RECOVERY, None)

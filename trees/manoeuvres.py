@@ -19,6 +19,7 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
+from mapping.geometry import TunnelGeometry
 from mapping.model import TunnelMap
 from mapping.planner import Action
 
@@ -72,31 +73,26 @@ def _intersect(p: np.ndarray, u: np.ndarray, q: np.ndarray, v: np.ndarray) -> np
 
 def plan(
     tmap: TunnelMap,
-    widths: dict[tuple[str, str], float],
+    geometry: TunnelGeometry,
     *,
     previous: str,
     junction: str,
     following: str | None,
     action: Action,
     lane_offset_m: float,
-    square_m: float,
 ) -> Manoeuvre:
     """The path at ``junction`` for a robot coming from ``previous`` and going to ``following``.
 
-    ``lane_offset_m`` is the distance from the right wall to the robot's centre; ``square_m`` the
-    size of the junction's square.
+    ``lane_offset_m`` is the distance from the right wall to the robot's centre.
     """
-
-    def width(a: str, b: str) -> float:
-        return widths.get((a, b), widths.get((b, a), 2.0))
 
     centre = np.array(tmap.junctions[junction].position)
     prev_pos = tmap.junctions[previous].position
     assert prev_pos is not None
     u_in = _unit(prev_pos, tuple(centre))
-    w_in = width(previous, junction)
+    w_in = geometry.width(previous, junction)
     lane_in = centre + _right(u_in) * (w_in / 2 - lane_offset_m)
-    half = square_m / 2
+    half = geometry.square_m(junction) / 2
     if action is Action.ARRIVE or following is None:
         return Manoeuvre(junction, Action.ARRIVE, (tuple(lane_in),), math.atan2(u_in[1], u_in[0]))
     if action is Action.U_TURN:
@@ -109,7 +105,7 @@ def plan(
     next_pos = tmap.junctions[following].position
     assert next_pos is not None
     u_out = _unit(tuple(centre), next_pos)
-    w_out = width(junction, following)
+    w_out = geometry.width(junction, following)
     lane_out = centre + _right(u_out) * (w_out / 2 - lane_offset_m)
     heading_out = math.atan2(u_out[1], u_out[0])
     if _intersect(lane_in, u_in, lane_out, u_out) is None:

@@ -1,55 +1,41 @@
 """Motion laws the behaviours share: the wall-follow curvature law and the path segment driver.
 
 Pure functions of what perception reports, so the behaviours stay thin and the laws can be
-tested (and tuned, issue 5) on their own.
+tested (and tuned: docs/tuning.md) on their own.
 """
 
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from typing import TypeAlias
 
-from mailbot.config import WallFollowConfig
-from mailbot.messages import DriveCommand
-from mailbot.perception.localiser import MapPose
+from mailbot.config import RobotGeometry, WallFollowConfig
+from mailbot.messages import DriveCommand, MapPose
 
-WHEEL_BASE_M = 0.235
-MAX_WHEEL_MPS = 0.5
-
-
-@dataclass(frozen=True, slots=True)
-class WallFollowGains:
-    """κ = −c_e·e + c_a·a: e the distance error, a the wall angle (the derivative term, since
-    ė = −v·sin a). Critically damped when c_a = 2√c_e; 1/√c_e is the settling length."""
-
-    setpoint_m: float = 0.15
-    c_e: float = 6.0  # 1/m²
-    c_a: float = 4.9  # 1/m
-    max_curvature: float = 4.0  # 1/m
-
-    @classmethod
-    def from_config(cls, section: WallFollowConfig) -> WallFollowGains:
-        """The gains the robot's config holds (its ``[wall_follow]``; the defaults are these)."""
-        return cls(section.setpoint_m, section.c_e, section.c_a, section.max_curvature)
+#: The wall-follow law's gains are the config's ``[wall_follow]`` section itself; this name is
+#: kept for the code outside ``trees/`` that still says it (``mailbot/tuning``, ``mailbot/stack.py``).
+WallFollowGains: TypeAlias = WallFollowConfig
 
 
 def wrap(angle: float) -> float:
     return (angle + math.pi) % (2 * math.pi) - math.pi
 
 
-def limit(command: DriveCommand, max_speed: float) -> DriveCommand:
-    """Scale a command so no wheel exceeds the Create's limit and the body keeps ``max_speed``."""
+def limit(command: DriveCommand, max_speed: float, robot: RobotGeometry) -> DriveCommand:
+    """Scale a command so no wheel exceeds ``robot``'s limit and the body keeps ``max_speed``."""
     v = max(-max_speed, min(max_speed, command.linear_mps))
     w = command.angular_radps
-    left, right = v - w * WHEEL_BASE_M / 2, v + w * WHEEL_BASE_M / 2
+    left, right = v - w * robot.wheel_base_m / 2, v + w * robot.wheel_base_m / 2
     worst = max(abs(left), abs(right))
-    if worst > MAX_WHEEL_MPS:
-        scale = MAX_WHEEL_MPS / worst
+    if worst > robot.max_wheel_mps:
+        scale = robot.max_wheel_mps / worst
         v, w = v * scale, w * scale
     return DriveCommand(v, w)
 
 
-def wall_follow(distance_m: float, angle_rad: float, speed: float, gains: WallFollowGains) -> DriveCommand:
+def wall_follow(distance_m: float, angle_rad: float, speed: float, gains: WallFollowConfig) -> DriveCommand:
+    """κ = −c_e·e + c_a·a: e the distance error, a the wall angle (the derivative term, since
+    ė = −v·sin a). Critically damped when c_a = 2√c_e; 1/√c_e is the settling length."""
     error = distance_m - gains.setpoint_m
     curvature = -gains.c_e * error + gains.c_a * angle_rad
     curvature = max(-gains.max_curvature, min(gains.max_curvature, curvature))

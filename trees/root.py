@@ -1,4 +1,4 @@
-"""The root: priorities from safety down to idle (DESIGN.md §3, research: behaviour-trees.md §2).
+"""The root: priorities from safety down to idle (the tree is drawn in docs/autonomy.md).
 
 Safety (wheel drop, cliff, e-stop) above collision recovery above the battery (the charge held
 against the route; a charge stop on a dock) above the delivery above idle.

@@ -14,12 +14,11 @@ from dataclasses import dataclass
 import py_trees
 from py_trees.common import Status
 
-from mailbot.messages import BeaconEventKind, PerceptionState
+from mailbot.messages import BeaconEventKind
 from mapping.errors import MapError
 from mapping.planner import Route, entry_side, replan
 from trees import keys
 from trees.context import TreeContext
-from trees.intersection import current_step
 
 
 @dataclass(frozen=True, slots=True)
@@ -37,48 +36,46 @@ class TrackRoute(py_trees.behaviour.Behaviour):
     def __init__(self, ctx: TreeContext, name: str = "TrackRoute") -> None:
         super().__init__(name)
         self.ctx = ctx
-        self.bb = keys.client(
-            name,
-            read=(keys.PERCEPTION, keys.ROUTE, keys.LEG),
-            write=(keys.ROUTE, keys.LEG, keys.MANOEUVRE, keys.RELOCATE),
+        self.bb = keys.attach(
+            self, read=(keys.PERCEPTION,), write=(keys.ROUTE, keys.LEG, keys.MANOEUVRE, keys.RELOCATE)
         )
-        self._junction_of = {}
-        for junction in ctx.map.junctions:
-            beacon = ctx.map.junction_beacon(junction)
-            if beacon is not None:
-                self._junction_of[beacon] = junction
+        self._junction_of = ctx.map.beacon_junctions()
 
     def update(self) -> Status:
-        state: PerceptionState | None = keys.get(self.bb, keys.PERCEPTION)
-        route: Route | None = keys.get(self.bb, keys.ROUTE)
+        state = keys.get(self.bb, keys.PERCEPTION, None)
+        route = keys.get(self.bb, keys.ROUTE)
         if state is None or route is None:
             return Status.SUCCESS
         for event in state.events:
             if event.kind is not BeaconEventKind.CLOSEST or event.beacon not in self._junction_of:
                 continue
             seen = self._junction_of[event.beacon]
-            step = current_step(route, keys.get(self.bb, keys.LEG))
-            if step is None or seen in route.path:
+            leg = route.leg(keys.get(self.bb, keys.LEG))
+            if leg is None or seen in route.path:
                 # The plan's own junctions, passed or ahead, are no surprise: a late or spurious
                 # pass of one behind must not move the robot back there.
                 continue
-            self._replan(route, step[0], seen, event.peak_t if event.peak_t is not None else event.t)
-            route = keys.get(self.bb, keys.ROUTE)
+            route = self._replan(
+                route, leg.previous, seen, event.peak_t if event.peak_t is not None else event.t
+            )
         return Status.SUCCESS
 
-    def _replan(self, route: Route, behind: str, seen: str, peak_t: float) -> None:
+    def _replan(self, route: Route, behind: str, seen: str, peak_t: float) -> Route:
+        """The route from ``seen`` (entered from ``behind``), written with the relocation; or
+        ``route`` as it was when there is none."""
         tmap = self.ctx.map
         if tmap.junctions[seen].side_towards(behind) is None:
             self.feedback_message = f"heard {seen}, not next to {behind}: waiting for another beacon"
-            return
+            return route
         try:
             ahead = replan(tmap, seen, entry_side(tmap, seen, behind), route.destination)
         except MapError as exc:
             self.feedback_message = str(exc)
-            return
+            return route
         mended = Route(behind, route.destination, (behind, *ahead.path), ahead.steps, ahead.length_m, None)
         keys.put(self.bb, keys.ROUTE, mended)
         keys.put(self.bb, keys.LEG, 0)
         keys.put(self.bb, keys.MANOEUVRE, None)
         keys.put(self.bb, keys.RELOCATE, Relocation(behind, seen, peak_t))
         self.feedback_message = f"unexpected beacon at {seen}: replanned via {' '.join(ahead.path)}"
+        return mended

@@ -16,10 +16,10 @@ from trees.common import Halt
 class IsHazard(py_trees.behaviour.Behaviour):
     def __init__(self, name: str = "IsHazard?") -> None:
         super().__init__(name)
-        self.bb = keys.client(name, read=(keys.FRAME, keys.ESTOP))
+        self.bb = keys.attach(self, read=(keys.FRAME, keys.ESTOP))
 
     def update(self) -> Status:
-        frame = keys.get(self.bb, keys.FRAME)
+        frame = keys.get(self.bb, keys.FRAME, None)
         if keys.get(self.bb, keys.ESTOP, False):
             self.feedback_message = "e-stop"
             return Status.SUCCESS

@@ -14,8 +14,7 @@ import math
 import py_trees
 from py_trees.common import Status
 
-from mailbot.messages import DriveCommand, PerceptionState, WallEstimate
-from mailbot.perception.localiser import MapPose
+from mailbot.messages import DriveCommand, MapPose, PerceptionState, WallEstimate
 from trees import keys
 from trees.context import TreeContext
 from trees.motion import limit, wall_follow, wrap
@@ -39,10 +38,10 @@ class IsWallVisible(py_trees.behaviour.Behaviour):
 
     def __init__(self, name: str = "IsWallVisible?") -> None:
         super().__init__(name)
-        self.bb = keys.client(name, read=(keys.PERCEPTION,))
+        self.bb = keys.attach(self, read=(keys.PERCEPTION,))
 
     def update(self) -> Status:
-        state = keys.get(self.bb, keys.PERCEPTION)
+        state = keys.get(self.bb, keys.PERCEPTION, None)
         return Status.SUCCESS if state is not None and state.wall.visible else Status.FAILURE
 
 
@@ -53,19 +52,19 @@ class FollowWall(py_trees.behaviour.Behaviour):
         super().__init__(name or ("FollowLane" if on_map else "FollowWall"))
         self.ctx = ctx
         self.on_map = on_map
-        self.bb = keys.client(
-            self.name, read=(keys.PERCEPTION, keys.POSE, keys.MAX_SPEED, keys.FRAME), write=(keys.COMMAND,)
+        self.bb = keys.attach(
+            self, read=(keys.PERCEPTION, keys.POSE, keys.MAX_SPEED, keys.FRAME), write=(keys.COMMAND,)
         )
 
     def update(self) -> Status:
-        state: PerceptionState | None = keys.get(self.bb, keys.PERCEPTION)
-        pose: MapPose | None = keys.get(self.bb, keys.POSE)
+        state = keys.get(self.bb, keys.PERCEPTION, None)
+        pose = keys.get(self.bb, keys.POSE, None)
         if state is None or pose is None:
             keys.put(self.bb, keys.COMMAND, DriveCommand())
             return Status.RUNNING
-        frame = keys.get(self.bb, keys.FRAME)
+        frame = keys.get(self.bb, keys.FRAME, None)
         light = frame.base.light_bumper if frame is not None else (0,) * 6
-        cruise = float(keys.get(self.bb, keys.MAX_SPEED, 0.35))
+        cruise = keys.get(self.bb, keys.MAX_SPEED)
         speed = _speed_with_light(self.ctx, state, pose, cruise, (light[2], light[3]))
         if self.on_map or not state.wall.visible:
             distance, angle = lane_error(self.ctx, pose)
@@ -78,7 +77,7 @@ class FollowWall(py_trees.behaviour.Behaviour):
         command = wall_follow(distance, angle, max(speed, 0.0), self.ctx.gains)
         if speed <= 0.0:
             command = DriveCommand()
-        keys.put(self.bb, keys.COMMAND, limit(command, cruise))
+        keys.put(self.bb, keys.COMMAND, limit(command, cruise, self.ctx.robot))
         self.feedback_message = f"d={distance:.3f} a={math.degrees(angle):.1f}° v={speed:.2f}"
         return Status.RUNNING
 
@@ -92,7 +91,7 @@ def _speed_with_light(
     if max(ahead) >= AHEAD_SLOW:
         speed = min(speed, ctx.junction_speed_mps)
     if pose.hallway is not None:
-        to_square = pose.length_m - pose.along_m - ctx.square_m(pose.hallway[1]) / 2
+        to_square = pose.length_m - pose.along_m - ctx.geometry.square_m(pose.hallway[1]) / 2
         if to_square < ctx.slow_zone_m:
             speed = min(speed, max(ctx.junction_speed_mps, cruise * max(to_square, 0.0) / ctx.slow_zone_m))
     return confident_speed(state.wall, speed)
@@ -121,7 +120,7 @@ def lane_error(ctx: TreeContext, pose: MapPose) -> tuple[float, float]:
     norm = math.hypot(ux, uy)
     ux, uy = ux / norm, uy / norm
     offset = (pose.x - pa[0]) * uy - (pose.y - pa[1]) * ux  # to the right of the centreline
-    distance = ctx.width(a, b) / 2 - offset - ctx.body_radius_m
+    distance = ctx.geometry.width(a, b) / 2 - offset - ctx.body_radius_m
     angle = wrap(math.atan2(uy, ux) - pose.heading)
     return distance, angle
 

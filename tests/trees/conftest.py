@@ -1,5 +1,6 @@
 """Shared pieces for the behaviour-tree tests: a clean blackboard, a small junction map built in
-code, and helpers that script the runner's blackboard inputs and move a scripted pose.
+code, and helpers that script the runner's blackboard inputs and move a scripted pose (a mission
+starts as the runner starts one, with ``keys.reset``).
 
 The map is a T / cross junction with 2 m hallways, 10 m long::
 
@@ -22,14 +23,20 @@ import py_trees
 import pytest
 from py_trees.common import Status
 
-from mailbot.messages import BaseSensors, DriveCommand, PerceptionState, Pose, SensorFrame, WallEstimate
-from mailbot.perception.localiser import MapPose
+from mailbot.config import RobotGeometry
+from mailbot.messages import (
+    BaseSensors,
+    DriveCommand,
+    MapPose,
+    PerceptionState,
+    Pose,
+    SensorFrame,
+    WallEstimate,
+)
 from mapping.geometry import build_geometry
 from mapping.model import Junction, Side, TunnelMap
-from mapping.planner import Route
 from trees import keys
 from trees.context import TreeContext
-from trees.motion import MAX_WHEEL_MPS, WHEEL_BASE_M
 
 #: The runner's period: scripted poses move by the command for this long between ticks.
 DT = 0.015
@@ -89,19 +96,6 @@ def board() -> Any:
 @pytest.fixture
 def bb() -> Any:
     return board()
-
-
-def start_mission(bb: Any, route: Route, max_speed: float = 0.35) -> None:
-    """What :meth:`mailbot.runner.Runner.start` writes."""
-    keys.put(bb, keys.ROUTE, route)
-    keys.put(bb, keys.LEG, 0)
-    keys.put(bb, keys.MANOEUVRE, None)
-    keys.put(bb, keys.JUNCTIONS, [])
-    keys.put(bb, keys.OUTCOME, None)
-    keys.put(bb, keys.BUMPS, [])
-    keys.put(bb, keys.RECOVERY, None)
-    keys.put(bb, keys.MAX_SPEED, max_speed)
-    keys.put(bb, keys.COMMAND, DriveCommand())
 
 
 def sensor_frame(t: float = 0.0, **base: Any) -> SensorFrame:
@@ -206,5 +200,6 @@ def sign(value: float, eps: float = 1e-9) -> int:
 def assert_within_limits(cmd: DriveCommand, max_speed: float) -> None:
     """trees.motion.limit's contract: the body within ``max_speed``, no wheel beyond the Create's."""
     assert abs(cmd.linear_mps) <= max_speed + 1e-9, cmd
-    left, right = cmd.wheel_speeds(WHEEL_BASE_M)
-    assert max(abs(left), abs(right)) <= MAX_WHEEL_MPS + 1e-9, cmd
+    robot = RobotGeometry()
+    left, right = cmd.wheel_speeds(robot.wheel_base_m)
+    assert max(abs(left), abs(right)) <= robot.max_wheel_mps + 1e-9, cmd

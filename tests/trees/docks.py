@@ -25,13 +25,10 @@ from mailbot.sim import dock as sim_dock
 from mailbot.sim.world import Dock, World
 from mapping.geometry import build_geometry
 from mapping.model import Junction, Side, TunnelMap
-from mapping.planner import Route
 from tests.trees.conftest import DT, command, map_pose, perception, script, sensor_frame
 from trees import keys
 from trees.context import TreeContext
-from trees.intersection import current_step
 
-BODY_RADIUS_M = 0.17
 CAPACITY_AH = 2.068
 
 
@@ -61,12 +58,7 @@ def sim_docks(ctx: TreeContext) -> dict[str, Dock]:
 
 def hallway_pose(ctx: TreeContext, a: str, b: str, along: float) -> tuple[float, float, float]:
     """On hallway a → b's lane, ``along`` from a's centre, heading down it."""
-    pa, pb = ctx.map.junctions[a].position, ctx.map.junctions[b].position
-    assert pa is not None and pb is not None
-    heading = math.atan2(pb[1] - pa[1], pb[0] - pa[0])
-    ux, uy = math.cos(heading), math.sin(heading)
-    lateral = ctx.width(a, b) / 2 - ctx.lane_offset_m
-    return pa[0] + ux * along + uy * lateral, pa[1] + uy * along - ux * lateral, heading
+    return ctx.geometry.hallway_pose(a, b, along, ctx.lane_offset_m)
 
 
 def on_dock(ctx: TreeContext, junction: str) -> tuple[float, float, float]:
@@ -113,12 +105,13 @@ class Rig:
 
     def on_contacts(self) -> bool:
         return any(
-            sim_dock.on_contacts(d, self.x, self.y, self.heading, BODY_RADIUS_M) for d in self.docks.values()
+            sim_dock.on_contacts(d, self.x, self.y, self.heading, self.ctx.body_radius_m)
+            for d in self.docks.values()
         )
 
     def pose_hallway(self) -> tuple[str, str] | None:
-        step = current_step(keys.get(self.bb, keys.ROUTE), keys.get(self.bb, keys.LEG))
-        return (step[0], step[1]) if step is not None else None
+        leg = keys.leg_ahead(self.bb)
+        return (leg.previous, leg.junction) if leg is not None else None
 
     def tick(
         self, *, dock_ir: int | None = None, home_base: bool | None = None, **frame: Any
@@ -145,6 +138,7 @@ class Rig:
             now=self.now,
             estop=False,
         )
+        keys.put(self.bb, keys.COMMAND, DriveCommand())  # the runner's stop, before each tick
         self.tree.tick_once()
         cmd = command(self.bb)
         if keys.get(self.bb, keys.MODE, OiMode.FULL) is not OiMode.PASSIVE:
@@ -155,25 +149,3 @@ class Rig:
             self.heading = (turned + math.pi) % (2 * math.pi) - math.pi
         self.now += DT
         return cmd
-
-
-def start_mission(bb: Any, route: Route, max_speed: float = 0.35) -> None:
-    """What :meth:`mailbot.runner.Runner.start` writes."""
-    for key, value in (
-        (keys.ROUTE, route),
-        (keys.LEG, 0),
-        (keys.MANOEUVRE, None),
-        (keys.JUNCTIONS, []),
-        (keys.OUTCOME, None),
-        (keys.BATTERY_STOP, None),
-        (keys.DESTINATION, None),
-        (keys.CHARGE_CHECKED, None),
-        (keys.DOCKING, None),
-        (keys.UNDOCK, None),
-        (keys.BUMPS, []),
-        (keys.RECOVERY, None),
-        (keys.MAX_SPEED, max_speed),
-        (keys.MODE, OiMode.FULL),
-        (keys.COMMAND, DriveCommand()),
-    ):
-        keys.put(bb, key, value)

@@ -14,20 +14,20 @@ import pytest
 from py_trees.common import Status
 
 from mailbot.messages import DriveCommand, OiMode
-from mailbot.sim.robot import RobotParams, TruePose
+from mailbot.sim.robot import RobotParams
 from mailbot.sim.world import World
 from mailbot.simulation import simulate
-from mapping.planner import Action, plan
+from mapping.geometry import Placement
+from mapping.planner import Action, Leg, plan
 from mapping.store import load
 from tests.trees.conftest import assert_statuses
-from tests.trees.docks import CAPACITY_AH, Rig, dock_context, hallway_pose, on_dock, start_mission
+from tests.trees.docks import CAPACITY_AH, Rig, dock_context, hallway_pose, on_dock
 from trees import battery as b
 from trees import keys
 from trees.context import TreeContext
-from trees.docking import UNDOCK_SPEED_MPS
-from trees.intersection import current_step
 from trees.manoeuvres import Manoeuvre
 from trees.root import create_root
+from trees.undock import UNDOCK_SPEED_MPS
 
 ZERO = DriveCommand(0.0, 0.0)
 MARGIN_AH = b.MARGIN * CAPACITY_AH  # 0.517 Ah
@@ -46,7 +46,7 @@ def rig_w_to_s(ctx: TreeContext, charge_ah: float, along: float = 3.0) -> Rig:
     """The root on a W → S delivery, on W → J's lane ``along`` from W (so 10 − along + 10 m to go)."""
     rig = Rig(ctx, create_root(ctx), *hallway_pose(ctx, "W", "J", along))
     rig.charge_ah, rig.capacity_ah = charge_ah, CAPACITY_AH
-    start_mission(rig.bb, plan(ctx.map, "W", "S"))
+    keys.reset(plan(ctx.map, "W", "S"), 0.35)
     return rig
 
 
@@ -100,7 +100,7 @@ def test_low_charge_diverts_to_the_nearest_dock(ctx: TreeContext) -> None:
     assert (route.origin, route.destination, route.path) == ("W", "E", ("W", "J", "E"))
     assert [(s.junction, s.action) for s in route.steps] == [("J", Action.STRAIGHT), ("E", Action.ARRIVE)]
     assert keys.get(rig.bb, keys.LEG) == 0 and keys.get(rig.bb, keys.MANOEUVRE) is None
-    assert current_step(route, 0) == ("W", "J", "E", Action.STRAIGHT)
+    assert route.leg(0) == Leg("W", "J", "E", Action.STRAIGHT)
     # No further check once diverted, whatever the charge says.
     rig.now += b.CHECK_PERIOD_S
     rig.charge_ah = 0.0
@@ -122,8 +122,8 @@ def test_nearest_dock_behind_means_a_u_turn_at_the_junction_ahead(ctx: TreeConte
         ("J", Action.RIGHT),
         ("E", Action.ARRIVE),
     ]
-    assert current_step(route, 0) == ("J", "S", "J", Action.U_TURN)
-    assert current_step(route, 1) == ("S", "J", "E", Action.RIGHT)
+    assert route.leg(0) == Leg("J", "S", "J", Action.U_TURN)
+    assert route.leg(1) == Leg("S", "J", "E", Action.RIGHT)
     assert keys.get(rig.bb, keys.BATTERY_STOP) == "E"
 
 
@@ -132,7 +132,7 @@ def test_no_divert_when_the_destination_is_the_nearest_dock(ctx: TreeContext) ->
         ctx, create_root(ctx), *hallway_pose(ctx, "W", "J", 3.0), charge_ah=0.1, capacity_ah=CAPACITY_AH
     )
     route = plan(ctx.map, "W", "E")
-    start_mission(rig.bb, route)
+    keys.reset(route, 0.35)
     rig.tick()
     assert keys.get(rig.bb, keys.ROUTE) is route  # it docks, and so charges, there
     assert keys.get(rig.bb, keys.BATTERY_STOP) is None
@@ -175,7 +175,7 @@ def test_no_battery_data_no_check(ctx: TreeContext) -> None:
 def test_charges_on_the_stop_in_passive_then_routes_on_and_undocks(ctx: TreeContext) -> None:
     """Docked at E on the way to S: Passive and still until 90 %, then E → S and the undock."""
     rig = Rig(ctx, create_root(ctx), *on_dock(ctx, "E"), charge_ah=0.4, capacity_ah=CAPACITY_AH)
-    start_mission(rig.bb, plan(ctx.map, "W", "E"))
+    keys.reset(plan(ctx.map, "W", "E"), 0.35)
     for key, value in ((keys.BATTERY_STOP, "E"), (keys.DESTINATION, "S"), (keys.MODE, OiMode.PASSIVE)):
         keys.put(rig.bb, key, value)
     keys.put(rig.bb, keys.CHARGE_CHECKED, rig.now)
@@ -214,7 +214,7 @@ def test_charges_on_the_stop_in_passive_then_routes_on_and_undocks(ctx: TreeCont
 def test_low_at_dispatch_on_a_dock_charges_there_first(ctx: TreeContext) -> None:
     rig = Rig(ctx, create_root(ctx), *on_dock(ctx, "E"), charge_ah=0.3, capacity_ah=CAPACITY_AH)
     route = plan(ctx.map, "E", "S")
-    start_mission(rig.bb, route)
+    keys.reset(route, 0.35)
     cmd = rig.tick()
     assert_statuses(rig.tree, CheckBattery=Status.FAILURE, Charge=Status.RUNNING, Delivery=Status.INVALID)
     assert cmd == ZERO and keys.get(rig.bb, keys.MODE) is OiMode.PASSIVE
@@ -226,6 +226,7 @@ def test_low_at_dispatch_on_a_dock_charges_there_first(ctx: TreeContext) -> None
 # ------------------------------------------------------------------------------ whole simulation
 
 
+@pytest.mark.slow
 def test_simulated_delivery_stops_to_charge_first() -> None:
     """Nicol → Frontenac by Mackenzie/Minto (a dock), starting 20 m short of it on 20 % charge: at
     dispatch the charge is short of the 25 % margin, so the robot docks at Mackenzie/Minto, charges
@@ -233,22 +234,22 @@ def test_simulated_delivery_stops_to_charge_first() -> None:
     tmap = load("carleton").map
     world = World(tmap)
     ctx = TreeContext(tmap, world.geometry)
-    x, y, heading = world.hallway_pose("Nicol", "Mackenzie/Minto", 90.0, ctx.lane_offset_m)
+    x, y, heading = world.geometry.hallway_pose("Nicol", "Mackenzie/Minto", 90.0, ctx.lane_offset_m)
     summary = simulate(
         tmap,
         "Nicol",
         "Frontenac",
         seed=0,
-        start=TruePose(x, y, heading),
+        start=Placement(x, y, heading),
         charge_fraction=0.2,
         params=RobotParams(charge_current_a=60.0),
     )
-    assert summary["outcome"] == "delivered", summary
-    assert summary["reason"] == "delivered"
-    assert summary["collisions"] == 0
-    assert summary["junctions"] == [
+    assert summary.outcome == "delivered", summary
+    assert summary.reason == "delivered"
+    assert summary.collisions == 0
+    assert list(summary.junctions) == [
         {"junction": "Mackenzie/Minto", "action": "charge", "ok": True},
         {"junction": "Frontenac", "action": "arrive", "ok": True},
     ]
-    assert summary["battery_fraction"] >= 0.85  # 90 % less the 60 m to Frontenac
-    assert summary["docked"] is False
+    assert summary.battery_fraction >= 0.85  # 90 % less the 60 m to Frontenac
+    assert summary.docked is False

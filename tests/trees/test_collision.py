@@ -14,8 +14,7 @@ from typing import Any
 import pytest
 from py_trees.common import Status
 
-from mailbot.messages import DriveCommand
-from mailbot.perception.localiser import MapPose
+from mailbot.messages import DriveCommand, MapPose
 from mapping.planner import Action
 from tests.trees.conftest import (
     DT,
@@ -62,9 +61,7 @@ class Run:
 
 def make_run(ctx: TreeContext, params: RecoveryParams | None = None, heading: float = 0.3) -> Run:
     bb = board()
-    keys.put(bb, keys.BUMPS, [])
-    keys.put(bb, keys.RECOVERY, None)
-    keys.put(bb, keys.MANOEUVRE, None)
+    keys.reset(None, 0.35)  # (recovery reads no route)
     pose = map_pose(ctx.map, -5.0, lane_y(ctx), heading, ("W", "J"))
     return Run(ctx, bb, create_collision_recovery(params), pose)
 
@@ -78,7 +75,7 @@ def recover(run: Run, max_ticks: int = 1000, **bump: Any) -> tuple[list[str], Ma
     phases: list[str] = []
     for i in range(max_ticks):
         cmd = run.tick(**(bump if i == 0 else {}))
-        recovery: Recovery | None = keys.get(run.bb, keys.RECOVERY)
+        recovery = keys.get(run.bb, keys.RECOVERY)
         if run.tree.status is Status.SUCCESS:
             assert_statuses(
                 run.tree,
@@ -131,6 +128,7 @@ def runs(phases: list[str]) -> list[str]:
 )
 def test_is_collision(bump: dict[str, Any], recovering: bool, expected: Status) -> None:
     bb = board()
+    keys.reset(None, 0.35)
     if recovering:
         keys.put(bb, keys.RECOVERY, Recovery(0.0, 0.0, 0.0, 0.0, 0.0))
     script(bb, frame=sensor_frame(**bump))
@@ -140,6 +138,7 @@ def test_is_collision(bump: dict[str, Any], recovering: bool, expected: Status) 
 
 
 def test_is_collision_fails_before_the_first_frame() -> None:
+    keys.reset(None, 0.35)
     node = IsCollision()
     node.tick_once()
     assert node.status is Status.FAILURE
@@ -260,8 +259,8 @@ def test_more_than_max_bumps_in_the_window_ends_the_mission(ctx: TreeContext) ->
     outcome = keys.get(run.bb, keys.OUTCOME)
     assert isinstance(outcome, keys.Outcome)
     assert outcome.delivered is False
-    assert outcome.reason.startswith("stuck")
-    assert "7 collisions" in outcome.reason
+    assert outcome.reason is keys.OutcomeReason.STUCK
+    assert outcome.text == "stuck: 7 collisions in 60 s"
     assert keys.get(run.bb, keys.RECOVERY) is None
     # Still bumped on the next tick: still stopped, still failed.
     cmd = run.tick(bump_left=True)
@@ -298,4 +297,6 @@ def test_smaller_limits_from_the_params(ctx: TreeContext) -> None:
     cmd = run.tick(bump_left=True)
     assert run.tree.status is Status.FAILURE
     assert cmd == DriveCommand(0.0, 0.0)
-    assert "2 collisions in 10 s" in keys.get(run.bb, keys.OUTCOME).reason
+    assert keys.get(run.bb, keys.OUTCOME) == keys.Outcome(
+        False, keys.OutcomeReason.STUCK, "2 collisions in 10 s"
+    )

@@ -19,19 +19,19 @@ from py_trees.common import Status
 from mailbot.messages import DriveCommand, OiMode
 from mailbot.sim import dock as sim_dock
 from mailbot.sim.world import World
-from mailbot.simulation import dock_start_pose, simulate
-from mapping.geometry import dock_poses
+from mailbot.simulation import simulate
+from mapping.geometry import dock_poses, dock_start
 from mapping.planner import Action, plan
 from mapping.store import load
 from tests.trees.conftest import assert_statuses, sign
-from tests.trees.docks import Rig, dock_context, hallway_pose, on_dock, sim_docks, start_mission
+from tests.trees.docks import Rig, dock_context, hallway_pose, on_dock, sim_docks
 from trees import docking as d
 from trees import keys
 from trees.context import TreeContext
 from trees.docking import Docking, DockPhase, SeekDock, create_docking
-from trees.manoeuvres import Manoeuvre
 from trees.motion import wrap
 from trees.root import create_root
+from trees.undock import UNDOCK_M, UNDOCK_SPEED_MPS
 
 ZERO = DriveCommand(0.0, 0.0)
 NORTH = math.pi / 2  # facing the dock at E
@@ -47,7 +47,7 @@ def ctx() -> TreeContext:
 def seeking(ctx: TreeContext, x: float, y: float, heading: float, *, centred: bool, **state: Any) -> Rig:
     """The root on a J → E delivery, the seek under way at (x, y) (a pose without error)."""
     rig = Rig(ctx, create_root(ctx), x, y, heading)
-    start_mission(rig.bb, plan(ctx.map, "J", "E"))
+    keys.reset(plan(ctx.map, "J", "E"), 0.35)
     docking = Docking(
         "E", phase=DockPhase.SEEKING, seek_started_t=rig.now, centred_t=rig.now if centred else None, **state
     )
@@ -193,7 +193,7 @@ def test_on_the_contacts_passive_stopped_and_docked(ctx: TreeContext) -> None:
     )
     assert cmd == ZERO
     assert keys.get(rig.bb, keys.MODE) is OiMode.PASSIVE  # the Create charges only in Passive
-    assert keys.get(rig.bb, keys.OUTCOME) == keys.Outcome(True, "docked")
+    assert keys.get(rig.bb, keys.OUTCOME) == keys.Outcome(True, keys.OutcomeReason.DOCKED)
     assert keys.get(rig.bb, keys.DOCKING) is None and keys.get(rig.bb, keys.MANOEUVRE) is None
     assert keys.get(rig.bb, keys.JUNCTIONS) == [{"junction": "E", "action": "arrive", "ok": True}]
     # And it stays there: the mission is over.
@@ -223,13 +223,13 @@ def dock_from_the_hallway(
     every tick. Returns the rig and the phases run-length compressed."""
     x, y, heading = hallway_pose(ctx, "J", "E", 3.0)
     rig = Rig(ctx, create_root(ctx), x - pose_error[0], y - pose_error[1], heading, pose_error=pose_error)
-    start_mission(rig.bb, plan(ctx.map, "J", "E"))
+    keys.reset(plan(ctx.map, "J", "E"), 0.35)
     phases: list[str] = []
     for _ in range(6000):
-        before: Docking | None = keys.get(rig.bb, keys.DOCKING)
+        before = keys.get(rig.bb, keys.DOCKING)
         code = rig.ir()
         cmd = rig.tick()
-        docking: Docking | None = keys.get(rig.bb, keys.DOCKING)
+        docking = keys.get(rig.bb, keys.DOCKING)
         assert keys.get(rig.bb, keys.BUMPS) == [], "bumped"
         if keys.get(rig.bb, keys.OUTCOME) is not None:
             assert_statuses(rig.tree, Docked=Status.SUCCESS)
@@ -271,12 +271,13 @@ def dock_from_the_hallway(
 def test_docks_from_the_hallway(ctx: TreeContext) -> None:
     rig, phases = dock_from_the_hallway(ctx)
     assert phases == ["lane", "staging", "seek", "docked"]
-    assert keys.get(rig.bb, keys.OUTCOME) == keys.Outcome(True, "docked")
+    assert keys.get(rig.bb, keys.OUTCOME) == keys.Outcome(True, keys.OutcomeReason.DOCKED)
     assert keys.get(rig.bb, keys.MODE) is OiMode.PASSIVE
     assert rig.on_contacts()
     assert abs(rig.x - 6.0) <= sim_dock.CONTACT_LATERAL_M
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("error", [0.4, -0.4])
 def test_docks_when_the_pose_is_off_along_the_wall(ctx: TreeContext, error: float) -> None:
     """The map pose 0.4 m east (west) of the truth: staging lands off the line, on the red (green)
@@ -311,7 +312,7 @@ def test_a_bump_during_the_seek_backs_off_then_stages_again(ctx: TreeContext) ->
     assert cmd == ZERO
     docking = keys.get(rig.bb, keys.DOCKING)
     assert (docking.attempt, docking.phase, docking.seek_started_t) == (2, DockPhase.STAGING, None)
-    manoeuvre: Manoeuvre = keys.get(rig.bb, keys.MANOEUVRE)
+    manoeuvre = keys.get(rig.bb, keys.MANOEUVRE)
     assert manoeuvre.points == (pytest.approx(d.staging_point(ctx, "E", docking.shift)),)
     assert manoeuvre.final_heading == pytest.approx(NORTH)
     cmd = rig.tick()
@@ -354,7 +355,7 @@ def test_three_failed_attempts_fail_the_mission(ctx: TreeContext) -> None:
         WallFollow=Status.INVALID,
     )
     assert cmd == ZERO
-    assert keys.get(rig.bb, keys.OUTCOME) == keys.Outcome(False, "could not dock")
+    assert keys.get(rig.bb, keys.OUTCOME) == keys.Outcome(False, keys.OutcomeReason.COULD_NOT_DOCK)
     assert keys.get(rig.bb, keys.DOCKING) is None and keys.get(rig.bb, keys.MANOEUVRE) is None
     rig.tick()
     assert_statuses(rig.tree, MissionOver=Status.RUNNING, Hold=Status.RUNNING)
@@ -370,7 +371,7 @@ def test_seek_outside_a_seek_fails(ctx: TreeContext) -> None:
 
 def test_a_destination_without_a_dock_arrives_at_the_station(ctx: TreeContext) -> None:
     rig = Rig(ctx, create_root(ctx), *hallway_pose(ctx, "J", "S", 7.6))
-    start_mission(rig.bb, plan(ctx.map, "J", "S"))
+    keys.reset(plan(ctx.map, "J", "S"), 0.35)
     rig.tick()
     assert_statuses(
         rig.tree,
@@ -384,9 +385,9 @@ def test_a_destination_without_a_dock_arrives_at_the_station(ctx: TreeContext) -
 
 def test_the_docking_subtree_alone_plans_staging_by_the_lane(ctx: TreeContext) -> None:
     rig = Rig(ctx, create_docking(ctx), *hallway_pose(ctx, "J", "E", 3.6))
-    start_mission(rig.bb, plan(ctx.map, "J", "E"))
+    keys.reset(plan(ctx.map, "J", "E"), 0.35)
     rig.tick()
-    manoeuvre: Manoeuvre = keys.get(rig.bb, keys.MANOEUVRE)
+    manoeuvre = keys.get(rig.bb, keys.MANOEUVRE)
     entry_x = 6.0 - 1.0 + d.ENTRY_INSIDE_M
     assert manoeuvre.points == (
         pytest.approx((entry_x, -1.0 + ctx.lane_offset_m)),  # on the lane just inside the square
@@ -402,7 +403,7 @@ def test_undock_full_mode_then_reverse_half_a_metre_then_out_to_the_lane(ctx: Tr
     """On E's contacts with a delivery E → W: Full, reverse 0.5 m by the pose, then the path out to
     E → J's lane (north side, heading west), and wall follow from there."""
     rig = Rig(ctx, create_root(ctx), *on_dock(ctx, "E"))
-    start_mission(rig.bb, plan(ctx.map, "E", "W"))
+    keys.reset(plan(ctx.map, "E", "W"), 0.35)
     keys.put(rig.bb, keys.MODE, OiMode.PASSIVE)  # as it was left, charging
     assert rig.on_contacts()
     x0, y0 = rig.x, rig.y
@@ -415,16 +416,16 @@ def test_undock_full_mode_then_reverse_half_a_metre_then_out_to_the_lane(ctx: Tr
         "WallFollow": Status.INVALID,
     }
     ticks = 0
-    while math.hypot(rig.x - x0, rig.y - y0) < d.UNDOCK_M - 1e-9:
+    while math.hypot(rig.x - x0, rig.y - y0) < UNDOCK_M - 1e-9:
         cmd = rig.tick()
         ticks += 1
         assert_statuses(rig.tree, **backing)
         assert keys.get(rig.bb, keys.MODE) is OiMode.FULL  # Safe on a powered dock would trip to Passive
-        assert cmd == DriveCommand(-d.UNDOCK_SPEED_MPS, 0.0)
+        assert cmd == DriveCommand(-UNDOCK_SPEED_MPS, 0.0)
         assert keys.get(rig.bb, keys.UNDOCK) is not None
-    assert ticks == pytest.approx(d.UNDOCK_M / d.UNDOCK_SPEED_MPS / 0.015, abs=2)
+    assert ticks == pytest.approx(UNDOCK_M / UNDOCK_SPEED_MPS / 0.015, abs=2)
     assert not rig.on_contacts()
-    assert math.hypot(rig.x - x0, rig.y - y0) == pytest.approx(d.UNDOCK_M, abs=0.002)
+    assert math.hypot(rig.x - x0, rig.y - y0) == pytest.approx(UNDOCK_M, abs=0.002)
     # Backed off: the path to the lane, driven by the path driver.
     cmd = rig.tick()
     assert_statuses(
@@ -432,7 +433,7 @@ def test_undock_full_mode_then_reverse_half_a_metre_then_out_to_the_lane(ctx: Tr
     )
     assert cmd.linear_mps > 0 and cmd.angular_radps == pytest.approx(0.0, abs=1e-6)  # the lane is dead ahead
     lane_y = 1.0 - ctx.lane_offset_m
-    manoeuvre: Manoeuvre = keys.get(rig.bb, keys.MANOEUVRE)
+    manoeuvre = keys.get(rig.bb, keys.MANOEUVRE)
     assert manoeuvre.points == (pytest.approx((6.0, lane_y)), pytest.approx((6.0 - 1.0 - 0.3, lane_y)))
     assert manoeuvre.final_heading == pytest.approx(math.pi)
     for _ in range(3000):
@@ -453,16 +454,16 @@ def test_undock_full_mode_then_reverse_half_a_metre_then_out_to_the_lane(ctx: Tr
 @pytest.mark.parametrize("state", ["outcome", "charge stop", "docking"])
 def test_no_undock_while_the_robot_is_meant_to_stay(ctx: TreeContext, state: str) -> None:
     rig = Rig(ctx, create_root(ctx), *on_dock(ctx, "E"))
-    start_mission(rig.bb, plan(ctx.map, "E", "W"))
+    keys.reset(plan(ctx.map, "E", "W"), 0.35)
     key, value = {
-        "outcome": (keys.OUTCOME, keys.Outcome(True, "docked")),
+        "outcome": (keys.OUTCOME, keys.Outcome(True, keys.OutcomeReason.DOCKED)),
         "charge stop": (keys.BATTERY_STOP, "E"),
         "docking": (keys.DOCKING, Docking("E", phase=DockPhase.SEEKING, seek_started_t=rig.now)),
     }[state]
     keys.put(rig.bb, key, value)
     cmd = rig.tick(home_base=True)
     assert keys.get(rig.bb, keys.UNDOCK) is None
-    assert cmd != DriveCommand(-d.UNDOCK_SPEED_MPS, 0.0)
+    assert cmd != DriveCommand(-UNDOCK_SPEED_MPS, 0.0)
     expected = {
         "outcome": {"MissionOver": Status.RUNNING, "Undock": Status.INVALID},
         "charge stop": {"Charge": Status.RUNNING, "Delivery": Status.INVALID},  # charging, above
@@ -476,27 +477,29 @@ def test_no_undock_while_the_robot_is_meant_to_stay(ctx: TreeContext, state: str
 # "docked", on the contacts, without a collision.)
 
 
+@pytest.mark.slow
 def test_simulated_delivery_to_a_dock_at_the_side_of_a_square() -> None:
     summary = simulate(load("carleton").map, "Frontenac", "Mackenzie/Minto", seed=0)
-    assert (summary["outcome"], summary["reason"]) == ("delivered", "docked"), summary
-    assert summary["docked"] is True
-    assert summary["collisions"] == 0
-    assert summary["junctions"] == [{"junction": "Mackenzie/Minto", "action": "arrive", "ok": True}]
+    assert (summary.outcome, summary.reason) == ("delivered", "docked"), summary
+    assert summary.docked is True
+    assert summary.collisions == 0
+    assert list(summary.junctions) == [{"junction": "Mackenzie/Minto", "action": "arrive", "ok": True}]
 
 
+@pytest.mark.slow
 def test_simulated_delivery_from_a_dock_undocks_and_delivers() -> None:
     tmap = load("carleton").map
     world = World(tmap)
-    start = dock_start_pose(world, "Canal")
+    start = dock_start(tmap, world.geometry, "Canal")
     assert start is not None
     [dock] = [dk for dk in world.docks if dk.junction == "Canal"]
     assert sim_dock.on_contacts(dock, start.x, start.y, start.heading, BODY_RADIUS)
     summary = simulate(tmap, "Canal", "UC", seed=0)
-    assert (summary["outcome"], summary["reason"]) == ("delivered", "docked"), summary  # UC has a dock too
-    assert summary["docked"] is True
-    assert summary["collisions"] == 0
-    assert summary["path"] == ["Canal", "UC"]
-    assert summary["distance_m"] > 75  # it left the dock at Canal and drove the hallway
+    assert (summary.outcome, summary.reason) == ("delivered", "docked"), summary  # UC has a dock too
+    assert summary.docked is True
+    assert summary.collisions == 0
+    assert summary.path == ("Canal", "UC")
+    assert summary.distance_m > 75  # it left the dock at Canal and drove the hallway
 
 
 BODY_RADIUS = 0.17

@@ -13,8 +13,7 @@ from typing import Any
 import pytest
 from py_trees.common import Status
 
-from mailbot.messages import DriveCommand
-from mailbot.perception.localiser import MapPose
+from mailbot.messages import DriveCommand, MapPose
 from mapping.planner import Action, Route, plan
 from tests.trees.conftest import (
     DT,
@@ -29,7 +28,6 @@ from tests.trees.conftest import (
     script,
     sensor_frame,
     sign,
-    start_mission,
     wall,
 )
 from trees import keys
@@ -55,13 +53,12 @@ def entry_pose(ctx: TreeContext, along: float, heading: float = 0.0, dy: float =
 def mission(ctx: TreeContext, destination: str, max_speed: float = 0.35) -> tuple[Any, Route]:
     bb = board()
     route = plan(ctx.map, "W", destination)
-    start_mission(bb, route, max_speed)
+    keys.reset(route, max_speed)
     return bb, route
 
 
 def manoeuvre(bb: Any) -> Manoeuvre | None:
-    value: Manoeuvre | None = keys.get(bb, keys.MANOEUVRE)
-    return value
+    return keys.get(bb, keys.MANOEUVRE)
 
 
 # -------------------------------------------------------------------------------- IsJunctionAhead?
@@ -118,9 +115,7 @@ def test_is_junction_ahead_holds_while_a_manoeuvre_is_under_way(ctx: TreeContext
 @pytest.mark.parametrize("missing", ["route", "pose"])
 def test_is_junction_ahead_fails_without_route_or_pose(ctx: TreeContext, missing: str) -> None:
     bb = board()
-    if missing != "route":
-        keys.put(bb, keys.ROUTE, plan(ctx.map, "W", "S"))
-        keys.put(bb, keys.LEG, 0)
+    keys.reset(plan(ctx.map, "W", "S") if missing != "route" else None, 0.35)
     if missing != "pose":
         script(bb, pose=entry_pose(ctx, 9.0))
     node = IsJunctionAhead(ctx)
@@ -134,7 +129,7 @@ def test_is_junction_ahead_fails_without_route_or_pose(ctx: TreeContext, missing
 def expected_points(ctx: TreeContext, destination: str) -> tuple[tuple[tuple[float, float], ...], float]:
     lane = 1.0 - ctx.lane_offset_m  # the lane, this far from a hallway's centreline
     line = max(lane - TURN_MARGIN_M, 0.0)  # a turn leaves this far from the centreline
-    out = ctx.square_m("J") / 2 + EXIT_MARGIN_M
+    out = ctx.geometry.square_m("J") / 2 + EXIT_MARGIN_M
     return {
         # Right, W → S: where y = −lane (entry lane) meets x = −line (exit line), then south.
         "S": (((-line, -lane), (-line, -out)), -math.pi / 2),
@@ -172,13 +167,13 @@ def test_plan_manoeuvre_straight_stays_on_the_lane(ctx: TreeContext) -> None:
     m = manoeuvre(bb)
     assert m is not None
     lane = 1.0 - ctx.lane_offset_m
-    out = ctx.square_m("J") / 2 + EXIT_MARGIN_M
+    out = ctx.geometry.square_m("J") / 2 + EXIT_MARGIN_M
     assert (m.junction, m.action, m.index, m.turning) == ("J", Action.STRAIGHT, 0, True)
     assert len(m.points) >= 2
     assert all(y == pytest.approx(-lane, abs=1e-9) for _, y in m.points)
     xs = [x for x, _ in m.points]
     assert xs == sorted(xs) and len(set(xs)) == len(xs)
-    assert -ctx.square_m("J") / 2 <= xs[0] <= 0.0  # the first point inside the square
+    assert -ctx.geometry.square_m("J") / 2 <= xs[0] <= 0.0  # the first point inside the square
     assert m.points[-1] == pytest.approx((out, -lane), abs=1e-9)
     assert m.final_heading == pytest.approx(0.0)
 
@@ -197,6 +192,7 @@ def test_right_turn_point_is_the_lane_corner_set_in(ctx: TreeContext) -> None:
 
 def test_turn_margin_stops_at_the_centreline() -> None:
     """In a 0.6 m exit the lane (0.32 m in) is past the centreline already: no set-in at all."""
+    from mapping.geometry import build_geometry
     from mapping.model import Junction, Side, TunnelMap
     from trees.manoeuvres import plan as plan_path
 
@@ -207,13 +203,12 @@ def test_turn_margin_stops_at_the_centreline() -> None:
     tmap.link("J", Side.S, "S", width_m=0.6)
     path = plan_path(
         tmap,
-        {("J", "W"): 2.0, ("J", "S"): 0.6},
+        build_geometry(tmap),
         previous="W",
         junction="J",
         following="S",
         action=Action.RIGHT,
         lane_offset_m=0.32,
-        square_m=2.0,
     )
     assert path.points[0] == pytest.approx((-(0.3 - 0.32), -0.68), abs=1e-9)
 
@@ -395,14 +390,14 @@ def test_drive_manoeuvre_steers_off_a_wall_it_sees_too_close(ctx: TreeContext) -
     points, _ = expected_points(ctx, "S")
     pose = entry_pose(ctx, 8.0)
     speed = ctx.junction_speed_mps
-    on_path = limit(drive_to(pose, *points[0], speed)[0], speed)
+    on_path = limit(drive_to(pose, *points[0], speed)[0], speed, ctx.robot)
     for estimate, expected in [
         (wall(0.12, 0.05), on_path),
-        (wall(0.06, 0.05), limit(wall_follow(0.06, 0.05, on_path.linear_mps, ctx.gains), speed)),
+        (wall(0.06, 0.05), limit(wall_follow(0.06, 0.05, on_path.linear_mps, ctx.gains), speed, ctx.robot)),
         (wall(0.06, 0.05, visible=False), on_path),
         (
             wall(0.06, 0.05, angle_std_rad=math.radians(20)),
-            limit(wall_follow(0.06, 0.0, on_path.linear_mps, ctx.gains), speed),
+            limit(wall_follow(0.06, 0.0, on_path.linear_mps, ctx.gains), speed, ctx.robot),
         ),
         (wall(0.09, -0.05), on_path),
     ]:

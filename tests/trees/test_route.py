@@ -1,4 +1,5 @@
-"""Route tracking, tick by tick: beacon passes held against the plan, replanning from a surprise."""
+"""Route tracking, tick by tick: beacon passes held against the plan, replanning from a surprise;
+and the legs of a route the subtrees drive by (``Route.leg``)."""
 
 from __future__ import annotations
 
@@ -9,8 +10,8 @@ from py_trees.common import Status
 from mailbot.messages import BeaconEvent, BeaconEventKind, PerceptionState, Pose
 from mapping.geometry import build_geometry
 from mapping.model import Exit, Junction, Side
-from mapping.planner import Action, plan
-from tests.trees.conftest import junction_map, start_mission, wall
+from mapping.planner import Action, Leg, plan, replan
+from tests.trees.conftest import junction_map, wall
 from trees import keys
 from trees.context import TreeContext
 from trees.route import Relocation, TrackRoute
@@ -40,7 +41,7 @@ def tick(behaviour: TrackRoute, bb: Any, state: PerceptionState) -> Status:
 def test_expected_beacons_change_nothing(bb: Any) -> None:
     ctx = beacon_map()
     route = plan(ctx.map, "W", "N")  # W → J (left) → N
-    start_mission(bb, route)
+    keys.reset(route, 0.35)
     keys.put(bb, keys.RELOCATE, None)
     track = TrackRoute(ctx)
     for beacon in ("J", "W", "J"):
@@ -53,7 +54,7 @@ def test_expected_beacons_change_nothing(bb: Any) -> None:
 def test_an_unexpected_beacon_replans_from_where_the_robot_is(bb: Any) -> None:
     ctx = beacon_map()
     route = plan(ctx.map, "W", "N")
-    start_mission(bb, route)
+    keys.reset(route, 0.35)
     keys.put(bb, keys.LEG, 1)  # past J: on the leg J → N …
     keys.put(bb, keys.RELOCATE, None)
     track = TrackRoute(ctx)
@@ -70,7 +71,7 @@ def test_an_unexpected_beacon_replans_from_where_the_robot_is(bb: Any) -> None:
 def test_leaving_and_approaching_events_do_not_replan(bb: Any) -> None:
     ctx = beacon_map()
     route = plan(ctx.map, "W", "N")
-    start_mission(bb, route)
+    keys.reset(route, 0.35)
     keys.put(bb, keys.RELOCATE, None)
     track = TrackRoute(ctx)
     for kind in (BeaconEventKind.APPROACHING, BeaconEventKind.LEAVING, BeaconEventKind.LOST):
@@ -81,7 +82,7 @@ def test_leaving_and_approaching_events_do_not_replan(bb: Any) -> None:
 def test_a_beacon_not_next_to_the_junction_behind_waits_for_another(bb: Any) -> None:
     ctx = beacon_map()
     route = plan(ctx.map, "W", "N")
-    start_mission(bb, route)
+    keys.reset(route, 0.35)
     keys.put(bb, keys.LEG, 1)  # behind: J, ahead: N
     keys.put(bb, keys.RELOCATE, None)
     ctx.map.add_junction(Junction("Far", position=(10.0, 10.0)))
@@ -96,10 +97,22 @@ def test_a_beacon_not_next_to_the_junction_behind_waits_for_another(bb: Any) -> 
 def test_a_late_pass_of_a_junction_left_behind_does_not_move_the_robot_back(bb: Any) -> None:
     ctx = beacon_map()
     route = plan(ctx.map, "W", "N")
-    start_mission(bb, route)
+    keys.reset(route, 0.35)
     keys.put(bb, keys.LEG, 1)  # past J, on J → N: W is two junctions behind
     keys.put(bb, keys.RELOCATE, None)
     track = TrackRoute(ctx)
     assert tick(track, bb, heard("W")) is Status.SUCCESS
     assert keys.get(bb, keys.ROUTE) is route and keys.get(bb, keys.LEG) == 1
     assert keys.get(bb, keys.RELOCATE) is None
+
+
+def test_route_legs() -> None:
+    tmap = junction_map()
+    route = plan(tmap, "W", "S")  # W → J (right) → S (arrive)
+    assert [route.leg(i) for i in range(3)] == [
+        Leg("W", "J", "S", Action.RIGHT),
+        Leg("J", "S", None, Action.ARRIVE),
+        None,
+    ]
+    # A replanned route's first step is at its own origin: no hallway leads to it on the path.
+    assert replan(tmap, "J", Side.W, "E").leg(0) is None

@@ -1,16 +1,26 @@
-"""The runner's safety filter, and whole deliveries through ``mailbot.simulation.simulate``."""
+"""The runner's safety filter, its blackboard tick by tick, and whole deliveries through
+``mailbot.simulation.simulate``."""
 
 from __future__ import annotations
 
+from dataclasses import dataclass, field
 from typing import Any
 
+import py_trees
 import pytest
+from py_trees.common import Status
 
-from mailbot.messages import DriveCommand
-from mailbot.runner import SafetyFilter
+from mailbot.clock import SimClock
+from mailbot.config import Config
+from mailbot.messages import DriveCommand, OiMode, SensorFrame
+from mailbot.perception.localiser import Localiser
+from mailbot.perception.pipeline import Perception
+from mailbot.runner import Runner, SafetyFilter
 from mailbot.simulation import simulate
 from mapping.model import Junction, Side, TunnelMap
-from tests.trees.conftest import sensor_frame
+from mapping.planner import plan
+from tests.trees.conftest import DT, context, sensor_frame
+from trees import keys
 
 ZERO = DriveCommand(0.0, 0.0)
 FORWARD = DriveCommand(0.3, 0.4)
@@ -94,6 +104,61 @@ def test_linear_speed_is_held_to_the_limit(
     assert safety(cmd, sensor_frame(), False, False) == expected
 
 
+# ------------------------------------------------------------------------------ the runner's ticks
+
+
+@dataclass
+class ScriptedRobot:
+    """Reads a still robot's frames, 15 ms apart; keeps every command it is sent."""
+
+    t: float = 0.0
+    sent: list[DriveCommand] = field(default_factory=list)
+
+    def read(self) -> SensorFrame:
+        frame = sensor_frame(self.t)
+        self.t += DT
+        return frame
+
+    def drive(self, command: DriveCommand) -> None:
+        self.sent.append(command)
+
+    def set_mode(self, mode: OiMode) -> None:
+        pass
+
+
+class DriveOnTicks(py_trees.behaviour.Behaviour):
+    """Writes ``command`` on the ticks numbered in ``ticks`` (from 0), and nothing on the others."""
+
+    def __init__(self, command: DriveCommand, ticks: set[int]) -> None:
+        super().__init__("DriveOnTicks")
+        self.command, self.ticks, self.count = command, ticks, 0
+        self.bb = keys.attach(self, write=(keys.COMMAND,))
+
+    def update(self) -> Status:
+        if self.count in self.ticks:
+            keys.put(self.bb, keys.COMMAND, self.command)
+        self.count += 1
+        return Status.RUNNING
+
+
+def test_a_tick_that_writes_no_command_sends_a_stop() -> None:
+    ctx = context()
+    config = Config()
+    robot = ScriptedRobot()
+    forward = DriveCommand(0.2, 0.1)
+    tree = py_trees.trees.BehaviourTree(DriveOnTicks(forward, {0, 2, 3}))
+    runner = Runner(robot, SimClock(), Perception(config, {}), Localiser(ctx.geometry, config), tree, ctx.map)
+    runner.start(plan(ctx.map, "W", "E"), 0.35)
+    bb = keys.client("test", read=(keys.COMMAND,))
+    seen = []
+    for _ in range(5):
+        runner.tick()
+        seen.append(keys.get(bb, keys.COMMAND))
+    stop = DriveCommand()
+    assert robot.sent == [forward, stop, forward, forward, stop]
+    assert seen == robot.sent  # what the tree left on the blackboard is what was sent
+
+
 # --------------------------------------------------------------------------------- whole deliveries
 
 
@@ -111,16 +176,17 @@ def l_map() -> TunnelMap:
     return tmap
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize(("origin", "destination", "action"), [("A", "B", "right"), ("B", "A", "left")])
 def test_simulated_delivery_through_a_junction(origin: str, destination: str, action: str) -> None:
     summary = simulate(l_map(), origin, destination, seed=0, max_sim_s=120.0)
-    assert summary["outcome"] == "delivered", summary
-    assert summary["reason"] == "delivered"
-    assert summary["collisions"] == 0
-    assert summary["path"] == [origin, "J", destination]
-    assert summary["junctions"] == [
+    assert summary.outcome == "delivered", summary
+    assert summary.reason == "delivered"
+    assert summary.collisions == 0
+    assert summary.path == (origin, "J", destination)
+    assert list(summary.junctions) == [
         {"junction": "J", "action": action, "ok": True},
         {"junction": destination, "action": "arrive", "ok": True},
     ]
-    assert summary["min_clearance_m"] > 0.05
-    assert 0.1 < summary["mean_speed_mps"] <= 0.45
+    assert summary.min_clearance_m > 0.05
+    assert 0.1 < summary.mean_speed_mps <= 0.45

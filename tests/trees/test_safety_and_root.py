@@ -11,8 +11,7 @@ from typing import Any
 import pytest
 from py_trees.common import Status
 
-from mailbot.messages import DriveCommand
-from mailbot.perception.localiser import MapPose
+from mailbot.messages import DriveCommand, MapPose
 from mapping.planner import plan
 from tests.trees.conftest import (
     DT,
@@ -25,7 +24,6 @@ from tests.trees.conftest import (
     perception,
     script,
     sensor_frame,
-    start_mission,
 )
 from trees import keys
 from trees.collision import Recovery
@@ -60,9 +58,7 @@ class Rig:
     def __init__(self, ctx: TreeContext, *, mission: bool = True) -> None:
         self.ctx = ctx
         self.bb = board()
-        if mission:
-            start_mission(self.bb, plan(ctx.map, "W", "S"), CRUISE)
-        keys.put(self.bb, keys.MAX_SPEED, CRUISE)
+        keys.reset(plan(ctx.map, "W", "S") if mission else None, CRUISE)
         self.root = create_root(ctx)
         self.pose: MapPose = map_pose(ctx.map, -7.0, lane_y(ctx), 0.0, ("W", "J"))
         self.now = 10.0
@@ -204,7 +200,11 @@ def test_bump_preempts_the_delivery(ctx: TreeContext) -> None:
 
 
 @pytest.mark.parametrize(
-    "outcome", [keys.Outcome(True, "delivered"), keys.Outcome(False, "stuck: 7 collisions")]
+    "outcome",
+    [
+        keys.Outcome(True, keys.OutcomeReason.DELIVERED),
+        keys.Outcome(False, keys.OutcomeReason.STUCK, "7 collisions in 60 s"),
+    ],
 )
 def test_mission_over_holds_still(ctx: TreeContext, outcome: keys.Outcome) -> None:
     rig = Rig(ctx)

@@ -16,8 +16,8 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from py_trees.common import Status
 
-from mailbot.messages import DriveCommand
-from mailbot.perception.localiser import MapPose
+from mailbot.config import RobotGeometry
+from mailbot.messages import DriveCommand, MapPose
 from tests.trees.conftest import (
     assert_statuses,
     assert_within_limits,
@@ -357,6 +357,7 @@ def test_no_perception_yet_commands_zero_and_keeps_running(ctx: TreeContext) -> 
 # -------------------------------------------------------------------------------------------- limits
 
 
+@pytest.mark.slow
 @settings(max_examples=150, deadline=None)
 @given(
     distance=st.floats(-0.5, 2.0),
@@ -400,10 +401,11 @@ def test_commands_stay_within_limits(
         assert abs(cmd.angular_radps / cmd.linear_mps) <= ctx.gains.max_curvature + 1e-9
 
 
+@pytest.mark.slow
 @settings(max_examples=300, deadline=None)
 @given(v=st.floats(-2.0, 2.0), w=st.floats(-10.0, 10.0), max_speed=st.floats(0.05, 1.0))
 def test_limit_contract(v: float, w: float, max_speed: float) -> None:
-    out = limit(DriveCommand(v, w), max_speed)
+    out = limit(DriveCommand(v, w), max_speed, RobotGeometry())
     assert_within_limits(out, max_speed)
     clamped = max(-max_speed, min(max_speed, v))
     # Only scaled down, never reversed or amplified, and the turn sense kept.
