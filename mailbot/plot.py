@@ -8,16 +8,14 @@ SVG hash salt and no date, so one run always gives the same bytes.
 from __future__ import annotations
 
 import math
-from collections.abc import Mapping
 from pathlib import Path
-from typing import Any
 
 import numpy as np
 from matplotlib.axes import Axes
 from matplotlib.figure import Figure
 
 from mailbot.errors import MailbotError
-from mailbot.simulation import Trace
+from mailbot.simulation import RunSummary, Trace
 from mapping.model import TunnelMap
 from mapping.render import DPI, _draw_geometry, save_figure
 
@@ -41,29 +39,29 @@ def check_plot_path(path: Path) -> str:
     return fmt
 
 
-def title(summary: Mapping[str, Any]) -> str:
-    clearance = summary.get("min_clearance_m")
-    head = f"{summary['from']} → {summary['to']}: {summary['outcome']}"
-    if summary["outcome"] != "delivered":
-        head += f" ({summary['reason']})"
+def title(summary: RunSummary) -> str:
+    clearance = summary.min_clearance_m
+    head = f"{summary.origin} → {summary.destination}: {summary.outcome}"
+    if not summary.delivered:
+        head += f" ({summary.reason})"
     return (
-        f"{head}\n{summary['distance_m']:.1f} m in {summary['sim_time_s']:.1f} s simulated, "
-        f"mean {summary['mean_speed_mps']:.2f} m/s, {summary['collisions']} collisions, "
+        f"{head}\n{summary.distance_m:.1f} m in {summary.sim_time_s:.1f} s simulated, "
+        f"mean {summary.mean_speed_mps:.2f} m/s, {summary.collisions} collisions, "
         f"min clearance {'–' if clearance is None else f'{clearance:.2f} m'}"
     )
 
 
-def plot_run(tmap: TunnelMap, summary: Mapping[str, Any], trace: Trace, path: Path) -> None:
+def plot_run(tmap: TunnelMap, summary: RunSummary, trace: Trace, path: Path) -> None:
     """Draw one run of ``simulate()`` to ``path`` (PNG or SVG by suffix), atomically."""
     fmt = check_plot_path(path)
     save_figure(lambda: _figure(tmap, summary, trace), path, fmt, salt="mailbot-sim")
 
 
-def _figure(tmap: TunnelMap, summary: Mapping[str, Any], trace: Trace) -> Figure:
+def _figure(tmap: TunnelMap, summary: RunSummary, trace: Trace) -> Figure:
     figure = Figure(figsize=FIGSIZE_IN, dpi=DPI, layout="constrained")
     ax = figure.add_subplot()
     _draw_geometry(ax, tmap)
-    route = [str(j) for j in summary.get("path", []) if j in tmap.junctions]
+    route = [j for j in summary.path if j in tmap.junctions]
     placed = [(j, tmap.junctions[j].position) for j in route]
     points = [(float(p[0]), float(p[1])) for _, p in placed if p is not None]
     if len(points) >= 2:
@@ -95,7 +93,7 @@ def _figure(tmap: TunnelMap, summary: Mapping[str, Any], trace: Trace) -> Figure
         ax.plot(
             xs[:1], ys[:1], marker="o", color=_START, markersize=8, linestyle="none", zorder=6, label="start"
         )
-        end_label = "end (delivered)" if summary.get("outcome") == "delivered" else "end (failed)"
+        end_label = "end (delivered)" if summary.delivered else "end (failed)"
         ax.plot(
             xs[-1:],
             ys[-1:],

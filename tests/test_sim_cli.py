@@ -75,6 +75,7 @@ def deliveries(tmp_path_factory: pytest.TempPathFactory) -> tuple[Delivery, Deli
         return _deliver(folder / "run.png"), _deliver(folder / "run.svg")
 
 
+@pytest.mark.slow
 def test_sim_json_delivers_uc_to_canal(deliveries: tuple[Delivery, Delivery]) -> None:
     first, _ = deliveries
     summary = first.summary
@@ -89,6 +90,7 @@ def test_sim_json_delivers_uc_to_canal(deliveries: tuple[Delivery, Delivery]) ->
     assert summary["junctions"][-1] == {"junction": "Canal", "action": "arrive", "ok": True}
 
 
+@pytest.mark.slow
 def test_sim_same_seed_same_summary(deliveries: tuple[Delivery, Delivery]) -> None:
     first, second = deliveries
     a = {k: v for k, v in first.summary.items() if k != "wall_time_s"}
@@ -96,6 +98,7 @@ def test_sim_same_seed_same_summary(deliveries: tuple[Delivery, Delivery]) -> No
     assert a == b
 
 
+@pytest.mark.slow
 def test_sim_plot_png_and_svg(deliveries: tuple[Delivery, Delivery]) -> None:
     png, svg = deliveries
     assert png.plot.read_bytes().startswith(PNG_SIGNATURE)
@@ -120,6 +123,7 @@ def test_sim_unknown_junction_is_one_line(capsys: pytest.CaptureFixture[str]) ->
     assert err == "no junction 'Nowhere' in the map\n"
 
 
+@pytest.mark.slow
 def test_sim_unknown_junction_prints_no_traceback(tmp_path: Path) -> None:
     without_debug = {k: v for k, v in os.environ.items() if k != "MAILBOT_DEBUG"}
     result = subprocess.run(
@@ -147,6 +151,7 @@ def test_sim_same_junction_twice_is_one_line(capsys: pytest.CaptureFixture[str])
     assert code == 1 and err.count("\n") == 1
 
 
+@pytest.mark.slow
 def test_bench_intersections_json_shape(capsys: pytest.CaptureFixture[str]) -> None:
     code, out, _ = run(capsys, "bench", "intersections", "--trials", "8", "--json")
     assert code == 0
@@ -161,7 +166,7 @@ def test_bench_intersections_json_shape(capsys: pytest.CaptureFixture[str]) -> N
 
 
 def test_bench_trials_depend_on_seed_and_index_only() -> None:
-    from mailbot.commands.bench import draw_trials, trial_map, trial_route
+    from mailbot.bench.trials import draw_trials, trial_map, trial_route
 
     trials = draw_trials(10, 7)
     assert [t.action.value for t in trials] == ["straight"] * 3 + ["left"] * 3 + ["right"] * 2 + [
@@ -176,7 +181,7 @@ def test_bench_trials_depend_on_seed_and_index_only() -> None:
 
 
 def test_noise_choices_are_the_simulators() -> None:
-    from mailbot.commands.sim import NOISE_CHOICES
+    from mailbot.commands.args import NOISE_CHOICES
     from mailbot.sim.robot import SensorNoise
 
     assert tuple(n.value for n in SensorNoise) == NOISE_CHOICES

@@ -9,72 +9,24 @@ delivery failed (the reason goes to stderr) or the arguments name something that
 from __future__ import annotations
 
 import argparse
-import itertools
 import json
-import math
 import sys
-from collections.abc import Callable, Mapping, Sequence
+from collections.abc import Callable
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING
 
+from mailbot.commands.args import DEFAULT_MAP, add_noise_option, noise_of, non_negative_int, speed
 from mailbot.errors import MailbotError
 
 if TYPE_CHECKING:
     from rich.console import Console
     from rich.table import Table
 
-    from mailbot.sim.robot import SensorNoise
+    from mailbot.simulation import RunSummary
     from mapping.model import TunnelMap
 
 #: The ``progress`` callback of ``simulate()``: (distance driven, route length), metres.
 Progress = Callable[[float, float], None]
-
-DEFAULT_MAP = "carleton"
-MAX_SPEED_LIMIT = 0.5  # the Create 2's top wheel speed
-#: SensorNoise's values, spelled out so that parsing arguments does not import the simulator.
-NOISE_CHOICES = ("none", "nominal", "lineage")
-
-
-def non_negative_int(text: str) -> int:
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"not a whole number: {text!r}") from None
-    if value < 0:
-        raise argparse.ArgumentTypeError(f"must be 0 or more, not {value}")
-    return value
-
-
-def positive_int(text: str) -> int:
-    value = non_negative_int(text)
-    if value == 0:
-        raise argparse.ArgumentTypeError("must be 1 or more, not 0")
-    return value
-
-
-def speed(text: str) -> float:
-    try:
-        value = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"not a number: {text!r}") from None
-    if not 0 < value <= MAX_SPEED_LIMIT:
-        raise argparse.ArgumentTypeError(f"must be above 0 and at most {MAX_SPEED_LIMIT} m/s, not {value}")
-    return value
-
-
-def add_noise_option(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument(
-        "--noise",
-        choices=NOISE_CHOICES,
-        default="nominal",
-        help="sensor models: none (ideal), nominal (default) or lineage (its IR profile and wheel slip)",
-    )
-
-
-def noise_of(args: argparse.Namespace) -> SensorNoise:
-    from mailbot.sim.robot import SensorNoise
-
-    return SensorNoise(args.noise)
 
 
 def register(verbs: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
@@ -136,7 +88,9 @@ def _sim(args: argparse.Namespace) -> int:
 
     from mailbot import config as robot_config
     from mailbot.simulation import Trace, simulate
+    from mailbot.stack import route_length_m
     from mapping import store
+    from mapping.geometry import build_geometry
     from mapping.planner import plan
 
     plot_path = Path(args.plot) if args.plot else None
@@ -153,7 +107,7 @@ def _sim(args: argparse.Namespace) -> int:
     trace = Trace() if plot_path is not None else None
     console = Console()
 
-    def run(progress: Progress | None) -> dict[str, Any]:
+    def run(progress: Progress | None) -> RunSummary:
         return simulate(
             tmap,
             origin,
@@ -172,42 +126,29 @@ def _sim(args: argparse.Namespace) -> int:
         summary = run(None)
     else:
         summary = _with_bar(
-            console, f"delivering {origin} → {destination}", route_length(tmap, route.path), run
+            console, f"delivering {origin} → {destination}", route_length_m(route, build_geometry(tmap)), run
         )
     if plot_path is not None and trace is not None:
         from mailbot.plot import plot_run
 
         plot_run(tmap, summary, trace, plot_path)
     if args.json:
-        print(json.dumps(summary))
+        print(json.dumps(summary.to_json()))
     else:
         console.print(summary_table(summary))
         if plot_path is not None:
             console.print(f"plot: {plot_path}")
         if record is not None:
             console.print(f"record: {record}")
-    if summary["outcome"] != "delivered":
-        print(f"mailbot sim: delivery failed: {summary['reason']}", file=sys.stderr)
+    if not summary.delivered:
+        print(f"mailbot sim: delivery failed: {summary.reason}", file=sys.stderr)
         return 1
     return 0
 
 
-def route_length(tmap: TunnelMap, path: Sequence[str]) -> float:
-    """The route's length from the map's hallway lengths, else from junction positions."""
-    total = 0.0
-    for a, b in itertools.pairwise(path):
-        hallway = tmap.hallway(a, b)
-        pa, pb = tmap.junctions[a].position, tmap.junctions[b].position
-        if hallway is not None and hallway.length_m is not None:
-            total += hallway.length_m
-        elif pa is not None and pb is not None:
-            total += math.dist(pa, pb)
-    return total
-
-
 def _with_bar(
-    console: Console, description: str, length: float, run: Callable[[Progress | None], dict[str, Any]]
-) -> dict[str, Any]:
+    console: Console, description: str, length: float, run: Callable[[Progress | None], RunSummary]
+) -> RunSummary:
     """Run with a progress bar of distance driven against route length (none off a terminal)."""
     from rich import progress as rp
 
@@ -225,35 +166,35 @@ def _with_bar(
             bar.update(task, total=length, completed=min(travelled, length), driven=travelled)
 
         summary = run(progress)
-        bar.update(task, driven=summary["distance_m"])
-        if summary["outcome"] == "delivered":
+        bar.update(task, driven=summary.distance_m)
+        if summary.delivered:
             bar.update(task, completed=bar.tasks[0].total)
     return summary
 
 
-def summary_table(summary: Mapping[str, Any]) -> Table:
+def summary_table(summary: RunSummary) -> Table:
     from rich.table import Table
 
-    delivered = summary["outcome"] == "delivered"
-    table = Table(title=f"{summary['from']} → {summary['to']}", show_header=False)
+    outcome = f"[green]{summary.outcome}[/]" if summary.delivered else f"[red]{summary.outcome}[/]"
+    table = Table(title=f"{summary.origin} → {summary.destination}", show_header=False)
     table.add_column("", style="bold")
     table.add_column("")
-    clearance = summary["min_clearance_m"]
+    clearance = summary.min_clearance_m
     rows = [
-        ("outcome", f"[green]{summary['outcome']}[/]" if delivered else f"[red]{summary['outcome']}[/]"),
-        ("reason", str(summary["reason"])),
-        ("path", " → ".join(summary["path"])),
-        ("sim time", f"{summary['sim_time_s']:.1f} s"),
-        ("wall time", f"{summary['wall_time_s']:.2f} s"),
-        ("distance", f"{summary['distance_m']:.1f} m"),
-        ("mean speed", f"{summary['mean_speed_mps']:.3f} m/s"),
-        ("collisions", str(summary["collisions"])),
+        ("outcome", outcome),
+        ("reason", summary.reason),
+        ("path", " → ".join(summary.path)),
+        ("sim time", f"{summary.sim_time_s:.1f} s"),
+        ("wall time", f"{summary.wall_time_s:.2f} s"),
+        ("distance", f"{summary.distance_m:.1f} m"),
+        ("mean speed", f"{summary.mean_speed_mps:.3f} m/s"),
+        ("collisions", str(summary.collisions)),
         ("min clearance", "–" if clearance is None else f"{clearance:.3f} m"),
-        ("on a dock", "yes" if summary.get("docked") else "no"),
+        ("on a dock", "yes" if summary.docked else "no"),
     ]
-    if summary.get("battery_fraction") is not None:
-        rows.append(("battery", f"{summary['battery_fraction']:.0%}"))
-    for report in summary["junctions"]:
+    if summary.battery_fraction is not None:
+        rows.append(("battery", f"{summary.battery_fraction:.0%}"))
+    for report in summary.junctions:
         ok = "[green]ok[/]" if report.get("ok") else "[red]not ok[/]"
         rows.append((f"junction {report.get('junction')}", f"{report.get('action')}, {ok}"))
     for key, value in rows:

@@ -1,0 +1,57 @@
+"""Argument types and options the verbs share: the default map, ``--noise``, whole numbers and
+speeds, checked by argparse (a bad value is a usage error, exit 2)."""
+
+from __future__ import annotations
+
+import argparse
+from typing import TYPE_CHECKING
+
+if TYPE_CHECKING:
+    from mailbot.sim.robot import SensorNoise
+
+DEFAULT_MAP = "carleton"
+MAX_SPEED_LIMIT = 0.5  # the Create 2's top wheel speed
+#: SensorNoise's values, spelled out so that parsing arguments does not import the simulator.
+NOISE_CHOICES = ("none", "nominal", "lineage")
+
+
+def non_negative_int(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"not a whole number: {text!r}") from None
+    if value < 0:
+        raise argparse.ArgumentTypeError(f"must be 0 or more, not {value}")
+    return value
+
+
+def positive_int(text: str) -> int:
+    value = non_negative_int(text)
+    if value == 0:
+        raise argparse.ArgumentTypeError("must be 1 or more, not 0")
+    return value
+
+
+def speed(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"not a number: {text!r}") from None
+    if not 0 < value <= MAX_SPEED_LIMIT:
+        raise argparse.ArgumentTypeError(f"must be above 0 and at most {MAX_SPEED_LIMIT} m/s, not {value}")
+    return value
+
+
+def add_noise_option(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument(
+        "--noise",
+        choices=NOISE_CHOICES,
+        default="nominal",
+        help="sensor models: none (ideal), nominal (default) or lineage (its IR profile and wheel slip)",
+    )
+
+
+def noise_of(args: argparse.Namespace) -> SensorNoise:
+    from mailbot.sim.robot import SensorNoise
+
+    return SensorNoise(args.noise)
