@@ -3,7 +3,7 @@
     python -m benchmarks.ble_fit [--lineage DIR] [--json]
 
 Sources, read in place and never copied into the project:
-- the eight 2023–24 beacons' 1 m / 10 m readings (quoted in research/seed-lineage.md §5, below);
+- the eight 2023–24 beacons' 1 m / 10 m readings, as that team recorded them (below; docs/ble.md);
 - the 2023 report's average of −90 dBm at 14.2 m (seed §3.3), counted as five readings because
   the report averaged five beacons;
 - the 2021–22 distance experiment (``2021-22/beacon-testing/``): a scanner log per run and, in
@@ -45,7 +45,7 @@ from mailbot.sim.radio import probe
 
 REPO = Path(__file__).resolve().parents[1]
 
-#: 2023–24 readings (dBm) at 1 m and 10 m, by MAC prefix, as seed-lineage.md §5 quotes them.
+#: 2023–24 readings (dBm) at 1 m and 10 m, by MAC prefix, as that team recorded them (docs/ble.md).
 READINGS_2023_24: dict[str, tuple[float, float]] = {
     "e2:77": (-73.0, -90.0),
     "ea:2f": (-69.0, -87.0),

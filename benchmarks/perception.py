@@ -49,21 +49,17 @@ PROFILES = ("gp2y0a41", "gp2y0a21", "lineage")
 SEED_RECEPTION = 0.876
 
 
-def _macs(tmap: TunnelMap) -> dict[str, str]:
-    return {mac: beacon for beacon, mac in tmap.beacons.items()}
-
-
 def _speed_run(seconds: float) -> tuple[float, float, int, int]:
     """(wall seconds, CPU seconds, beacon packets, collisions) for one seeded run."""
     tmap = store.load("carleton").require_valid()
     world = World(tmap, fading_rng=np.random.default_rng(1))
     # Canal–Nicol (100 m, a beacon at each end): 300 s at 0.3 m/s stays inside it.
-    x, y, heading = world.hallway_pose("Canal", "Nicol", 3.0, 0.17 + 0.15)
+    x, y, heading = world.geometry.hallway_pose("Canal", "Nicol", 3.0, 0.17 + 0.15)
     clock, config = SimClock(), Config()
     robot = SimRobot(world, clock, np.random.default_rng(0), start=TruePose(x, y, heading), config=config)
     robot.start()
     robot.full()
-    perception = Perception(config, _macs(tmap), profile=robot.ir_profile)
+    perception = Perception(config, tmap.beacon_macs(), profile=robot.ir_profile)
     robot.drive(DriveCommand(0.3, 0.0))
     packets = 0
     wall0, cpu0 = time.perf_counter(), time.process_time()
@@ -207,7 +203,7 @@ def beacon(passes: int) -> dict[str, Any]:
         )
         robot.start()
         robot.full()
-        perception = Perception(config, _macs(tmap), profile=robot.ir_profile)
+        perception = Perception(config, tmap.beacon_macs(), profile=robot.ir_profile)
         robot.drive(DriveCommand(v, 0.0))
         trail: list[tuple[float, float]] = []
         peaks: list[float] = []

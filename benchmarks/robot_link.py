@@ -27,14 +27,14 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from mailbot.clock import MonotonicClock, SimClock
-from mailbot.commands.emulate import build_robot
 from mailbot.messages import DriveCommand
 from mailbot.robot import packets
 from mailbot.robot.consistency import ConsistencyGate
 from mailbot.robot.create2 import Create2
-from mailbot.robot.emulator import Faults, OiEmulator
 from mailbot.robot.stream import StreamParser
+from mailbot.sim.emulator import Faults, OiEmulator
 from mailbot.sim.robot import SensorNoise
+from mailbot.sim.station import robot_at_station
 from mapping import store
 
 PERIOD_S = 0.015
@@ -43,7 +43,7 @@ FORWARD = DriveCommand(0.2, 0.0)
 
 def _emulator(clock: MonotonicClock | SimClock, faults: Faults | None = None, seed: int = 0) -> OiEmulator:
     tmap = store.load("carleton").require_valid()
-    robot = build_robot(tmap, "UC", seed=seed, clock=clock, noise=SensorNoise.NOMINAL)
+    robot = robot_at_station(tmap, "UC", seed=seed, clock=clock, noise=SensorNoise.NOMINAL)
     return OiEmulator(robot, faults=faults, rng=np.random.default_rng(seed + 1))
 
 

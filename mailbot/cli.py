@@ -14,8 +14,7 @@ from collections.abc import Sequence
 
 from mailbot import __version__
 from mailbot.commands import bench, calibrate, emulate, jobs, probe, run, sim, tune
-from mailbot.errors import MailbotError
-from mapping.errors import MapError
+from mapping.errors import UserError
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -43,7 +42,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     try:
         code: int = args.handler(args)
-    except (MailbotError, MapError) as exc:
+    except UserError as exc:
         for line in exc.lines:
             print(line, file=sys.stderr)
         return 1

@@ -115,7 +115,7 @@ class BleConfig:
 
 @dataclass(frozen=True, slots=True)
 class WallFollowConfig:
-    """The wall-follow law's setpoint and gains (``trees.motion.WallFollowGains``); the defaults
+    """The wall-follow law's setpoint and gains (``trees.motion.wall_follow``); the defaults
     are the hand-set ones, ``mailbot tune --write-config`` stores tuned ones (docs/tuning.md)."""
 
     setpoint_m: float = 0.15
@@ -279,10 +279,6 @@ def _describe(kind: Any) -> str:
     if typing.get_origin(kind) is dict:
         return f"a table of {_describe(typing.get_args(kind)[1])}s"
     return names.get(kind, str(kind))
-
-
-def to_dict(config: Config) -> dict[str, Any]:
-    return dataclasses.asdict(config)
 
 
 def update(path: Path, section: str, values: dict[str, Any]) -> Config:

@@ -2,12 +2,8 @@
 
 from __future__ import annotations
 
-from collections.abc import Iterable
+from mapping.errors import UserError
 
 
-class MailbotError(Exception):
+class MailbotError(UserError):
     """A user-caused failure (bad argument, bad file, missing device); printed one line each, no traceback."""
-
-    def __init__(self, message: str | Iterable[str]) -> None:
-        self.lines = [message] if isinstance(message, str) else [str(m) for m in message]
-        super().__init__("\n".join(self.lines))

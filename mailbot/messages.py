@@ -1,4 +1,4 @@
-"""The messages that flow through the one loop (DESIGN.md §3), as small frozen dataclasses.
+"""The messages that flow through the one loop (docs/architecture.md), as small frozen dataclasses.
 
 SI units throughout (m, s, rad, m/s, A, Ah, V), except where a value has no SI unit: encoder
 counts and the Create's own codes (dock IR, charging state, light-bumper signal strength) are
@@ -31,6 +31,39 @@ class ChargingState(IntEnum):
     WAITING = 4
     FAULT = 5
 
+    @property
+    def charging(self) -> bool:
+        """Is current flowing into the pack (full or trickle charge)?"""
+        return self in (ChargingState.FULL_CHARGING, ChargingState.TRICKLE_CHARGING)
+
+
+#: A Roomba 600 Home Base's IR characters (packet 17): this prefix, with a bit for each beam seen.
+DOCK_PREFIX, DOCK_PREFIX_MASK = 0xA0, 0xF0
+DOCK_RED, DOCK_GREEN, DOCK_FORCE_FIELD = 0x08, 0x04, 0x01
+
+
+def dock_character(red: bool, green: bool, force_field: bool) -> int:
+    """The character the omni receiver reads for the beams it sees (0 for none)."""
+    bits = (DOCK_RED if red else 0) | (DOCK_GREEN if green else 0) | (DOCK_FORCE_FIELD if force_field else 0)
+    return DOCK_PREFIX | bits if bits else 0
+
+
+def dock_beams(code: int) -> tuple[bool, bool, bool]:
+    """(red, green, force field) in a character; all False for anything but a dock's."""
+    if (code & DOCK_PREFIX_MASK) != DOCK_PREFIX:
+        return False, False, False
+    return bool(code & DOCK_RED), bool(code & DOCK_GREEN), bool(code & DOCK_FORCE_FIELD)
+
+
+#: The Create's wheel encoders are 16-bit counters that wrap.
+ENCODER_WRAP = 1 << 16
+
+
+def count_delta(new: int, old: int = 0) -> int:
+    """Signed change of a wrapping 16-bit counter, in [-32768, 32767] (``old`` 0: the count as a
+    signed 16-bit value)."""
+    return (new - old + ENCODER_WRAP // 2) % ENCODER_WRAP - ENCODER_WRAP // 2
+
 
 @dataclass(frozen=True, slots=True)
 class BaseSensors:
@@ -44,7 +77,7 @@ class BaseSensors:
     wheel_drop_right: bool = False
     cliff: bool = False  # any of the four cliff sensors
     light_bumper: tuple[int, int, int, int, int, int] = (0, 0, 0, 0, 0, 0)  # L, FL, CL, CR, FR, R; 0–4095
-    dock_ir: int = 0  # omni IR character (packet 17); 161–173 are the dock's beams
+    dock_ir: int = 0  # omni IR character (packet 17); a dock's beams: dock_beams()
     charging_state: ChargingState = ChargingState.NOT_CHARGING
     home_base: bool = False  # on a powered dock's contacts (packet 34 bit 1)
     battery_charge_ah: float = 0.0
@@ -171,6 +204,18 @@ class BeaconTrack:
     rssi_std_db: float
     phase: BeaconEventKind
     last_heard: float
+
+
+@dataclass(frozen=True, slots=True)
+class MapPose:
+    """The robot's pose on the map (the localiser's): map frame, and where along which hallway."""
+
+    x: float
+    y: float
+    heading: float
+    hallway: tuple[str, str] | None = None  # from, to
+    along_m: float = 0.0  # distance along the hallway from its start junction's centre
+    length_m: float = 0.0  # the hallway's length centre to centre
 
 
 @dataclass(frozen=True, slots=True)

@@ -1,7 +1,7 @@
-"""One simulated delivery: the world, the robot, perception, the tree and the runner, assembled.
+"""One simulated delivery: a world, a simulated robot in it, and the stack (``mailbot.stack``).
 
-``simulate()`` is what ``mailbot sim`` and ``mailbot bench`` run; its result is the summary
-``mailbot sim --json`` prints (issue 4). A run is a function of its arguments: every random
+``simulate()`` is what ``mailbot sim`` and ``mailbot bench`` run; its result is a ``RunSummary``,
+whose ``to_json()`` is what ``mailbot sim --json`` prints. A run is a function of its arguments: every random
 number comes from generators seeded by ``seed``.
 """
 
@@ -15,32 +15,19 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-import py_trees
 
 from mailbot.clock import SimClock
 from mailbot.config import Config
-from mailbot.messages import BeaconEventKind, ChargingState
-from mailbot.perception.localiser import Localiser
-from mailbot.perception.pipeline import Perception
-from mailbot.runner import Recorder, Runner
+from mailbot.messages import BeaconEventKind
+from mailbot.runner import Recorder
 from mailbot.sim.crowd import Crowd
-from mailbot.sim.robot import RobotParams, SensorNoise, SimRobot, TruePose
+from mailbot.sim.robot import RobotParams, SensorNoise, SimRobot
 from mailbot.sim.world import World
-from mapping.geometry import dock_poses
+from mailbot.stack import TIME_PER_METRE_S, build_stack, route_length_m, time_limit_s, tree_context
+from mapping.geometry import Placement
 from mapping.model import TunnelMap
 from mapping.planner import Route, plan
-from trees.context import TreeContext
-from trees.motion import WallFollowGains
-from trees.root import create_root
-
-#: A delivery that has not ended after this many simulated seconds per metre of route has failed
-#: (a route replaced on the way, for a charge stop, adds its own length's worth).
-TIME_PER_METRE_S = 12.0
-#: A robot starting at a dock station starts on the dock's contacts: its centre this far in front.
-DOCK_START_M = 0.19
-
-
-CHARGING = (ChargingState.FULL_CHARGING, ChargingState.TRICKLE_CHARGING)
+from trees.keys import Outcome, OutcomeReason
 
 
 @dataclass(slots=True)
@@ -51,20 +38,53 @@ class Trace:
     events: list[tuple[float, float, str]] = field(default_factory=list)
 
 
-def start_pose(world: World, ctx: TreeContext, origin: str, towards: str) -> TruePose:
-    along = ctx.square_m(origin) / 2 + 0.3
-    x, y, heading = world.hallway_pose(origin, towards, along, ctx.lane_offset_m)
-    return TruePose(x, y, heading)
+@dataclass(frozen=True, slots=True)
+class RunSummary:
+    """How one simulated delivery went: what ``mailbot sim --json`` prints (:meth:`to_json`)."""
 
+    origin: str
+    destination: str
+    path: tuple[str, ...]
+    ended: Outcome  # how the mission ended: the tree's outcome, or a timeout
+    sim_time_s: float
+    wall_time_s: float
+    distance_m: float
+    mean_speed_mps: float
+    collisions: int
+    min_clearance_m: float | None  # closest the body came to a wall or person; None if never near
+    junctions: tuple[dict[str, Any], ...]  # the junction reports, in order
+    docked: bool  # ended on a dock's contacts
+    battery_fraction: float | None
 
-def dock_start_pose(world: World, junction: str) -> TruePose | None:
-    """On the contacts of the dock at ``junction`` (None when it has none), facing the dock."""
-    pose = dock_poses(world.map, world.geometry).get(junction)
-    if pose is None:
-        return None
-    x, y, facing = pose
-    heading = (facing + 2 * math.pi) % (2 * math.pi) - math.pi  # facing + π, wrapped
-    return TruePose(x + DOCK_START_M * math.cos(facing), y + DOCK_START_M * math.sin(facing), heading)
+    @property
+    def delivered(self) -> bool:
+        return self.ended.delivered
+
+    @property
+    def reason(self) -> str:
+        return self.ended.text
+
+    @property
+    def outcome(self) -> str:
+        return "delivered" if self.delivered else "failed"
+
+    def to_json(self) -> dict[str, Any]:
+        return {
+            "outcome": self.outcome,
+            "reason": self.reason,
+            "from": self.origin,
+            "to": self.destination,
+            "path": list(self.path),
+            "sim_time_s": self.sim_time_s,
+            "wall_time_s": self.wall_time_s,
+            "distance_m": self.distance_m,
+            "mean_speed_mps": self.mean_speed_mps,
+            "collisions": self.collisions,
+            "min_clearance_m": self.min_clearance_m,
+            "junctions": list(self.junctions),
+            "docked": self.docked,
+            "battery_fraction": self.battery_fraction,
+        }
 
 
 def _charge_limit_s(params: RobotParams) -> float:
@@ -87,11 +107,11 @@ def simulate(
     progress: Callable[[float, float], None] | None = None,
     trace: Trace | None = None,
     max_sim_s: float | None = None,
-    start: TruePose | None = None,
+    start: Placement | None = None,
     route: Route | None = None,
     charge_fraction: float = 1.0,
     params: RobotParams | None = None,
-) -> dict[str, Any]:
+) -> RunSummary:
     """``start`` and ``route`` override the station start and the shortest route (benchmarks
     start mid-hallway and drive routes no planner would choose, such as a u-turn and back).
 
@@ -113,50 +133,41 @@ def simulate(
         if pedestrians
         else None
     )
-    ctx = TreeContext(tmap, world.geometry, gains=WallFollowGains.from_config(config.wall_follow))
     clock = SimClock()
-    start = (
-        start or dock_start_pose(world, route.path[0]) or start_pose(world, ctx, route.path[0], route.path[1])
-    )
+    ctx = tree_context(tmap, config, world.geometry)
+    placement = start or ctx.start_placement(route.path)
     robot = SimRobot(
         world,
         clock,
         rng,
-        start=start,
+        start=placement,
         config=config,
         noise=noise,
         crowd=crowd,
         params=params,
         charge_fraction=charge_fraction,
     )
-    perception = Perception(config, {mac: b for b, mac in tmap.beacons.items()}, profile=robot.ir_profile)
-    localiser = Localiser(tmap, World(tmap), config)
-    localiser.reset(start.x, start.y, start.heading)
-    py_trees.blackboard.Blackboard.clear()
-    tree = py_trees.trees.BehaviourTree(create_root(ctx))
     recorder = Recorder.to_file(record) if record else None
-    runner = Runner(robot, clock, perception, localiser, tree, tmap, recorder=recorder)
-    runner.start(route, max_speed)
-    length = route.length_m or sum(
-        math.dist(tmap.junctions[a].position or (0, 0), tmap.junctions[b].position or (0, 0))
-        for a, b in zip(route.path, route.path[1:], strict=False)
-    )
-    limit_s = max_sim_s or max(120.0, length * TIME_PER_METRE_S)
+    stack = build_stack(robot, clock, ctx, config, ir_profile=robot.ir_profile, recorder=recorder)
+    stack.place(placement)
+    runner = stack.runner
+    stack.start(route, max_speed)
+    length = route_length_m(route, world.geometry)
+    limit_s = max_sim_s or time_limit_s(route, world.geometry)
     charge_limit_s = _charge_limit_s(params)
     charging_s = 0.0
     driving = route
-    travelled, last = 0.0, (start.x, start.y)
+    travelled, last = 0.0, (placement.x, placement.y)
     wall0 = time.perf_counter()
-    reason = "timeout"
-    delivered = False
+    ended = Outcome(False, OutcomeReason.TIMEOUT)
     frame = None
     while clock.now() - charging_s < limit_s and charging_s < charge_limit_s:
         frame = runner.tick()
-        if frame.base.charging_state in CHARGING:
+        if frame.base.charging_state.charging:
             charging_s += runner.period_s
         current = runner.route
         if current is not None and current is not driving and max_sim_s is None:
-            limit_s += max(current.length_m or 0.0, 60.0) * TIME_PER_METRE_S
+            limit_s += max(route_length_m(current, world.geometry), 60.0) * TIME_PER_METRE_S
             driving = current
         pose = robot.truth
         travelled += math.hypot(pose.x - last[0], pose.y - last[1])
@@ -173,24 +184,23 @@ def simulate(
             progress(travelled, length)
         outcome = runner.outcome
         if outcome is not None:
-            delivered, reason = outcome.delivered, outcome.reason
+            ended = outcome
             break
     if recorder is not None:
         recorder.close()
     sim_s = clock.now()
-    return {
-        "outcome": "delivered" if delivered else "failed",
-        "reason": reason,
-        "from": origin,
-        "to": destination,
-        "path": list(route.path),
-        "sim_time_s": round(sim_s, 2),
-        "wall_time_s": round(time.perf_counter() - wall0, 3),
-        "distance_m": round(travelled, 2),
-        "mean_speed_mps": round(travelled / sim_s, 3) if sim_s > 0 else 0.0,
-        "collisions": robot.collisions,
-        "min_clearance_m": round(robot.min_clearance_m, 3) if math.isfinite(robot.min_clearance_m) else None,
-        "junctions": runner.junctions,
-        "docked": bool(frame is not None and frame.base.home_base),
-        "battery_fraction": round(float(frame.base.battery_fraction), 3) if frame is not None else None,
-    }
+    return RunSummary(
+        origin=origin,
+        destination=destination,
+        path=route.path,
+        ended=ended,
+        sim_time_s=round(sim_s, 2),
+        wall_time_s=round(time.perf_counter() - wall0, 3),
+        distance_m=round(travelled, 2),
+        mean_speed_mps=round(travelled / sim_s, 3) if sim_s > 0 else 0.0,
+        collisions=robot.collisions,
+        min_clearance_m=round(robot.min_clearance_m, 3) if math.isfinite(robot.min_clearance_m) else None,
+        junctions=tuple(runner.junctions),
+        docked=bool(frame is not None and frame.base.home_base),
+        battery_fraction=round(float(frame.base.battery_fraction), 3) if frame is not None else None,
+    )

@@ -44,12 +44,17 @@ class Problem:
         return f"{where}: {self.severity}: {self.message}"
 
 
-class MapError(Exception):
-    """A user-caused failure; ``lines`` are printed one per line, with no traceback."""
+class UserError(Exception):
+    """A user-caused failure (bad argument, bad file, missing device): ``lines`` are printed one
+    per line, with no traceback. The map's and the robot's errors are both of this kind."""
 
     def __init__(self, message: str | Iterable[str]) -> None:
         self.lines = [message] if isinstance(message, str) else [str(m) for m in message]
         super().__init__("\n".join(self.lines))
+
+
+class MapError(UserError):
+    """A map that cannot be read, edited or routed on."""
 
 
 def errors_in(problems: Iterable[Problem]) -> list[Problem]:

@@ -9,6 +9,8 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from itertools import pairwise
+from typing import NamedTuple
 
 import shapely
 from shapely import affinity
@@ -19,6 +21,18 @@ from mapping.model import SIDES, TunnelMap
 
 #: Width used for a hallway whose width the map does not give (the lineage's tunnels run 1.5–4 m).
 DEFAULT_WIDTH_M = 2.0
+#: A robot starting at a station starts this far past the edge of the station's square.
+STATION_START_M = 0.3
+#: A robot starting at a dock station starts on the dock's contacts: its centre this far in front.
+DOCK_START_M = 0.19
+
+
+class Placement(NamedTuple):
+    """A pose in the map frame: metres, and the heading counter-clockwise from +x."""
+
+    x: float
+    y: float
+    heading: float
 
 
 @dataclass(frozen=True, slots=True)
@@ -31,6 +45,56 @@ class TunnelGeometry:
 
     def contains(self, x: float, y: float) -> bool:
         return bool(self.free_space.covers(Point(x, y)))
+
+    def width(self, a: str, b: str) -> float:
+        """The hallway between ``a`` and ``b`` (either way round): its width, metres."""
+        return self.widths.get((a, b), self.widths.get((b, a), DEFAULT_WIDTH_M))
+
+    def square_m(self, junction: str) -> float:
+        """The side of ``junction``'s square (the default width for a junction with none)."""
+        area = self.junction_areas.get(junction)
+        return float(area.area) ** 0.5 if area is not None else DEFAULT_WIDTH_M
+
+    def hallway_ends(self, a: str, b: str) -> tuple[tuple[float, float], tuple[float, float]]:
+        """The centres of junctions ``a`` and ``b``, in that order (the hallway must be placed)."""
+        line = self.centrelines.get((a, b))
+        if line is not None:
+            start, end = line.coords
+        else:
+            line = self.centrelines.get((b, a))
+            if line is None:
+                raise KeyError(f"hallway {a}–{b} has no positions")
+            end, start = line.coords
+        return (float(start[0]), float(start[1])), (float(end[0]), float(end[1]))
+
+    def path_length_m(self, path: tuple[str, ...]) -> float | None:
+        """Centre to centre along ``path`` (None when a hallway on it has no positions)."""
+        total = 0.0
+        for a, b in pairwise(path):
+            try:
+                pa, pb = self.hallway_ends(a, b)
+            except KeyError:
+                return None
+            total += math.dist(pa, pb)
+        return total
+
+    def hallway_pose(self, a: str, b: str, along_m: float, right_gap_m: float) -> Placement:
+        """``along_m`` down the hallway from ``a`` towards ``b``, facing ``b``, with the robot's
+        centre ``right_gap_m`` from the right-hand wall."""
+        try:
+            pa, pb = self.hallway_ends(a, b)
+        except KeyError:
+            raise ValueError(f"hallway {a}–{b} has no positions") from None
+        width = self.widths[(a, b) if (a, b) in self.widths else (b, a)]
+        heading = math.atan2(pb[1] - pa[1], pb[0] - pa[0])
+        ux, uy = math.cos(heading), math.sin(heading)
+        lateral = width / 2 - right_gap_m  # to the right of the centreline, negative = right
+        return Placement(pa[0] + ux * along_m + uy * lateral, pa[1] + uy * along_m - ux * lateral, heading)
+
+    def station_start(self, origin: str, towards: str, lane_offset_m: float) -> Placement:
+        """Where a run from ``origin`` towards ``towards`` starts when not on a dock: just past
+        the origin's square, in the lane ``lane_offset_m`` from the right wall."""
+        return self.hallway_pose(origin, towards, self.square_m(origin) / 2 + STATION_START_M, lane_offset_m)
 
     def clearance(self, x: float, y: float) -> float:
         """Distance from a point to the nearest wall (metres)."""
@@ -99,9 +163,29 @@ def dock_poses(tmap: TunnelMap, geometry: TunnelGeometry) -> dict[str, tuple[flo
         free = [side for side in SIDES if junction.exit(side).neighbour is None]
         if not free:
             continue
-        half = math.sqrt(geometry.junction_areas[junction.id].area) / 2
+        half = geometry.square_m(junction.id) / 2
         # Compass bearing (clockwise from +y) to a map angle (counter-clockwise from +x).
         out = math.radians(90.0 - (junction.bearing_deg + free[0].bearing_deg))
         x, y = junction.position
         poses[junction.id] = (x + half * math.cos(out), y + half * math.sin(out), out + math.pi)
     return poses
+
+
+def dock_start(tmap: TunnelMap, geometry: TunnelGeometry, junction: str) -> Placement | None:
+    """On the contacts of the dock at ``junction`` (None when it has none), facing the dock."""
+    pose = dock_poses(tmap, geometry).get(junction)
+    if pose is None:
+        return None
+    x, y, facing = pose
+    heading = (facing + 2 * math.pi) % (2 * math.pi) - math.pi  # facing + π, wrapped
+    return Placement(x + DOCK_START_M * math.cos(facing), y + DOCK_START_M * math.sin(facing), heading)
+
+
+def start_placement(
+    tmap: TunnelMap, geometry: TunnelGeometry, route_path: tuple[str, ...], lane_offset_m: float
+) -> Placement:
+    """Where a run along ``route_path`` starts: on its first junction's dock when it has one, else
+    in the lane of its first hallway (:meth:`TunnelGeometry.station_start`)."""
+    return dock_start(tmap, geometry, route_path[0]) or geometry.station_start(
+        route_path[0], route_path[1], lane_offset_m
+    )

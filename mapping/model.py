@@ -187,6 +187,19 @@ class TunnelMap:
         )
         return seen.most_common(1)[0][0] if seen else None
 
+    def beacon_junctions(self) -> dict[str, str]:
+        """Beacon id → the junction it marks (:meth:`junction_beacon`, inverted)."""
+        marks: dict[str, str] = {}
+        for junction in self.junctions:
+            beacon = self.junction_beacon(junction)
+            if beacon is not None:
+                marks[beacon] = junction
+        return marks
+
+    def beacon_macs(self) -> dict[str, str]:
+        """Beacon MAC → beacon id (the map's beacon list, inverted): what a scanner hears."""
+        return {mac: beacon for beacon, mac in self.beacons.items()}
+
     @property
     def lengths_known(self) -> bool:
         """True when every usable hallway has a length, so routes can minimise distance."""

@@ -88,7 +88,7 @@ def test_search_coordinates_round_trip() -> None:
     assert x[0] == pytest.approx(math.sqrt(6.0)) and x[1] == pytest.approx(4.9 / (2 * math.sqrt(6.0)))
     again = gains_of(x, 0.15)
     assert (again.c_e, again.c_a, again.max_curvature) == pytest.approx((6.0, 4.9, 4.0))
-    assert vector_of(WallFollowGains(c_e=1e4, c_a=0.0, max_curvature=100.0)).tolist() == [
+    assert vector_of(WallFollowGains(c_e=1e4, c_a=1e-3, max_curvature=100.0)).tolist() == [
         BOUNDS[0][1],
         BOUNDS[1][0],
         BOUNDS[2][1],
@@ -125,7 +125,6 @@ def test_two_workers_find_what_one_does() -> None:
 
 
 def test_config_defaults_are_the_hand_set_gains() -> None:
-    assert WallFollowGains.from_config(WallFollowConfig()) == WallFollowGains()
     assert Config().wall_follow == WallFollowConfig()
 
 
@@ -137,7 +136,6 @@ def test_wall_follow_section_round_trips(tmp_path: Path) -> None:
     loaded = config.load(path)
     assert loaded.wall_follow == WallFollowConfig(**values)
     assert loaded.ir.profile == "gp2y0a21"
-    assert WallFollowGains.from_config(loaded.wall_follow) == WallFollowGains(**values)
 
 
 @pytest.mark.parametrize(
@@ -160,7 +158,7 @@ def test_bad_gains_in_the_config_are_one_line_naming_the_file(
 
 
 def test_simulate_drives_with_the_configs_gains(monkeypatch: pytest.MonkeyPatch) -> None:
-    from mailbot import simulation
+    from mailbot import simulation, stack
     from mapping import store
 
     seen: list[WallFollowGains] = []
@@ -172,7 +170,7 @@ def test_simulate_drives_with_the_configs_gains(monkeypatch: pytest.MonkeyPatch)
         seen.append(ctx.gains)  # type: ignore[attr-defined]
         raise Built
 
-    monkeypatch.setattr(simulation, "create_root", capture)
+    monkeypatch.setattr(stack, "create_root", capture)
     tmap = store.load("carleton").require_valid()
     tuned = WallFollowConfig(0.14, 100.0, 18.0, 6.0)
     for cfg in (Config(), Config(wall_follow=tuned)):

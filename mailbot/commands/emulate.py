@@ -13,15 +13,11 @@ from pathlib import Path
 from types import FrameType
 from typing import TYPE_CHECKING
 
-from mailbot.commands.sim import DEFAULT_MAP, add_noise_option, noise_of
+from mailbot.commands.args import DEFAULT_MAP, add_noise_option, noise_of
 from mailbot.errors import MailbotError
 
 if TYPE_CHECKING:
-    from mailbot.clock import Clock
-    from mailbot.config import Config
-    from mailbot.robot.emulator import Faults
-    from mailbot.sim.robot import SensorNoise, SimRobot
-    from mapping.model import TunnelMap
+    from mailbot.sim.emulator import Faults
 
 
 def register(verbs: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
@@ -55,7 +51,7 @@ def register(verbs: argparse._SubParsersAction[argparse.ArgumentParser]) -> None
 
 
 def parse_faults(text: str) -> Faults:
-    from mailbot.robot.emulator import Faults
+    from mailbot.sim.emulator import Faults
 
     try:
         return Faults.parse(text)
@@ -63,58 +59,19 @@ def parse_faults(text: str) -> Faults:
         raise MailbotError(f"--fault: {exc}") from None
 
 
-def build_robot(
-    tmap: TunnelMap,
-    station: str | None,
-    *,
-    seed: int,
-    clock: Clock,
-    noise: SensorNoise,
-    config: Config | None = None,
-) -> SimRobot:
-    """A SimRobot at ``station`` (default the map's first station): on its dock's contacts when it
-    has one, else in the lane of its first hallway, facing away from it."""
-    import numpy as np
-
-    from mailbot.sim.robot import SimRobot
-    from mailbot.sim.world import World
-    from mailbot.simulation import dock_start_pose, start_pose
-    from trees.context import TreeContext
-
-    if station is None:
-        station = next((j.id for j in tmap.junctions.values() if j.station), None)
-        if station is None:
-            raise MailbotError("the map has no stations: give --at")
-    junction = tmap.junction(station)
-    if junction.position is None:
-        raise MailbotError(
-            f"junction {junction.id!r} has no position: the emulator needs a map drawn to scale"
-        )
-    world = World(tmap)
-    start = dock_start_pose(world, junction.id)
-    if start is None:
-        towards = next(
-            (n for _, n in junction.neighbours() if tmap.junctions[n].position is not None),
-            None,
-        )
-        if towards is None:
-            raise MailbotError(f"junction {junction.id!r} has no placed neighbour to start towards")
-        start = start_pose(world, TreeContext(tmap, world.geometry), junction.id, towards)
-    return SimRobot(world, clock, np.random.default_rng(seed), start=start, noise=noise, config=config)
-
-
 def _emulate(args: argparse.Namespace) -> int:
     import numpy as np
 
     from mailbot import config
     from mailbot.clock import MonotonicClock
-    from mailbot.robot.emulator import OiEmulator
     from mailbot.robot.sensor_link import SensorLinkServer
+    from mailbot.sim.emulator import OiEmulator
+    from mailbot.sim.station import robot_at_station
     from mapping import store
 
     faults = parse_faults(args.fault)
     tmap = store.load(args.map).require_valid()
-    robot = build_robot(
+    robot = robot_at_station(
         tmap, args.at, seed=args.seed, clock=MonotonicClock(), noise=noise_of(args), config=config.load()
     )
     link = Path(args.link) if args.link else None

@@ -18,7 +18,7 @@ from pathlib import Path
 from types import FrameType
 from typing import TYPE_CHECKING
 
-from mailbot.commands.sim import add_noise_option, noise_of
+from mailbot.commands.args import add_noise_option, noise_of
 from mailbot.errors import MailbotError
 
 if TYPE_CHECKING:
@@ -110,12 +110,12 @@ def _station(tmap: TunnelMap, name: str | None, cfg: Config) -> str:
 
 def _run(args: argparse.Namespace) -> int:
     from mailbot.clock import MonotonicClock, SimClock
-    from mailbot.commands.emulate import build_robot
     from mailbot.messages import STOP, OiMode
     from mailbot.runner import Robot
     from mailbot.service.jobs import JobStore
     from mailbot.service.mqtt import MqttLink
     from mailbot.service.service import Place, Service
+    from mailbot.sim.station import robot_at_station
     from mapping import store
 
     logging.basicConfig(
@@ -137,7 +137,7 @@ def _run(args: argparse.Namespace) -> int:
     closers = []
     ir_profile = None
     if args.sim:
-        sim = build_robot(tmap, at, seed=args.seed, clock=clock, noise=noise_of(args), config=cfg)
+        sim = robot_at_station(tmap, at, seed=args.seed, clock=clock, noise=noise_of(args), config=cfg)
         robot, ir_profile = sim, sim.ir_profile
 
         def close_sim() -> None:
@@ -148,9 +148,8 @@ def _run(args: argparse.Namespace) -> int:
     else:
         from mailbot.robot.create2_robot import open_robot
 
-        macs = {mac: beacon for beacon, mac in tmap.beacons.items()}
         sensors = Path(args.sensors) if args.sensors else None
-        hardware = open_robot(cfg, macs, clock, port=args.port, sensors=sensors)
+        hardware = open_robot(cfg, tmap.beacon_macs(), clock, port=args.port, sensors=sensors)
         robot = hardware
         closers.append(hardware.close)
     link = None

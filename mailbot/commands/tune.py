@@ -19,7 +19,7 @@ from dataclasses import replace
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
-from mailbot.commands.sim import MAX_SPEED_LIMIT, positive_int
+from mailbot.commands.args import MAX_SPEED_LIMIT, positive_int
 from mailbot.errors import MailbotError
 
 if TYPE_CHECKING:

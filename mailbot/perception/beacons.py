@@ -5,7 +5,7 @@ One Kalman filter per beacon on [RSSI, RSSI rate], predicted with each packet's 
 uncertainty, says whether the robot nears or leaves the beacon; with hysteresis that gives the
 events approaching → closest → leaving, and silence longer than a timeout gives lost. Because the
 filter's rate lags, the closest event reports ``peak_t`` from a quadratic fit to the raw packets
-around the peak (research: perception-control-tui.md §2.3), which is not lagged.
+around the peak, which is not lagged.
 """
 
 from __future__ import annotations

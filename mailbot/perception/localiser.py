@@ -23,19 +23,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from mailbot.config import Config, IrMount
-from mailbot.messages import WallEstimate
-from mailbot.sim.world import World
-from mapping.model import TunnelMap
-
-
-@dataclass(frozen=True, slots=True)
-class MapPose:
-    x: float
-    y: float
-    heading: float
-    hallway: tuple[str, str] | None = None  # from, to
-    along_m: float = 0.0  # distance along the hallway from its start junction's centre
-    length_m: float = 0.0  # the hallway's length centre to centre
+from mailbot.messages import MapPose, WallEstimate
+from mapping.geometry import TunnelGeometry
 
 
 @dataclass(frozen=True, slots=True)
@@ -59,12 +48,8 @@ def _wrap(a: float) -> float:
 
 
 class Localiser:
-    def __init__(
-        self, tmap: TunnelMap, world: World, config: Config, gains: LocaliserGains | None = None
-    ) -> None:
-        self._map = tmap
-        self._world = world
-        self.geometry = world.geometry
+    def __init__(self, geometry: TunnelGeometry, config: Config, gains: LocaliserGains | None = None) -> None:
+        self.geometry = geometry
         self._radius = config.robot.body_radius_m
         self._front: IrMount = config.ir.front
         self.gains = gains or LocaliserGains()
@@ -83,13 +68,11 @@ class Localiser:
         """Start point, direction, right normal, length and width of the current hallway."""
         assert self._hallway is not None
         a, b = self._hallway
-        pa, pb = self._map.junctions[a].position, self._map.junctions[b].position
-        assert pa is not None and pb is not None
+        pa, pb = self.geometry.hallway_ends(a, b)
         start, end = np.array(pa), np.array(pb)
         length = float(np.linalg.norm(end - start))
         u = (end - start) / length
-        widths = self._world.geometry.widths
-        width = widths.get((a, b), widths.get((b, a), 2.0))
+        width = self.geometry.width(a, b)
         return start, u, np.array([u[1], -u[0]]), length, width
 
     def predict(self, t: float, ds: float, dtheta: float) -> None:

@@ -10,14 +10,7 @@ from __future__ import annotations
 import math
 
 from mailbot.config import RobotGeometry
-from mailbot.messages import Pose
-
-_WRAP = 65536
-
-
-def count_delta(new: int, old: int) -> int:
-    """Signed change of a wrapping 16-bit counter."""
-    return (new - old + _WRAP // 2) % _WRAP - _WRAP // 2
+from mailbot.messages import Pose, count_delta
 
 
 class Odometry:

@@ -19,6 +19,8 @@ from __future__ import annotations
 
 from collections.abc import Mapping
 
+from mailbot.messages import count_delta
+
 #: 0.5 m/s at 0.445 mm a count is 17 counts in 15 ms; twice that, for a late frame and slip.
 MAX_COUNTS_PER_FRAME = 40
 #: How far a value may move in one 15 ms frame. Packets not listed must be equal.
@@ -52,7 +54,7 @@ def consistent(a: Mapping[int, int], b: Mapping[int, int], frames_apart: int = 1
             continue
         change = value - before
         if packet in WRAPPING:
-            change = (change + 0x8000) % 0x10000 - 0x8000
+            change = count_delta(change)
         if abs(change) > MAX_CHANGE_PER_FRAME.get(packet, 0) * frames_apart:
             return False
     return True

@@ -2,8 +2,8 @@
 
 The driver, the OI emulator and the tests all speak the protocol through this module and its
 sensor half, ``mailbot.robot.packets``, so a wrong byte is wrong everywhere at once and is caught
-by a single byte-for-byte test. Facts are from the Create 2 OI specification (Roomba 600, 2016)
-as collected in shared/research/create2-oi.md.
+by a single byte-for-byte test. Facts are from the Create 2 OI specification (Roomba 600, 2016;
+docs/oi.md).
 """
 
 from __future__ import annotations

@@ -2,8 +2,8 @@
 signedness, units, groups), their decoders and encoders, and ``base_sensors``, which converts the
 streamed values, once, from OI units (mm, mV, mA, mAh) to the SI of ``BaseSensors``.
 
-Facts are from the Create 2 OI specification (Roomba 600, 2016) as collected in
-shared/research/create2-oi.md; the commands that ask for these packets are in ``oi``.
+Facts are from the Create 2 OI specification (Roomba 600, 2016; docs/oi.md); the commands that
+ask for these packets are in ``oi``.
 """
 
 from __future__ import annotations

@@ -12,6 +12,7 @@ import json
 import math
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
+from enum import StrEnum
 from typing import Any, ClassVar, TypeAlias
 
 from mailbot.errors import MailbotError
@@ -19,11 +20,19 @@ from mailbot.errors import MailbotError
 #: The version segment of every topic; a change of payloads that breaks readers bumps it.
 TOPIC_ROOT = "mailbot/v1"
 
-#: The service's ``activity`` in the state payload.
-ACTIVITIES = frozenset({"idle", "delivering", "paused", "docking", "charging", "estop", "fault"})
 
-#: The event kinds the service publishes (others may be added; readers should ignore unknown ones).
-EVENT_KINDS = frozenset({"accepted", "rejected", "job", "junction", "fault"})
+class Activity(StrEnum):
+    """The service's ``activity`` in the state payload."""
+
+    IDLE = "idle"
+    DELIVERING = "delivering"
+    PAUSED = "paused"
+    DOCKING = "docking"
+    CHARGING = "charging"
+    ESTOP = "estop"
+
+
+ACTIVITIES = frozenset(str(a) for a in Activity)
 
 #: Larger command payloads are refused unread.
 MAX_COMMAND_BYTES = 16 * 1024

@@ -14,44 +14,28 @@ from __future__ import annotations
 import logging
 import math
 from dataclasses import dataclass
-from enum import StrEnum
 from typing import Any
-
-import py_trees
 
 from mailbot.clock import Clock
 from mailbot.config import Config
 from mailbot.errors import MailbotError
-from mailbot.ir import PROFILES, IrProfile
+from mailbot.ir import IrProfile
 from mailbot.messages import STOP, OiMode, SensorFrame
-from mailbot.perception.localiser import Localiser
-from mailbot.perception.pipeline import Perception
-from mailbot.runner import PERIOD_S, Robot, Runner
+from mailbot.runner import PERIOD_S, Robot
 from mailbot.service import schema
 from mailbot.service.jobs import Job, JobState, JobStore, station_id
 from mailbot.service.reporting import Link, Reporter
-from mailbot.sim.world import World
-from mailbot.simulation import CHARGING, TIME_PER_METRE_S, dock_start_pose, start_pose
+from mailbot.service.schema import Activity
+from mailbot.stack import build_stack, time_limit_s, tree_context
+from mapping.errors import UserError
+from mapping.geometry import dock_start
 from mapping.model import TunnelMap
 from mapping.planner import Route, plan, plan_from_hallway
-from trees.context import TreeContext
-from trees.intersection import current_step
-from trees.motion import WallFollowGains
-from trees.root import create_root
 
 log = logging.getLogger("mailbot.service")
 
 #: The job file is polled for jobs other processes added this often (seconds).
 JOB_POLL_S = 0.5
-
-
-class Activity(StrEnum):
-    IDLE = "idle"
-    DELIVERING = "delivering"
-    PAUSED = "paused"
-    DOCKING = "docking"
-    CHARGING = "charging"
-    ESTOP = "estop"
 
 
 @dataclass(frozen=True, slots=True)
@@ -70,7 +54,6 @@ class Place:
 class _Run:
     """One drive of the runner: to a job's destination, or to a dock."""
 
-    runner: Runner
     route: Route
     job: int | None
     deadline_t: float
@@ -98,13 +81,10 @@ class Service:
         self.jobs = jobs
         self.link = link
         self.place = at
-        self.world = World(tmap)
-        self.ctx = TreeContext(
-            tmap, self.world.geometry, gains=WallFollowGains.from_config(config.wall_follow)
-        )
-        profile = ir_profile or PROFILES[config.ir.profile]
-        self.perception = Perception(config, {mac: b for b, mac in tmap.beacons.items()}, profile=profile)
-        self.localiser = Localiser(tmap, self.world, config)
+        self.stack = build_stack(robot, clock, tree_context(tmap, config), config, ir_profile=ir_profile)
+        self.runner = self.stack.runner
+        self.perception = self.stack.perception
+        self.localiser = self.stack.localiser
         self.run: _Run | None = None
         self.paused = False
         self.estop = False
@@ -122,7 +102,7 @@ class Service:
         self._take_commands(now)
         run = self.run
         if run is not None and not self.paused and not self.estop:
-            self.frame = run.runner.tick()
+            self.frame = self.runner.tick()
             self._follow(run)
         else:
             self.frame = self.robot.read()
@@ -142,7 +122,7 @@ class Service:
             for command in self.link.commands():
                 try:
                     self.execute(command)
-                except MailbotError as exc:
+                except UserError as exc:  # the robot's own refusals, and the planner's (no route)
                     log.warning("command %s refused: %s", type(command).__name__.lower(), exc)
                     self._event("rejected", {"request_id": command.request_id, "reason": str(exc)})
         if now >= self._next_job_poll_t:
@@ -173,8 +153,7 @@ class Service:
             self._resume()
         elif isinstance(command, schema.Estop):
             self.estop = command.engaged
-            if self.run is not None:
-                self.run.runner.estop = command.engaged
+            self.runner.estop = command.engaged
             log.warning("e-stop %s", "engaged" if command.engaged else "released")
             self._event("fault" if command.engaged else "job", {"estop": command.engaged})
         elif isinstance(command, schema.Dock):
@@ -259,51 +238,48 @@ class Service:
     def _start_run(self, route: Route, job: int | None) -> None:
         if not self._pose_known:
             self._place_pose(route)
-        py_trees.blackboard.Blackboard.clear()
-        tree = py_trees.trees.BehaviourTree(create_root(self.ctx))
-        runner = Runner(self.robot, self.clock, self.perception, self.localiser, tree, self.tmap)
-        runner.estop = self.estop
-        runner.start(route, self.config.service.max_speed_mps)
-        limit = max(120.0, (route.length_m or 100.0) * TIME_PER_METRE_S)  # as simulate() allows
-        self.run = _Run(runner, route, job, self.clock.now() + limit)
+        self.stack.start(route, self.config.service.max_speed_mps)
+        self.runner.estop = self.estop
+        deadline = self.clock.now() + time_limit_s(route, self.stack.ctx.geometry)  # as simulate() allows
+        self.run = _Run(route, job, deadline)
         self._idle_mode = None
 
     def _place_pose(self, route: Route) -> None:
         """The map pose at the start of the first run: on the station's dock when the robot is on
         its contacts, else in the lane of the route's first hallway."""
-        start, towards = route.path[0], route.path[1]
+        ctx = self.stack.ctx
         docked = self.frame is not None and self.frame.base.home_base
-        pose = (dock_start_pose(self.world, start) if docked else None) or start_pose(
-            self.world, self.ctx, start, towards
+        pose = (dock_start(ctx.map, ctx.geometry, route.path[0]) if docked else None) or (
+            ctx.geometry.station_start(route.path[0], route.path[1], ctx.lane_offset_m)
         )
-        self.localiser.reset(pose.x, pose.y, pose.heading)
+        self.stack.place(pose)
         self._pose_known = True
 
     # ------------------------------------------------------------------ a run under way
 
     def _follow(self, run: _Run) -> None:
-        leg = run.runner.leg
+        leg = self.runner.leg
         if run.job is not None and leg is not None and leg != run.leg:
             run.leg = leg
-            step = current_step(run.runner.route, leg)
-            passed = step[0] if step is not None else None
+            step = self.runner.current_leg
+            passed = step.previous if step is not None else None
             self.jobs.progress(run.job, leg, passed)
             self._event("junction", {"job": run.job, "leg": leg, "passed": passed})
-        outcome = run.runner.outcome
+        outcome = self.runner.outcome
         if outcome is None and self.clock.now() > run.deadline_t:
             self._end_run()
             self._close_job(run, delivered=False, reason="timeout")
             return
         if outcome is not None:
             self._end_run(arrived=outcome.delivered)
-            self._close_job(run, delivered=outcome.delivered, reason=outcome.reason)
+            self._close_job(run, delivered=outcome.delivered, reason=outcome.text)
 
     def _end_run(self, *, arrived: bool = False) -> None:
         run, self.run = self.run, None
         if run is None:
             return
         self.robot.drive(STOP)
-        route = run.runner.route or run.route
+        route = self.runner.route or run.route
         if arrived:
             self.place = Place(station=route.destination)
         else:
@@ -365,7 +341,7 @@ class Service:
             return Activity.PAUSED
         if self.run is not None:
             return Activity.DELIVERING if self.run.job is not None else Activity.DOCKING
-        if self.frame is not None and self.frame.base.charging_state in CHARGING:
+        if self.frame is not None and self.frame.base.charging_state.charging:
             return Activity.CHARGING
         return Activity.IDLE
 
@@ -386,7 +362,7 @@ class Service:
         if not self.reporter.telemetry_due(now):
             return
         pose = self.localiser.pose
-        sensed = self.run.runner.perception_state if self.run is not None else None
+        sensed = self.runner.perception_state if self.run is not None else None
         wall = sensed.wall if sensed is not None and sensed.wall.visible else None
         self.reporter.telemetry(
             now,

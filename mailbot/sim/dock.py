@@ -1,15 +1,16 @@
 """The Create 2 Home Base as the robot's omni IR receiver and charging contacts see it.
 
-The dock sends three IR signals (create2-oi.md §6): a red lobe to its right and a green lobe to
-its left, overlapping on the centre line, and a short force field all round its front. The
-character received is 0xA0 with bit 0x08 for red, 0x04 for green and 0x01 for the force field
-(161–173); no bit set means the robot sees nothing and reads 0.
+The dock sends three IR signals: a red lobe to its right and a green lobe to its left,
+overlapping on the centre line, and a short force field all round its front. The character the
+robot receives says which it sees (``mailbot.messages.dock_character``, the Create 2 OI spec's
+161–173); none seen, it reads 0.
 """
 
 from __future__ import annotations
 
 import math
 
+from mailbot.messages import dock_character
 from mailbot.sim.world import Dock
 
 BEAM_RANGE_M = 2.4
@@ -17,7 +18,6 @@ BEAM_RANGE_M = 2.4
 LOBE_OVERLAP_RAD = math.radians(6.0)
 LOBE_HALF_WIDTH_RAD = math.radians(60.0)
 FORCE_FIELD_RANGE_M = 0.6
-RED, GREEN, FORCE_FIELD = 0x08, 0x04, 0x01
 #: The contacts meet when the robot's front is this close to the dock, square on within CONTACT_ANGLE.
 CONTACT_GAP_M = 0.04
 CONTACT_LATERAL_M = 0.05
@@ -36,15 +36,12 @@ def ir_character(dock: Dock, x: float, y: float) -> int:
     distance, bearing = _relative(dock, x, y)
     if abs(bearing) >= math.pi / 2:
         return 0  # behind the dock's face
-    code = 0
-    if distance <= BEAM_RANGE_M:
-        if -LOBE_HALF_WIDTH_RAD <= bearing <= LOBE_OVERLAP_RAD:
-            code |= RED
-        if -LOBE_OVERLAP_RAD <= bearing <= LOBE_HALF_WIDTH_RAD:
-            code |= GREEN
-    if distance <= FORCE_FIELD_RANGE_M:
-        code |= FORCE_FIELD
-    return 0xA0 | code if code else 0
+    in_beam = distance <= BEAM_RANGE_M
+    return dock_character(
+        red=in_beam and -LOBE_HALF_WIDTH_RAD <= bearing <= LOBE_OVERLAP_RAD,
+        green=in_beam and -LOBE_OVERLAP_RAD <= bearing <= LOBE_HALF_WIDTH_RAD,
+        force_field=distance <= FORCE_FIELD_RANGE_M,
+    )
 
 
 def on_contacts(dock: Dock, x: float, y: float, heading_rad: float, body_radius_m: float) -> bool:

@@ -39,7 +39,7 @@ from types import TracebackType
 
 import numpy as np
 
-from mailbot.messages import BaseSensors, DriveCommand, OiMode
+from mailbot.messages import BaseSensors, DriveCommand, OiMode, count_delta
 from mailbot.robot import oi, packets
 from mailbot.robot.sensor_link import SensorLinkServer
 from mailbot.robot.stream import build_frame
@@ -434,8 +434,8 @@ class OiEmulator:
         )
         if 19 in members or 20 in members:
             left, right = self.latest.left_encoder, self.latest.right_encoder
-            d_left = (left - self._odometry_mark[0] + 32768) % 65536 - 32768
-            d_right = (right - self._odometry_mark[1] + 32768) % 65536 - 32768
+            d_left = count_delta(left, self._odometry_mark[0])
+            d_right = count_delta(right, self._odometry_mark[1])
             self._odometry_mark = (left, right)
             geometry = self.robot.geometry
             mm = geometry.metres_per_count * 1000

@@ -25,12 +25,14 @@ from mailbot.messages import (
     IrSample,
     OiMode,
     SensorFrame,
+    count_delta,
 )
 from mailbot.sim import dock as dock_ir
 from mailbot.sim.crowd import Crowd
 from mailbot.sim.ir import IrSensor
 from mailbot.sim.radio import BeaconRadio
 from mailbot.sim.world import Dock, World
+from mapping.geometry import Placement
 
 STEP_S = 0.015
 IR_REACH_M = 1.5
@@ -61,15 +63,8 @@ class RobotParams:
     charge_current_a: float = 1.232
 
 
-@dataclass(frozen=True, slots=True)
-class TruePose:
-    x: float
-    y: float
-    heading: float
-
-
-def _wrap16(count: float) -> int:
-    return (round(count) + 32768) % 65536 - 32768
+#: Where the simulated robot really is: a placement in the map frame (the ground truth).
+TruePose = Placement
 
 
 class SimRobot:
@@ -279,8 +274,8 @@ class SimRobot:
             charging = ChargingState.TRICKLE_CHARGING if full else ChargingState.FULL_CHARGING
         fraction = self._charge_ah / params.battery_capacity_ah
         return BaseSensors(
-            left_encoder=_wrap16(self._encoders[0]),
-            right_encoder=_wrap16(self._encoders[1]),
+            left_encoder=count_delta(round(self._encoders[0])),
+            right_encoder=count_delta(round(self._encoders[1])),
             bump_left=self._bump[0],
             bump_right=self._bump[1],
             wheel_drop_left=self._wheel_drop,

@@ -87,11 +87,6 @@ class BeaconSite:
     y: float
 
 
-def map_angle(bearing_deg: float) -> float:
-    """A compass-style bearing (clockwise from +y) as a map angle (counter-clockwise from +x)."""
-    return math.radians(90.0 - bearing_deg)
-
-
 class World:
     def __init__(
         self,
@@ -142,24 +137,6 @@ class World:
         return tuple(
             Dock(j, x, y, facing) for j, (x, y, facing) in dock_poses(self.map, self.geometry).items()
         )
-
-    def hallway_pose(self, a: str, b: str, along_m: float, right_gap_m: float) -> tuple[float, float, float]:
-        """(x, y, heading) ``along_m`` down the hallway from ``a`` towards ``b``, with the robot's
-        centre ``right_gap_m`` from the right-hand wall."""
-        pa, pb = self.map.junctions[a].position, self.map.junctions[b].position
-        if pa is None or pb is None:
-            raise ValueError(f"hallway {a}–{b} has no positions")
-        key = (a, b) if (a, b) in self.geometry.widths else (b, a)
-        width = self.geometry.widths[key]
-        heading = math.atan2(pb[1] - pa[1], pb[0] - pa[0])
-        ux, uy = math.cos(heading), math.sin(heading)
-        lateral = width / 2 - right_gap_m  # to the right of the centreline, negative = right
-        x = pa[0] + ux * along_m + uy * lateral
-        y = pa[1] + uy * along_m - ux * lateral
-        return x, y, heading
-
-    def dock_at(self, junction: str) -> Dock | None:
-        return next((d for d in self.docks if d.junction == junction), None)
 
     def set_moving_discs(self, discs: np.ndarray) -> None:
         """Discs that move (pedestrians) as an (n, 3) array of x, y, radius, for this step."""

@@ -1,11 +1,12 @@
 """The scenarios the wall-follow gains are scored on: short closed-loop runs along a straight wall.
 
-Each run puts the simulated robot in a straight 2 m hallway and drives it the way the runner and
-``FollowWall`` do, tick by tick: read the sensors, update perception, steer with
-:func:`trees.motion.wall_follow` on the wall estimate, :func:`trees.motion.limit` the command,
-drive. Where the estimate is not to be trusted the tree steers on the localiser's map pose; here
-the robot's true pose stands in for it (the localiser is not part of what is tuned), so a wall
-gap tests what the law does when the wall goes and comes back, not how well the pose holds.
+Each run puts the simulated robot in a straight 2 m hallway and drives it with the tree's own
+wall-follow subtree (:func:`trees.wall_follow.create_wall_follow`), tick by tick as the runner
+does: read the sensors, update perception, write the blackboard, tick the subtree, drive the
+command it wrote. So what is scored is the controller's code path, not a copy of its law. Where
+the estimate is not to be trusted the subtree steers on the map pose; here the robot's true pose
+stands in for the localiser's (the localiser is not part of what is tuned), so a wall gap tests
+what the law does when the wall goes and comes back, not how well the pose holds.
 
 The error scored is the TRUE distance from the robot's right edge (its body circle) to the line
 of the right wall, never the estimate. Every random number comes from the scenario's own seed,
@@ -20,17 +21,20 @@ from collections import deque
 from dataclasses import dataclass, field, replace
 
 import numpy as np
+import py_trees
 
 from mailbot.clock import SimClock
 from mailbot.config import Config
-from mailbot.messages import DriveCommand, OiMode
+from mailbot.messages import DriveCommand, MapPose, OiMode
 from mailbot.runner import PERIOD_S
 from mailbot.sim.robot import SensorNoise, SimRobot, TruePose
 from mailbot.sim.world import World
 from mapping.geometry import TunnelGeometry, build_geometry
 from mapping.model import Hallway, Junction, Side, TunnelMap, hallway_key
-from trees.motion import WallFollowGains, limit, wall_follow
-from trees.wall_follow import angle_trusted, confident_speed
+from trees import keys
+from trees.context import TreeContext
+from trees.motion import WallFollowGains
+from trees.wall_follow import create_wall_follow
 
 HALLWAY_WIDTH_M = 2.0
 HALLWAY_LENGTH_M = 12.0
@@ -154,35 +158,49 @@ def run(scenario: Scenario, gains: WallFollowGains, config: Config) -> Run:
     )
     robot.set_mode(OiMode.FULL)
     perception = Perception(config, {}, profile=robot.ir_profile)
-    holding = replace(gains, setpoint_m=s.start_m)
-    stepped = replace(gains, setpoint_m=s.setpoint_m)
+    py_trees.blackboard.Blackboard.clear()  # a run's subtrees and clients, nothing left of the last
+    bb = keys.client("tuning-scenario", write=(keys.FRAME, keys.PERCEPTION, keys.POSE, keys.MAX_SPEED))
+    keys.put(bb, keys.MAX_SPEED, s.speed_mps)
+    holding, stepped = (
+        create_wall_follow(
+            TreeContext(tmap, geometry, gains=replace(gains, setpoint_m=setpoint_m), robot=config.robot)
+        )
+        for setpoint_m in (s.start_m, s.setpoint_m)
+    )
+    command_of = keys.client("tuning-command", read=(keys.COMMAND,))
     pending: deque[DriveCommand] = deque()
     result = Run(s)
     ticks = round((s.warmup_s + s.duration_s) / PERIOD_S)
     for _ in range(ticks):
         frame = robot.read()
-        wall = perception.update(frame).wall
+        state = perception.update(frame)
         pose = robot.truth
-        true_d, true_a = pose.y - WALL_Y - radius, -pose.heading
+        # The true pose as the map pose, on the hallway A → B (the gap's junction is no stop).
+        keys.put(bb, keys.FRAME, frame)
+        keys.put(bb, keys.PERCEPTION, state)
+        keys.put(bb, keys.POSE, MapPose(pose.x, pose.y, pose.heading, ("A", "B"), pose.x, HALLWAY_LENGTH_M))
         after = frame.t >= s.warmup_s - 1e-9
-        g = stepped if after else holding
-        speed = s.speed_mps
-        if wall.visible:
-            distance = wall.distance_m
-            angle = wall.angle_rad if angle_trusted(wall) else true_a
-            speed = confident_speed(wall, speed)
-        else:
-            distance, angle = true_d, true_a
-        command = limit(wall_follow(distance, angle, speed, g), s.speed_mps)
+        (stepped if after else holding).tick_once()
+        command: DriveCommand = keys.get(command_of, keys.COMMAND)
         if after:
-            wanted = -g.c_e * (distance - g.setpoint_m) + g.c_a * angle
             result.t.append(frame.t - s.warmup_s)
-            result.distance_m.append(true_d)
-            result.saturated.append(abs(wanted) > g.max_curvature or abs(command.linear_mps) < speed - 1e-9)
-            result.visible.append(wall.visible)
+            result.distance_m.append(pose.y - WALL_Y - radius)
+            result.saturated.append(_saturated(command, gains, config))
+            result.visible.append(state.wall.visible)
         pending.append(command)
         if len(pending) > s.latency_ticks:
             robot.drive(pending.popleft())
         clock.advance(PERIOD_S)
     result.contacts = robot.collisions
     return result
+
+
+def _saturated(command: DriveCommand, gains: WallFollowGains, config: Config) -> bool:
+    """Did the law hit a limit: the curvature clipped, or a wheel at the Create's top speed?"""
+    v, w = command.linear_mps, command.angular_radps
+    if v <= 0.0:
+        return False
+    left, right = command.wheel_speeds(config.robot.wheel_base_m)
+    return abs(w / v) >= gains.max_curvature * (1 - 1e-9) or max(abs(left), abs(right)) >= (
+        config.robot.max_wheel_mps * (1 - 1e-9)
+    )

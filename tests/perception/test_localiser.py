@@ -9,7 +9,7 @@ import pytest
 from mailbot.config import Config
 from mailbot.messages import WallEstimate
 from mailbot.perception.localiser import Localiser
-from mailbot.sim.world import World
+from mapping.geometry import build_geometry
 from tests.sim.worlds import hallway_map
 
 RADIUS = Config().robot.body_radius_m
@@ -17,7 +17,7 @@ RADIUS = Config().robot.body_radius_m
 
 def localiser_at(x: float, y: float, heading: float) -> Localiser:
     tmap = hallway_map(length=20.0, width=2.0)  # walls at y = ±1, running east
-    localiser = Localiser(tmap, World(tmap), Config())
+    localiser = Localiser(build_geometry(tmap), Config())
     localiser.reset(x, y, heading)
     localiser.set_hallway("A", "B")
     return localiser

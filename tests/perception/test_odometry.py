@@ -9,7 +9,8 @@ from hypothesis import given
 from hypothesis import strategies as st
 
 from mailbot.config import RobotGeometry
-from mailbot.perception.odometry import Odometry, count_delta
+from mailbot.messages import count_delta
+from mailbot.perception.odometry import Odometry
 
 GEOMETRY = RobotGeometry()
 COUNTS_PER_M = 1 / GEOMETRY.metres_per_count

@@ -12,15 +12,15 @@ import pytest
 import serial
 
 from mailbot.clock import MonotonicClock, SimClock
-from mailbot.commands.emulate import build_robot
 from mailbot.config import Config
 from mailbot.errors import MailbotError
 from mailbot.messages import BaseSensors, ChargingState, DriveCommand, OiMode
 from mailbot.robot import oi, packets
 from mailbot.robot.create2 import Create2, DriverTiming
-from mailbot.robot.emulator import Faults, OiEmulator, base_packet_values
 from mailbot.robot.stream import StreamParser, build_frame
+from mailbot.sim.emulator import Faults, OiEmulator, base_packet_values
 from mailbot.sim.robot import SensorNoise
+from mailbot.sim.station import robot_at_station
 from mapping import store
 from mapping.model import TunnelMap
 
@@ -34,7 +34,7 @@ def tmap() -> TunnelMap:
 
 
 def real_emulator(tmap: TunnelMap, *, faults: Faults | None = None, link: Path | None = None) -> OiEmulator:
-    robot = build_robot(tmap, None, seed=1, clock=MonotonicClock(), noise=SensorNoise.NONE)
+    robot = robot_at_station(tmap, None, seed=1, clock=MonotonicClock(), noise=SensorNoise.NONE)
     emu = OiEmulator(robot, faults=faults, rng=np.random.default_rng(7), link=link)
     emu.start()
     return emu

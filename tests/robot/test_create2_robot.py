@@ -15,16 +15,16 @@ import numpy as np
 import pytest
 
 from mailbot.clock import MonotonicClock, SimClock
-from mailbot.commands.emulate import build_robot
 from mailbot.config import Config
 from mailbot.errors import MailbotError
 from mailbot.ir import PROFILES, distance_from_counts
 from mailbot.messages import BeaconSighting, DriveCommand, IrSample
 from mailbot.robot.ads1115 import Ads1115, IrReader
 from mailbot.robot.create2_robot import open_robot
-from mailbot.robot.emulator import OiEmulator
 from mailbot.robot.sensor_link import SensorLinkClient, SensorLinkServer, SimulatedAdcBus
+from mailbot.sim.emulator import OiEmulator
 from mailbot.sim.robot import SensorNoise
+from mailbot.sim.station import robot_at_station
 from mapping import store
 from mapping.model import TunnelMap
 
@@ -122,7 +122,7 @@ def test_simulated_adc_converts_the_pin_voltage_as_the_chip_does(tmp_path: Path)
 
 @pytest.fixture
 def emulated(tmap: TunnelMap, tmp_path: Path) -> Iterator[tuple[OiEmulator, Path]]:
-    sim = build_robot(tmap, "CTTC", seed=2, clock=MonotonicClock(), noise=SensorNoise.NOMINAL)
+    sim = robot_at_station(tmap, "CTTC", seed=2, clock=MonotonicClock(), noise=SensorNoise.NOMINAL)
     sensors = tmp_path / "sensors.sock"
     emulator = OiEmulator(sim, rng=np.random.default_rng(3), sensor_link=SensorLinkServer(sensors))
     emulator.start()

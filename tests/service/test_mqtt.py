@@ -319,6 +319,7 @@ time.sleep(60)
 """
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("how", ["killed", "frozen"])
 def test_a_dead_link_leaves_its_will_and_its_commands_wait(
     broker: Mosquitto, links: Links, watchers: Watchers, how: str
@@ -383,6 +384,7 @@ def test_commands_sent_while_closed_arrive_on_the_next_connect(
     ]
 
 
+@pytest.mark.slow
 def test_the_link_reconnects_after_the_broker_restarts(
     broker: Mosquitto, links: Links, watchers: Watchers, caplog: pytest.LogCaptureFixture
 ) -> None:
@@ -430,6 +432,7 @@ def test_the_link_reconnects_after_the_broker_restarts(
     assert sum(m.endswith(" online") for m in messages) == 2, messages
 
 
+@pytest.mark.slow
 def test_without_a_broker_the_link_waits_and_comes_online_by_itself(
     tmp_path: Path, mosquitto_path: str, links: Links, caplog: pytest.LogCaptureFixture
 ) -> None:
@@ -449,7 +452,7 @@ def test_without_a_broker_the_link_waits_and_comes_online_by_itself(
         state_payload(
             robot=ROBOT,
             t=1,
-            activity="fault",
+            activity="estop",
             mode="sim",
             battery_fraction=0.5,
             docked=False,
@@ -469,7 +472,7 @@ def test_without_a_broker_the_link_waits_and_comes_online_by_itself(
         assert any(r.getMessage() == f"broker 127.0.0.1:{port} online" for r in caplog.records)
         watcher = Watcher(server, [TOPICS.state, TOPICS.connection])
         try:
-            assert watcher.wait_for(TOPICS.state).json()["activity"] == "fault"
+            assert watcher.wait_for(TOPICS.state).json()["activity"] == "estop"
             assert watcher.wait_for(TOPICS.connection).json()["online"] is True
         finally:
             watcher.close()

@@ -10,14 +10,15 @@ from pathlib import Path
 import pytest
 
 from mailbot.clock import SimClock
-from mailbot.commands.emulate import build_robot
 from mailbot.config import Config
 from mailbot.errors import MailbotError
 from mailbot.messages import OiMode
 from mailbot.service import schema
 from mailbot.service.jobs import JobState, JobStore
-from mailbot.service.service import Activity, Place, Service
+from mailbot.service.schema import Activity
+from mailbot.service.service import Place, Service
 from mailbot.sim.robot import SensorNoise, SimRobot
+from mailbot.sim.station import robot_at_station
 from mapping import store
 from mapping.model import TunnelMap
 
@@ -63,7 +64,7 @@ def make_service(
     tmap: TunnelMap, jobs: JobStore, at: str = "CTTC"
 ) -> tuple[Service, SimRobot, RecordingLink, SimClock]:
     clock = SimClock()
-    sim = build_robot(tmap, at, seed=4, clock=clock, noise=SensorNoise.NOMINAL)
+    sim = robot_at_station(tmap, at, seed=4, clock=clock, noise=SensorNoise.NOMINAL)
     link = RecordingLink()
     service = Service(sim, clock, Config(), tmap, jobs, at=Place(station=at), link=link)
     return service, sim, link, clock
@@ -78,6 +79,7 @@ def run_until(service: Service, condition: object, limit_s: float) -> None:
     raise AssertionError(f"not reached within {limit_s} simulated seconds")
 
 
+@pytest.mark.slow
 def test_a_queued_job_is_driven_to_its_destination_and_the_robot_left_passive(
     tmap: TunnelMap, jobs: JobStore
 ) -> None:
@@ -122,13 +124,15 @@ def test_a_refused_command_from_the_broker_becomes_a_rejected_event(tmap: Tunnel
     assert "no paused job" in rejected[0]["detail"]["reason"]
 
 
+@pytest.mark.slow
 def test_pause_holds_the_robot_still_and_resume_drives_on(tmap: TunnelMap, jobs: JobStore) -> None:
     service, sim, _, _ = make_service(tmap, jobs)
     job = jobs.add("Robertson")
     run_until(
         service,
         lambda: (
-            sim.truth.x != build_robot(tmap, "CTTC", seed=4, clock=SimClock(), noise=SensorNoise.NONE).truth.x
+            sim.truth.x
+            != robot_at_station(tmap, "CTTC", seed=4, clock=SimClock(), noise=SensorNoise.NONE).truth.x
         ),
         30,
     )
@@ -150,6 +154,7 @@ def test_pause_holds_the_robot_still_and_resume_drives_on(tmap: TunnelMap, jobs:
     assert jobs.get(job.id).state is JobState.DELIVERED
 
 
+@pytest.mark.slow
 def test_estop_zeroes_motion_in_the_same_tick_and_release_continues(tmap: TunnelMap, jobs: JobStore) -> None:
     service, sim, link, _ = make_service(tmap, jobs)
     jobs.add("Robertson")
@@ -171,6 +176,7 @@ def test_estop_zeroes_motion_in_the_same_tick_and_release_continues(tmap: Tunnel
     run_until(service, lambda: sim._command.linear_mps > 0, 5)
 
 
+@pytest.mark.slow
 def test_cancel_stops_the_run_and_the_next_job_starts_from_the_hallway(
     tmap: TunnelMap, jobs: JobStore
 ) -> None:
@@ -205,6 +211,7 @@ def test_a_job_left_running_by_a_killed_service_is_paused_with_its_progress(
     assert jobs.get(job.id).state is JobState.RUNNING
 
 
+@pytest.mark.slow
 def test_a_job_with_an_origin_collects_there_first(tmap: TunnelMap, jobs: JobStore) -> None:
     service, sim, link, _ = make_service(tmap, jobs, at="CTTC")
     job = jobs.add("CTTC", origin="Robertson")  # fetch from Robertson, bring it back here

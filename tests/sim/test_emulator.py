@@ -15,12 +15,12 @@ import serial
 
 from mailbot.cli import main
 from mailbot.clock import Clock, MonotonicClock, SimClock
-from mailbot.commands.emulate import build_robot
 from mailbot.messages import OiMode
 from mailbot.robot import oi, packets
-from mailbot.robot.emulator import Faults, OiEmulator, base_packet_values
 from mailbot.robot.stream import StreamParser
+from mailbot.sim.emulator import Faults, OiEmulator, base_packet_values
 from mailbot.sim.robot import SensorNoise, SimRobot, TruePose
+from mailbot.sim.station import robot_at_station
 from mapping import store
 from mapping.model import TunnelMap
 
@@ -31,7 +31,7 @@ def tmap() -> TunnelMap:
 
 
 def robot_on(tmap: TunnelMap, clock: Clock) -> SimRobot:
-    return build_robot(tmap, None, seed=1, clock=clock, noise=SensorNoise.NONE)
+    return robot_at_station(tmap, None, seed=1, clock=clock, noise=SensorNoise.NONE)
 
 
 class Client:

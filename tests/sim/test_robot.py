@@ -8,8 +8,8 @@ import numpy as np
 import pytest
 
 from mailbot.config import RobotGeometry
-from mailbot.messages import DriveCommand, OiMode
-from mailbot.perception.odometry import Odometry, count_delta
+from mailbot.messages import DriveCommand, OiMode, count_delta
+from mailbot.perception.odometry import Odometry
 from mailbot.sim.robot import SensorNoise, TruePose
 from tests.sim.worlds import hallway_map, robot_in, run
 
@@ -114,6 +114,7 @@ def test_safe_mode_trips_on_a_cliff_and_full_mode_does_not() -> None:
     assert robot.truth.x > x + 0.2
 
 
+@pytest.mark.slow
 def test_battery_drains_at_idle_current() -> None:
     robot, clock = robot_in(hallway_map(width=4.0), TruePose(2.0, 0.0, 0.0))
     run(robot, clock, 600.0, step=0.15)

@@ -59,9 +59,9 @@ def test_dock_ir_lobes_and_force_field() -> None:
         angle = d.facing_rad + math.radians(bearing_deg)
         return dock_ir.ir_character(d, d.x + distance * math.cos(angle), d.y + distance * math.sin(angle))
 
-    assert at(1.5, 0.0) == 0xA0 | dock_ir.RED | dock_ir.GREEN  # 172: on the centre line
-    assert at(1.5, 30.0) == 0xA0 | dock_ir.GREEN  # 164: the dock's left
-    assert at(1.5, -30.0) == 0xA0 | dock_ir.RED  # 168: its right
+    assert at(1.5, 0.0) == 172  # red + green: on the centre line
+    assert at(1.5, 30.0) == 164  # green: the dock's left
+    assert at(1.5, -30.0) == 168  # red: its right
     assert at(0.4, 0.0) == 173  # red + green + force field
     assert at(0.4, 75.0) == 161  # only the force field out wide
     assert at(3.0, 0.0) == 0  # out of range

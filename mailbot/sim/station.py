@@ -1,0 +1,48 @@
+"""A simulated robot standing at a station, as ``mailbot emulate`` and ``mailbot run --sim`` start it."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from mailbot.clock import Clock
+from mailbot.config import Config
+from mailbot.errors import MailbotError
+from mailbot.sim.robot import SensorNoise, SimRobot
+from mailbot.sim.world import World
+from mailbot.stack import tree_context
+from mapping.geometry import dock_start
+from mapping.model import TunnelMap
+
+
+def robot_at_station(
+    tmap: TunnelMap,
+    station: str | None,
+    *,
+    seed: int,
+    clock: Clock,
+    noise: SensorNoise,
+    config: Config | None = None,
+) -> SimRobot:
+    """A SimRobot at ``station`` (default the map's first station): on its dock's contacts when it
+    has one, else in the lane of its first hallway, facing away from it."""
+    if station is None:
+        station = next((j.id for j in tmap.junctions.values() if j.station), None)
+        if station is None:
+            raise MailbotError("the map has no stations: give --at")
+    junction = tmap.junction(station)
+    if junction.position is None:
+        raise MailbotError(
+            f"junction {junction.id!r} has no position: the emulator needs a map drawn to scale"
+        )
+    world = World(tmap)
+    start = dock_start(tmap, world.geometry, junction.id)
+    if start is None:
+        towards = next(
+            (n for _, n in junction.neighbours() if tmap.junctions[n].position is not None),
+            None,
+        )
+        if towards is None:
+            raise MailbotError(f"junction {junction.id!r} has no placed neighbour to start towards")
+        ctx = tree_context(tmap, config or Config(), world.geometry)
+        start = world.geometry.station_start(junction.id, towards, ctx.lane_offset_m)
+    return SimRobot(world, clock, np.random.default_rng(seed), start=start, noise=noise, config=config)

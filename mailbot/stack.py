@@ -1,0 +1,94 @@
+"""The composition root: one robot's autonomy stack, built the same way whatever drives it.
+
+``build_stack`` assembles perception, the localiser, the behaviour tree and the runner over any
+``Robot`` (the simulator's, the emulator's behind the Open Interface, or the Create 2 itself).
+``simulate()``, the service and ``mailbot emulate`` start from here, and so will the dashboard and
+the fleet: N stacks over N robots that share one simulated ``World`` each get their own perception
+and localiser, and share the map's geometry (built once, passed in). See docs/architecture.md.
+
+Nothing here imports the simulator: a robot on the Pi loads only what it runs.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import py_trees
+
+from mailbot.clock import Clock
+from mailbot.config import Config
+from mailbot.ir import PROFILES, IrProfile
+from mailbot.perception.localiser import Localiser
+from mailbot.perception.pipeline import Perception
+from mailbot.runner import Recorder, Robot, Runner
+from mapping.geometry import Placement, TunnelGeometry, build_geometry
+from mapping.model import TunnelMap
+from mapping.planner import Route
+from trees.context import TreeContext
+from trees.root import create_root
+
+#: A run that has not ended after this many seconds per metre of route has failed (a route
+#: replaced on the way, for a charge stop, adds its own length's worth).
+TIME_PER_METRE_S = 12.0
+#: The least time a run is given, however short its route.
+MIN_RUN_S = 120.0
+
+
+def route_length_m(route: Route, geometry: TunnelGeometry) -> float:
+    """The route's length: the map's hallway lengths, else centre to centre (0 when neither is
+    known)."""
+    return route.length_m or geometry.path_length_m(route.path) or 0.0
+
+
+def time_limit_s(route: Route, geometry: TunnelGeometry) -> float:
+    """How long a run along ``route`` may take before it has failed."""
+    return max(MIN_RUN_S, route_length_m(route, geometry) * TIME_PER_METRE_S)
+
+
+@dataclass(slots=True)
+class Stack:
+    """One robot's autonomy. Perception and the localiser live as long as the robot (odometry
+    and the map pose carry over from one run to the next); each run gets a fresh tree."""
+
+    ctx: TreeContext
+    perception: Perception
+    localiser: Localiser
+    runner: Runner
+
+    def start(self, route: Route, max_speed_mps: float) -> None:
+        """Begin a run along ``route``: a new tree, and the blackboard reset for it."""
+        py_trees.blackboard.Blackboard.clear()
+        self.runner.tree = new_tree(self.ctx)
+        self.runner.start(route, max_speed_mps)
+
+    def place(self, pose: Placement) -> None:
+        """Put the map pose at ``pose`` (where the robot is known to stand)."""
+        self.localiser.reset(pose.x, pose.y, pose.heading)
+
+
+def new_tree(ctx: TreeContext) -> py_trees.trees.BehaviourTree:
+    return py_trees.trees.BehaviourTree(create_root(ctx))
+
+
+def tree_context(tmap: TunnelMap, config: Config, geometry: TunnelGeometry | None = None) -> TreeContext:
+    """What the subtrees know of the map, with the wall-follow gains the robot's config holds."""
+    return TreeContext(tmap, geometry or build_geometry(tmap), gains=config.wall_follow, robot=config.robot)
+
+
+def build_stack(
+    robot: Robot,
+    clock: Clock,
+    ctx: TreeContext,
+    config: Config,
+    *,
+    ir_profile: IrProfile | None = None,
+    recorder: Recorder | None = None,
+) -> Stack:
+    """The stack for ``robot`` on the map ``ctx`` holds (:func:`tree_context`; stacks over robots
+    in one world share its geometry). ``ir_profile`` is the sensor model the robot's IR readings
+    follow (default the config's profile)."""
+    perception = Perception(config, ctx.map.beacon_macs(), profile=ir_profile or PROFILES[config.ir.profile])
+    localiser = Localiser(ctx.geometry, config)
+    py_trees.blackboard.Blackboard.clear()
+    runner = Runner(robot, clock, perception, localiser, new_tree(ctx), ctx.map, recorder=recorder)
+    return Stack(ctx, perception, localiser, runner)
