@@ -40,7 +40,7 @@ import py_trees
 from py_trees.blackboard import Client
 from py_trees.common import Status
 
-from mailbot.messages import DriveCommand, MapPose, OiMode
+from mailbot.messages import DriveCommand, MapPose, OiMode, dock_beams
 from mapping.planner import Action
 from trees import keys
 from trees.common import report_junction
@@ -74,9 +74,6 @@ SEEK_TIMEOUT_S = 25.0
 #: The Home Base's force field reaches about this far (the simulator's 0.6 m, docs/simulator.md).
 FORCE_FIELD_M = 0.6
 MAX_ATTEMPTS = 3
-#: The Roomba 600 dock's characters (packet 17): 0xA0 with these bits.
-DOCK_PREFIX, DOCK_PREFIX_MASK = 0xA0, 0xF0
-RED, GREEN, FORCE_FIELD = 0x08, 0x04, 0x01
 
 
 class DockPhase(StrEnum):
@@ -149,13 +146,6 @@ def staging_manoeuvre(
     return Manoeuvre(junction, Action.ARRIVE, tuple(points), dock_heading(ctx, junction))
 
 
-def lobes(code: int) -> tuple[bool, bool, bool]:
-    """(red, green, force field) in a dock character; all False for anything but a dock's."""
-    if (code & DOCK_PREFIX_MASK) != DOCK_PREFIX:
-        return False, False, False
-    return bool(code & RED), bool(code & GREEN), bool(code & FORCE_FIELD)
-
-
 def seek_command(
     code: int, heading: float, towards_dock: float, bearing_to_dock: float, *, centred: bool = True
 ) -> DriveCommand:
@@ -165,7 +155,7 @@ def seek_command(
     map direction from the robot to the dock (for the search arc); ``centred`` whether the robot
     has been on the centre line in this attempt (small corrections) or not yet (cross to it).
     """
-    red, green, force_field = lobes(code)
+    red, green, force_field = dock_beams(code)
     if not (red or green):
         error = wrap(bearing_to_dock - heading)
         turn = math.copysign(SEARCH_TURN_RADPS, error) if abs(error) > math.radians(1) else SEARCH_TURN_RADPS
@@ -343,7 +333,7 @@ class SeekDock(py_trees.behaviour.Behaviour):
 
     def _landmarks(self, docking: Docking, code: int, pose: MapPose, now: float) -> Docking:
         """Note where the pose is on first finding the centre line, and the force field on it."""
-        red, green, force_field = lobes(code)
+        red, green, force_field = dock_beams(code)
         left, out = dock_frame(self.ctx, docking.junction, pose.x, pose.y)
         if red and green and not docking.centred:
             # Already in the force field: its edge was crossed off the line, no landmark there.
