@@ -8,13 +8,12 @@ errors exit 2; nothing prints a traceback unless MAILBOT_DEBUG is set.
 from __future__ import annotations
 
 import argparse
-import os
 import sys
 from collections.abc import Sequence
 
 from mailbot import __version__
 from mailbot.commands import bench, calibrate, emulate, jobs, probe, run, sim, tune
-from mapping.errors import UserError
+from mapping.errors import run_verb
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -40,24 +39,7 @@ def main(argv: Sequence[str] | None = None) -> int:
 
         return map_main(argv[1:])
     args = build_parser().parse_args(argv)
-    try:
-        code: int = args.handler(args)
-    except UserError as exc:
-        for line in exc.lines:
-            print(line, file=sys.stderr)
-        return 1
-    except BrokenPipeError:
-        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
-        return 0
-    except Exception as exc:  # a bug of ours: one line, not a traceback
-        if os.environ.get("MAILBOT_DEBUG"):
-            raise
-        print(
-            f"mailbot: internal error: {type(exc).__name__}: {exc} (MAILBOT_DEBUG=1 shows more)",
-            file=sys.stderr,
-        )
-        return 3
-    return code
+    return run_verb("mailbot", lambda: int(args.handler(args)))
 
 
 if __name__ == "__main__":

@@ -9,19 +9,16 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
 import sys
 from collections.abc import Callable, Sequence
 from dataclasses import replace
 from pathlib import Path
 
 from mapping import store
-from mapping.errors import MapError
+from mapping.errors import EXIT_INVALID, EXIT_OK, MapError, run_verb
 from mapping.formats import normalise_mac
 from mapping.model import Junction, Side, TunnelMap
 from mapping.planner import Route, all_routes, plan
-
-EXIT_OK, EXIT_INVALID, EXIT_USAGE, EXIT_INTERNAL = 0, 1, 2, 3
 
 
 def _point(text: str) -> tuple[float, float]:
@@ -342,24 +339,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv: Sequence[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
-    try:
-        code: int = args.handler(args)
-    except MapError as exc:
-        for line in exc.lines:
-            print(line, file=sys.stderr)
-        return EXIT_INVALID
-    except BrokenPipeError:
-        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
-        return EXIT_OK
-    except Exception as exc:  # a bug of ours: say so in one line rather than with a traceback
-        if os.environ.get("MAILBOT_DEBUG"):
-            raise
-        print(
-            f"mailbot-map: internal error: {type(exc).__name__}: {exc} (MAILBOT_DEBUG=1 shows more)",
-            file=sys.stderr,
-        )
-        return EXIT_INTERNAL
-    return code
+    return run_verb("mailbot-map", lambda: int(args.handler(args)))
 
 
 if __name__ == "__main__":

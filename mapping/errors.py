@@ -6,7 +6,9 @@ Anything a user can get wrong (a bad file, an unknown junction, an impossible ed
 
 from __future__ import annotations
 
-from collections.abc import Iterable
+import os
+import sys
+from collections.abc import Callable, Iterable
 from dataclasses import dataclass
 from enum import StrEnum
 
@@ -55,6 +57,33 @@ class UserError(Exception):
 
 class MapError(UserError):
     """A map that cannot be read, edited or routed on."""
+
+
+#: How a command line ends: done, the user's input was wrong, usage, a bug of ours.
+EXIT_OK, EXIT_INVALID, EXIT_USAGE, EXIT_INTERNAL = 0, 1, 2, 3
+
+
+def run_verb(prog: str, verb: Callable[[], int]) -> int:
+    """Run one CLI verb and say how it ended, never with a traceback: a ``UserError`` prints its
+    lines (exit 1); a closed stdout pipe is not an error (exit 0); anything else is a bug of ours,
+    said in one line (exit 3; ``MAILBOT_DEBUG=1`` lets it raise)."""
+    try:
+        return verb()
+    except UserError as exc:
+        for line in exc.lines:
+            print(line, file=sys.stderr)
+        return EXIT_INVALID
+    except BrokenPipeError:
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        return EXIT_OK
+    except Exception as exc:
+        if os.environ.get("MAILBOT_DEBUG"):
+            raise
+        print(
+            f"{prog}: internal error: {type(exc).__name__}: {exc} (MAILBOT_DEBUG=1 shows more)",
+            file=sys.stderr,
+        )
+        return EXIT_INTERNAL
 
 
 def errors_in(problems: Iterable[Problem]) -> list[Problem]:

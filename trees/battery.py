@@ -47,6 +47,16 @@ IDLE_A = 0.15
 DRIVE_A = 0.4
 MARGIN = 0.25
 CHARGED_FRACTION = 0.9
+#: What a charge stop changes of the mission: the route (to the dock and on), its progress, and
+#: the destination and charge check kept while the stop has the route.
+_MISSION_KEYS = (
+    keys.ROUTE,
+    keys.LEG,
+    keys.MANOEUVRE,
+    keys.BATTERY_STOP,
+    keys.DESTINATION,
+    keys.CHARGE_CHECKED,
+)
 #: On the contacts, the dock is the nearest one within this distance of the pose.
 ON_DOCK_M = 1.0
 
@@ -124,14 +134,7 @@ class CheckBattery(py_trees.behaviour.Behaviour):
         self.bb = keys.attach(
             self,
             read=(keys.FRAME, keys.POSE, keys.NOW, *watched),
-            write=(
-                keys.ROUTE,
-                keys.LEG,
-                keys.MANOEUVRE,
-                keys.BATTERY_STOP,
-                keys.DESTINATION,
-                keys.CHARGE_CHECKED,
-            ),
+            write=_MISSION_KEYS,
         )
 
     def update(self) -> Status:
@@ -213,18 +216,7 @@ class Charge(py_trees.behaviour.Behaviour):
         self.bb = keys.attach(
             self,
             read=(keys.FRAME, keys.NOW),
-            write=(
-                keys.JUNCTIONS,
-                keys.MODE,
-                keys.COMMAND,
-                keys.ROUTE,
-                keys.LEG,
-                keys.MANOEUVRE,
-                keys.BATTERY_STOP,
-                keys.DESTINATION,
-                keys.CHARGE_CHECKED,
-                keys.OUTCOME,
-            ),
+            write=(keys.JUNCTIONS, keys.MODE, keys.COMMAND, *_MISSION_KEYS, keys.OUTCOME),
         )
 
     def update(self) -> Status:

@@ -81,16 +81,7 @@ class PlanManoeuvre(py_trees.behaviour.Behaviour):
 
     def plan(self, leg: Leg) -> Manoeuvre:
         """The path through the junction ahead, from the map."""
-        ctx = self.ctx
-        return plan(
-            ctx.map,
-            ctx.geometry,
-            previous=leg.previous,
-            junction=leg.junction,
-            following=leg.following,
-            action=leg.action,
-            lane_offset_m=ctx.lane_offset_m,
-        )
+        return plan(self.ctx, leg)
 
 
 class DriveManoeuvre(py_trees.behaviour.Behaviour):

@@ -19,9 +19,8 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
-from mapping.geometry import TunnelGeometry
-from mapping.model import TunnelMap
-from mapping.planner import Action
+from mapping.planner import Action, Leg
+from trees.context import TreeContext
 
 #: The exit point lies this far beyond the junction's square, inside the exit hallway.
 EXIT_MARGIN_M = 0.6
@@ -71,21 +70,12 @@ def _intersect(p: np.ndarray, u: np.ndarray, q: np.ndarray, v: np.ndarray) -> np
     return point
 
 
-def plan(
-    tmap: TunnelMap,
-    geometry: TunnelGeometry,
-    *,
-    previous: str,
-    junction: str,
-    following: str | None,
-    action: Action,
-    lane_offset_m: float,
-) -> Manoeuvre:
-    """The path at ``junction`` for a robot coming from ``previous`` and going to ``following``.
-
-    ``lane_offset_m`` is the distance from the right wall to the robot's centre.
-    """
-
+def plan(ctx: TreeContext, leg: Leg) -> Manoeuvre:
+    """The path through the junction ``leg`` leads to, for the robot in its lane
+    (``ctx.lane_offset_m`` from the right wall), coming from ``leg.previous`` and going on to
+    ``leg.following``."""
+    tmap, geometry, lane_offset_m = ctx.map, ctx.geometry, ctx.lane_offset_m
+    previous, junction, following, action = leg.previous, leg.junction, leg.following, leg.action
     centre = np.array(tmap.junctions[junction].position)
     prev_pos = tmap.junctions[previous].position
     assert prev_pos is not None

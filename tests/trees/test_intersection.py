@@ -194,6 +194,7 @@ def test_turn_margin_stops_at_the_centreline() -> None:
     """In a 0.6 m exit the lane (0.32 m in) is past the centreline already: no set-in at all."""
     from mapping.geometry import build_geometry
     from mapping.model import Junction, Side, TunnelMap
+    from mapping.planner import Leg
     from trees.manoeuvres import plan as plan_path
 
     tmap = TunnelMap()
@@ -201,15 +202,9 @@ def test_turn_margin_stops_at_the_centreline() -> None:
         tmap.add_junction(Junction(name, position=pos))
     tmap.link("J", Side.W, "W", width_m=2.0)
     tmap.link("J", Side.S, "S", width_m=0.6)
-    path = plan_path(
-        tmap,
-        build_geometry(tmap),
-        previous="W",
-        junction="J",
-        following="S",
-        action=Action.RIGHT,
-        lane_offset_m=0.32,
-    )
+    narrow = TreeContext(tmap, build_geometry(tmap))
+    assert narrow.lane_offset_m == pytest.approx(0.32)
+    path = plan_path(narrow, Leg("W", "J", "S", Action.RIGHT))
     assert path.points[0] == pytest.approx((-(0.3 - 0.32), -0.68), abs=1e-9)
 
 
