@@ -129,7 +129,7 @@ def simulate(
         tmap, fading_rng=np.random.default_rng(seed + 10_000) if noise is not SensorNoise.NONE else None
     )
     crowd = (
-        Crowd(tmap, pedestrians, np.random.default_rng(seed + 20_000), world.geometry.widths)
+        Crowd(tmap, pedestrians, np.random.default_rng(seed + 20_000), world.geometry)
         if pedestrians
         else None
     )

@@ -14,13 +14,12 @@ from mailbot.errors import MailbotError
 from mailbot.tuning.scenarios import Run, Scenario, headline_step, run, scenario_set
 from mailbot.tuning.scoring import CONTACT_PENALTY, itae, overshoot, score, settle_time
 from mailbot.tuning.search import BOUNDS, Objective, gains_of, tune, vector_of
-from trees.motion import WallFollowGains
 
 CONFIG = Config()
 #: Gains well inside the search's bounds that follow a wall briskly (close to what tuning finds).
-BRISK = WallFollowGains(c_e=144.0, c_a=19.2, max_curvature=10.0)
+BRISK = WallFollowConfig(c_e=144.0, c_a=19.2, max_curvature=10.0)
 #: Sluggish and underdamped: ω 1/m, ζ 0.3, the curvature held to 1/m.
-BAD = WallFollowGains(c_e=1.0, c_a=0.6, max_curvature=1.0)
+BAD = WallFollowConfig(c_e=1.0, c_a=0.6, max_curvature=1.0)
 
 
 def short(scenario: Scenario, seconds: float = 1.2) -> Scenario:
@@ -84,11 +83,11 @@ def test_the_scenario_set_covers_what_the_issue_asks_for() -> None:
 
 
 def test_search_coordinates_round_trip() -> None:
-    x = vector_of(WallFollowGains())
+    x = vector_of(WallFollowConfig())
     assert x[0] == pytest.approx(math.sqrt(6.0)) and x[1] == pytest.approx(4.9 / (2 * math.sqrt(6.0)))
     again = gains_of(x, 0.15)
     assert (again.c_e, again.c_a, again.max_curvature) == pytest.approx((6.0, 4.9, 4.0))
-    assert vector_of(WallFollowGains(c_e=1e4, c_a=1e-3, max_curvature=100.0)).tolist() == [
+    assert vector_of(WallFollowConfig(c_e=1e4, c_a=1e-3, max_curvature=100.0)).tolist() == [
         BOUNDS[0][1],
         BOUNDS[1][0],
         BOUNDS[2][1],
@@ -161,7 +160,7 @@ def test_simulate_drives_with_the_configs_gains(monkeypatch: pytest.MonkeyPatch)
     from mailbot import simulation, stack
     from mapping import store
 
-    seen: list[WallFollowGains] = []
+    seen: list[WallFollowConfig] = []
 
     class Built(Exception):
         pass
@@ -176,4 +175,4 @@ def test_simulate_drives_with_the_configs_gains(monkeypatch: pytest.MonkeyPatch)
     for cfg in (Config(), Config(wall_follow=tuned)):
         with pytest.raises(Built):
             simulation.simulate(tmap, "UC", "Canal", config=cfg)
-    assert seen == [WallFollowGains(), WallFollowGains(0.14, 100.0, 18.0, 6.0)]
+    assert seen == [WallFollowConfig(), WallFollowConfig(0.14, 100.0, 18.0, 6.0)]

@@ -7,14 +7,9 @@ tested (and tuned: docs/tuning.md) on their own.
 from __future__ import annotations
 
 import math
-from typing import TypeAlias
 
 from mailbot.config import RobotGeometry, WallFollowConfig
 from mailbot.messages import DriveCommand, MapPose
-
-#: The wall-follow law's gains are the config's ``[wall_follow]`` section itself; this name is
-#: kept for the code outside ``trees/`` that still says it (``mailbot/tuning``, ``mailbot/stack.py``).
-WallFollowGains: TypeAlias = WallFollowConfig
 
 
 def wrap(angle: float) -> float:

@@ -87,11 +87,11 @@ def _tune(args: argparse.Namespace) -> int:
     from rich.console import Console
 
     from mailbot import config
+    from mailbot.config import WallFollowConfig
     from mailbot.ir import PROFILES
     from mailbot.tuning.report import config_values, evaluate, rounded, summary
     from mailbot.tuning.scenarios import scenario_set
     from mailbot.tuning.search import Objective, tune
-    from trees.motion import WallFollowGains
 
     began = time.perf_counter()
     _check(args)
@@ -120,7 +120,7 @@ def _tune(args: argparse.Namespace) -> int:
             workers=args.workers,
             progress=progress,
         )
-    default = evaluate(replace(WallFollowGains(), setpoint_m=setpoint), scenarios, robot)
+    default = evaluate(replace(WallFollowConfig(), setpoint_m=setpoint), scenarios, robot)
     tuned = evaluate(rounded(result.gains), scenarios, robot)
     if plot_path is not None:
         from mailbot.tuning.plot import plot_steps

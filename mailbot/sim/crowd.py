@@ -13,6 +13,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from mapping.geometry import TunnelGeometry
 from mapping.model import TunnelMap
 
 PERSON_RADIUS_M = 0.25
@@ -36,15 +37,13 @@ class _Walker:
 
 
 class Crowd:
-    def __init__(
-        self, tmap: TunnelMap, count: int, rng: np.random.Generator, widths: dict[tuple[str, str], float]
-    ):
+    def __init__(self, tmap: TunnelMap, count: int, rng: np.random.Generator, geometry: TunnelGeometry):
         self._map = tmap
         self._rng = rng
         self._edges = [
             (a, b) for a, b in tmap.graph.edges if tmap.junctions[a].position and tmap.junctions[b].position
         ]
-        self._widths = {frozenset(k): w for k, w in widths.items()}
+        self._geometry = geometry
         self._walkers = [self._spawn() for _ in range(count if self._edges else 0)]
 
     def _spawn(self) -> _Walker:
@@ -60,7 +59,7 @@ class Crowd:
         return math.dist(pa, pb)
 
     def _walker(self, a: str, b: str, progress: float) -> _Walker:
-        width = self._widths.get(frozenset((a, b)), 2.0)
+        width = self._geometry.width(a, b)
         half = max(width / 2 - PERSON_RADIUS_M - 0.05, 0.0)
         return _Walker(
             a,

@@ -11,17 +11,17 @@ from pathlib import Path
 
 from matplotlib.figure import Figure
 
+from mailbot.config import WallFollowConfig
 from mailbot.tuning.scenarios import Run
 from mailbot.tuning.scoring import SETTLE_BAND_M, itae, settle_time
 from mapping.render import DPI, save_figure
-from trees.motion import WallFollowGains
 
 FIGSIZE_IN = (11.0, 4.8)
 _DEFAULT, _TUNED, _SETPOINT, _BAND = "#8c8c8c", "#1f5fbf", "#d62728", "#fbe3e3"
 
 
 def plot_steps(
-    steps: Sequence[tuple[Run, Run]], default: WallFollowGains, tuned: WallFollowGains, path: Path
+    steps: Sequence[tuple[Run, Run]], default: WallFollowConfig, tuned: WallFollowConfig, path: Path
 ) -> None:
     """Each (default run, tuned run) pair in a panel of its own, to ``path`` (PNG or SVG)."""
     from mailbot.plot import check_plot_path
@@ -30,7 +30,7 @@ def plot_steps(
     save_figure(lambda: _figure(steps, default, tuned), path, fmt, salt="mailbot-tune")
 
 
-def _label(name: str, gains: WallFollowGains, run: Run) -> str:
+def _label(name: str, gains: WallFollowConfig, run: Run) -> str:
     settle = settle_time(run)
     settled = "not settled" if settle is None else f"settles in {settle:.2f} s"
     return (
@@ -39,7 +39,7 @@ def _label(name: str, gains: WallFollowGains, run: Run) -> str:
     )
 
 
-def _figure(steps: Sequence[tuple[Run, Run]], default: WallFollowGains, tuned: WallFollowGains) -> Figure:
+def _figure(steps: Sequence[tuple[Run, Run]], default: WallFollowConfig, tuned: WallFollowConfig) -> Figure:
     figure = Figure(figsize=FIGSIZE_IN, dpi=DPI, layout="constrained")
     axes = figure.subplots(1, len(steps), squeeze=False)[0]
     for ax, (before, after) in zip(axes, steps, strict=True):

@@ -11,10 +11,9 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any
 
-from mailbot.config import Config
+from mailbot.config import Config, WallFollowConfig
 from mailbot.tuning.scenarios import Run, Scenario, run
 from mailbot.tuning.scoring import Score, itae, overshoot, settle_time, total
-from trees.motion import WallFollowGains
 
 #: Gains are stored (and then re-scored) to this many decimals: what is reported is what is written.
 DECIMALS = 3
@@ -22,7 +21,7 @@ DECIMALS = 3
 
 @dataclass(frozen=True, slots=True)
 class Evaluation:
-    gains: WallFollowGains
+    gains: WallFollowConfig
     runs: tuple[Run, ...]
     total: Score
 
@@ -31,18 +30,18 @@ class Evaluation:
         return self.runs[0]
 
 
-def evaluate(gains: WallFollowGains, scenarios: Sequence[Scenario], config: Config) -> Evaluation:
+def evaluate(gains: WallFollowConfig, scenarios: Sequence[Scenario], config: Config) -> Evaluation:
     runs = tuple(run(s, gains, config) for s in scenarios)
     return Evaluation(gains, runs, total(runs))
 
 
-def rounded(gains: WallFollowGains) -> WallFollowGains:
-    return WallFollowGains(
+def rounded(gains: WallFollowConfig) -> WallFollowConfig:
+    return WallFollowConfig(
         *(round(v, DECIMALS) for v in (gains.setpoint_m, gains.c_e, gains.c_a, gains.max_curvature))
     )
 
 
-def config_values(gains: WallFollowGains) -> dict[str, float]:
+def config_values(gains: WallFollowConfig) -> dict[str, float]:
     """The ``[wall_follow]`` keys of the config for ``gains``."""
     return {
         "setpoint_m": gains.setpoint_m,

@@ -24,7 +24,7 @@ import numpy as np
 import py_trees
 
 from mailbot.clock import SimClock
-from mailbot.config import Config
+from mailbot.config import Config, WallFollowConfig
 from mailbot.messages import DriveCommand, MapPose, OiMode
 from mailbot.runner import PERIOD_S
 from mailbot.sim.robot import SensorNoise, SimRobot, TruePose
@@ -33,7 +33,6 @@ from mapping.geometry import TunnelGeometry, build_geometry
 from mapping.model import Hallway, Junction, Side, TunnelMap, hallway_key
 from trees import keys
 from trees.context import TreeContext
-from trees.motion import WallFollowGains
 from trees.wall_follow import create_wall_follow
 
 HALLWAY_WIDTH_M = 2.0
@@ -144,7 +143,7 @@ def _hallway(gap_m: float, gap_at_m: float) -> tuple[TunnelMap, TunnelGeometry]:
     return tmap, build_geometry(tmap)
 
 
-def run(scenario: Scenario, gains: WallFollowGains, config: Config) -> Run:
+def run(scenario: Scenario, gains: WallFollowConfig, config: Config) -> Run:
     """Drive ``scenario`` with ``gains`` (their setpoint is the scenario's, not theirs)."""
     from mailbot.perception.pipeline import Perception
 
@@ -195,7 +194,7 @@ def run(scenario: Scenario, gains: WallFollowGains, config: Config) -> Run:
     return result
 
 
-def _saturated(command: DriveCommand, gains: WallFollowGains, config: Config) -> bool:
+def _saturated(command: DriveCommand, gains: WallFollowConfig, config: Config) -> bool:
     """Did the law hit a limit: the curvature clipped, or a wheel at the Create's top speed?"""
     v, w = command.linear_mps, command.angular_radps
     if v <= 0.0:

@@ -24,10 +24,9 @@ from typing import Any
 import numpy as np
 import numpy.typing as npt
 
-from mailbot.config import Config
+from mailbot.config import Config, WallFollowConfig
 from mailbot.tuning.scenarios import Scenario, run
 from mailbot.tuning.scoring import total
-from trees.motion import WallFollowGains
 
 #: (low, high) for ω (1/m), ζ and the curvature limit (1/m).
 BOUNDS: tuple[tuple[float, float], ...] = ((1.0, 16.0), (0.3, 2.0), (1.0, 12.0))
@@ -39,12 +38,12 @@ Vector = npt.NDArray[np.float64]
 Progress = Callable[[float, float, int], None]
 
 
-def gains_of(x: Sequence[float] | Vector, setpoint_m: float) -> WallFollowGains:
+def gains_of(x: Sequence[float] | Vector, setpoint_m: float) -> WallFollowConfig:
     omega, zeta, max_curvature = (float(v) for v in x)
-    return WallFollowGains(setpoint_m, omega * omega, 2.0 * zeta * omega, max_curvature)
+    return WallFollowConfig(setpoint_m, omega * omega, 2.0 * zeta * omega, max_curvature)
 
 
-def vector_of(gains: WallFollowGains) -> Vector:
+def vector_of(gains: WallFollowConfig) -> Vector:
     """``gains`` in the search's coordinates, held inside its bounds."""
     omega = math.sqrt(gains.c_e)
     x = np.array([omega, gains.c_a / (2.0 * omega), gains.max_curvature])
@@ -67,7 +66,7 @@ class Objective:
 
 @dataclass(frozen=True, slots=True)
 class Result:
-    gains: WallFollowGains
+    gains: WallFollowConfig
     score: float
     evaluations: int
     generations: int
@@ -123,7 +122,7 @@ def tune(
     budget_s: float,
     seed: int = 0,
     workers: int = 1,
-    start: WallFollowGains | None = None,
+    start: WallFollowConfig | None = None,
     popsize: int = POPSIZE,
     max_generations: int = MAX_GENERATIONS,
     progress: Progress | None = None,
@@ -141,7 +140,7 @@ def tune(
         if evaluator.out_of_time:
             raise StopIteration
 
-    start = start or replace(WallFollowGains(), setpoint_m=objective.setpoint_m)
+    start = start or replace(WallFollowConfig(), setpoint_m=objective.setpoint_m)
     try:
         found = differential_evolution(
             objective,

@@ -14,6 +14,7 @@ from mailbot.sim.crowd import Crowd
 from mailbot.sim.robot import TruePose
 from mailbot.sim.world import Disc, World
 from mapping import store
+from mapping.geometry import build_geometry
 from tests.sim.worlds import hallway_map, robot_in, run
 
 
@@ -91,7 +92,7 @@ def test_charging_on_the_dock_only_in_passive() -> None:
 def test_the_crowd_walks_the_hallways_at_walking_speed() -> None:
     tmap = store.load("carleton").require_valid()
     world = World(tmap)
-    crowd = Crowd(tmap, 12, np.random.default_rng(4), world.geometry.widths)
+    crowd = Crowd(tmap, 12, np.random.default_rng(4), world.geometry)
     before = crowd.positions()
     for _ in range(100):
         crowd.step(0.1, (1e6, 1e6))
@@ -106,7 +107,7 @@ def test_the_crowd_walks_the_hallways_at_walking_speed() -> None:
 
 def test_people_wait_for_the_robot_in_their_way() -> None:
     tmap = hallway_map(length=30.0, width=2.0)
-    crowd = Crowd(tmap, 1, np.random.default_rng(0), {("A", "B"): 2.0})
+    crowd = Crowd(tmap, 1, np.random.default_rng(0), build_geometry(tmap))
     x, y, _ = crowd.positions()[0]
     walker = crowd._walkers[0]
     ahead = 0.5 if walker.end == "B" else -0.5
@@ -120,7 +121,7 @@ def test_people_wait_for_the_robot_in_their_way() -> None:
 def test_people_step_round_to_the_side_the_robot_is_not_on(robot_side: int) -> None:
     # Head on, both by the same wall: the person must cross to the other wall, not stay put.
     tmap = hallway_map(length=30.0, width=2.0)
-    crowd = Crowd(tmap, 1, np.random.default_rng(0), {("A", "B"): 2.0})
+    crowd = Crowd(tmap, 1, np.random.default_rng(0), build_geometry(tmap))
     walker = crowd._walkers[0]
     walker.lane_m = robot_side * walker.half_width_m
     x, y, _ = crowd.positions()[0]
@@ -137,10 +138,10 @@ def test_people_step_round_to_the_side_the_robot_is_not_on(robot_side: int) -> N
 
 def test_crowd_is_a_function_of_the_seed() -> None:
     tmap = store.load("carleton").require_valid()
-    widths = World(tmap).geometry.widths
+    geometry = World(tmap).geometry
 
     def walk(seed: int) -> np.ndarray:
-        crowd = Crowd(tmap, 5, np.random.default_rng(seed), widths)
+        crowd = Crowd(tmap, 5, np.random.default_rng(seed), geometry)
         for _ in range(50):
             crowd.step(0.2, (0.0, 0.0))
         return crowd.positions()
