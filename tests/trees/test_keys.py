@@ -4,7 +4,9 @@ and the start of a run writes every key the runner does not write each tick."""
 
 from __future__ import annotations
 
+import re
 import uuid
+from pathlib import Path
 from typing import Any
 
 import py_trees
@@ -163,3 +165,21 @@ def test_get_needs_the_key_unless_given_a_default() -> None:
 def test_outcome_text_is_the_reason_as_reported(outcome: keys.Outcome, text: str) -> None:
     assert outcome.text == str(outcome) == text
     assert text.startswith(outcome.reason)  # the reason kind, still a string
+
+
+def keys_table() -> str:
+    """The keys as docs/architecture.md tabulates them."""
+    rows = ["| key | type | written by | what it holds |", "|---|---|---|---|"]
+    for key in sorted(keys.ALL, key=lambda k: k.path):
+        kind = key.kind.replace("|", "\\|")
+        rows.append(f"| `{key.path}` | `{kind}` | {', '.join(key.writers) or '(reset only)'} | {key.doc} |")
+    return "\n".join(rows)
+
+
+def test_the_architecture_doc_tabulates_the_keys_as_declared() -> None:
+    doc = Path(__file__).resolve().parents[2] / "docs" / "architecture.md"
+    found = re.search(r"<!-- keys-table -->\n(.*?)\n<!-- /keys-table -->", doc.read_text(), re.S)
+    assert found is not None, f"{doc}: no keys-table block"
+    assert found.group(1) == keys_table(), (
+        f"docs/architecture.md's key table is stale; it should be:\n{keys_table()}"
+    )
