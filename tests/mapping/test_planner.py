@@ -16,7 +16,7 @@ from mapping.model import Exit, Hallway, Junction, Side, TunnelMap, hallway_key
 from mapping.planner import Action, all_routes, entry_side, plan, replan, turn
 from tests.conftest import lineage_file
 
-# DESIGN.md §5, row = side entered, column = side left.
+# The turn table (mapping.planner.turn): row = side entered, column = side left.
 TABLE = """
 N u-turn left straight right
 E right u-turn left straight

@@ -1,4 +1,4 @@
-"""The simulated IR chain against the lineage's measurements (DESIGN §6) and the Sharp datasheets."""
+"""The simulated IR chain against the lineage's measurements (docs/ir.md) and the Sharp datasheets."""
 
 from __future__ import annotations
 
@@ -39,7 +39,7 @@ def stats(distance_m: float, profile: str, angle_deg: float = 0.0) -> tuple[floa
     return mean, std, valid
 
 
-# ------------------------------------------------------------------ lineage (DESIGN §6)
+# ------------------------------------------------------------------ lineage (docs/ir.md)
 
 
 def test_lineage_15_cm_reads_14_70_with_a_tight_spread() -> None:
