@@ -6,11 +6,14 @@ from __future__ import annotations
 import argparse
 from typing import TYPE_CHECKING
 
+from mailbot.config import RobotGeometry
+from mailbot.service.jobs import MAX_JOB_ID
+
 if TYPE_CHECKING:
     from mailbot.sim.robot import SensorNoise
 
 DEFAULT_MAP = "carleton"
-MAX_SPEED_LIMIT = 0.5  # the Create 2's top wheel speed
+MAX_SPEED_LIMIT = RobotGeometry().max_wheel_mps  # the Create 2's top wheel speed
 #: SensorNoise's values, spelled out so that parsing arguments does not import the simulator.
 NOISE_CHOICES = ("none", "nominal", "lineage")
 
@@ -29,6 +32,14 @@ def positive_int(text: str) -> int:
     value = non_negative_int(text)
     if value == 0:
         raise argparse.ArgumentTypeError("must be 1 or more, not 0")
+    return value
+
+
+def job_id(text: str) -> int:
+    """A job's number: 1 or more, and within what the job file can hold."""
+    value = positive_int(text)
+    if value > MAX_JOB_ID:
+        raise argparse.ArgumentTypeError(f"no job has a number that large: {text}")
     return value
 
 

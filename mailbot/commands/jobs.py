@@ -1,7 +1,8 @@
-"""``mailbot jobs``: the service's job file from the command line — add a delivery, list, show.
+"""``mailbot jobs``: the service's job file from the command line — add a delivery, list, show,
+cancel one, resume a paused one.
 
-A job added here is picked up by a running ``mailbot run`` within half a second, broker or no
-broker: the job file is the queue (docs/service.md).
+A job added, cancelled or resumed here is taken up by a running ``mailbot run`` within half a
+second, broker or no broker: the job file is the queue (docs/service.md).
 """
 
 from __future__ import annotations
@@ -11,12 +12,13 @@ import datetime as dt
 import json
 from typing import TYPE_CHECKING
 
+from mailbot.commands.args import job_id
 from mailbot.commands.run import add_service_options, jobs_path, load_config
 from mailbot.errors import MailbotError
 
 if TYPE_CHECKING:
     from mailbot.config import Config
-    from mailbot.service.jobs import JobStore
+    from mailbot.service.jobs import Job, JobStore
 
 
 def register(verbs: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
@@ -41,9 +43,18 @@ def register(verbs: argparse._SubParsersAction[argparse.ArgumentParser]) -> None
     listing.set_defaults(handler=_list)
     show = actions.add_parser("show", help="one job and its history", description="One job and its history.")
     add_service_options(show)
-    show.add_argument("job", type=int)
+    show.add_argument("job", type=job_id)
     show.add_argument("--json", action="store_true")
     show.set_defaults(handler=_show)
+    for name, handler, what in (
+        ("cancel", _cancel, "cancel a queued, running or paused job"),
+        ("resume", _resume, "resume a paused job (one a restart or a pause left waiting)"),
+    ):
+        verb = actions.add_parser(name, help=what, description=what[0].upper() + what[1:] + ".")
+        add_service_options(verb)
+        verb.add_argument("job", type=job_id)
+        verb.add_argument("--json", action="store_true")
+        verb.set_defaults(handler=handler)
 
 
 def _store(args: argparse.Namespace, cfg: Config | None = None) -> JobStore:
@@ -103,4 +114,31 @@ def _show(args: argparse.Namespace) -> int:
     print(f"job {job.id}: {job.origin or 'here'} → {job.destination}, {job.state}, leg {job.leg}")
     for t, state, reason in history:
         print(f"  {_when(t)}  {state:<9}  {reason or ''}")
+    return 0
+
+
+def _cancel(args: argparse.Namespace) -> int:
+    from mailbot.service.jobs import JobState
+
+    with _store(args) as jobs:
+        job = jobs.transition(args.job, JobState.CANCELLED, reason="cancelled by operator (mailbot jobs)")
+    return _report(args, job)
+
+
+def _resume(args: argparse.Namespace) -> int:
+    from mailbot.service.jobs import JobState
+    from mailbot.service.memory import remembered_estop
+
+    with _store(args) as jobs:
+        if remembered_estop(jobs):
+            raise MailbotError("the e-stop is engaged: release it before resuming a job")
+        job = jobs.transition(args.job, JobState.RUNNING, reason="resumed by operator (mailbot jobs)")
+    return _report(args, job)
+
+
+def _report(args: argparse.Namespace, job: Job) -> int:
+    if args.json:
+        print(json.dumps(job.as_dict()))
+    else:
+        print(f"job {job.id}: {job.origin or 'here'} → {job.destination}, {job.state}")
     return 0

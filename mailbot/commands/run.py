@@ -113,8 +113,9 @@ def _run(args: argparse.Namespace) -> int:
     from mailbot.messages import STOP, OiMode
     from mailbot.runner import Robot
     from mailbot.service.jobs import JobStore
+    from mailbot.service.memory import Place, remembered_place
     from mailbot.service.mqtt import MqttLink
-    from mailbot.service.service import Place, Service
+    from mailbot.service.service import Service
     from mailbot.sim.station import robot_at_station
     from mapping import store
 
@@ -130,14 +131,21 @@ def _run(args: argparse.Namespace) -> int:
         raise MailbotError("--fast needs --sim: a real robot runs in real time")
     cfg = load_config(args)
     tmap = store.load(cfg.service.map).require_valid()
-    at = _station(tmap, args.at, cfg)
+    home = _station(tmap, args.at, cfg)
     jobs = JobStore.open(jobs_path(args, cfg))
+    # Where the robot is: --at when given, else where it was when the service last stopped.
+    remembered = None if args.at else remembered_place(jobs, tmap)
+    if args.sim and remembered is not None and remembered.station is None:
+        remembered = Place(station=remembered.behind)  # a simulated robot starts at a station
+    place = remembered or Place(station=home)
     clock = SimClock() if args.fast else MonotonicClock()
     robot: Robot
     closers = []
     ir_profile = None
     if args.sim:
-        sim = robot_at_station(tmap, at, seed=args.seed, clock=clock, noise=noise_of(args), config=cfg)
+        sim = robot_at_station(
+            tmap, place.station, seed=args.seed, clock=clock, noise=noise_of(args), config=cfg
+        )
         robot, ir_profile = sim, sim.ir_profile
 
         def close_sim() -> None:
@@ -168,13 +176,12 @@ def _run(args: argparse.Namespace) -> int:
 
     previous = {sig: signal.signal(sig, stop) for sig in (signal.SIGTERM, signal.SIGINT)}
     try:
-        service = Service(
-            robot, clock, cfg, tmap, jobs, at=Place(station=at), link=link, ir_profile=ir_profile
-        )
+        service = Service(robot, clock, cfg, tmap, jobs, at=place, link=link, ir_profile=ir_profile)
         log.info(
-            "robot %s at %s; jobs in %s; %s",
+            "robot %s at %s%s; jobs in %s; %s",
             cfg.service.robot_id,
-            at,
+            place.describe(),
+            " (where it was when the service last stopped)" if remembered is not None else "",
             jobs.path,
             "offline (no broker)" if link is None else f"broker {link.address}",
         )

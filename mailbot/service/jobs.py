@@ -5,8 +5,12 @@ Every write is one transaction begun with ``BEGIN IMMEDIATE``: the write lock is
 checks that guard the write (one current job, one job per request id), so a second process on the
 same file cannot slip between check and write, and a killed process leaves the old state or the
 new one, never half of each. WAL with ``synchronous=FULL`` makes a commit survive a power cut as
-well as a killed process. ``PRAGMA user_version`` is the schema version; a file of another version
-is refused rather than migrated, so an older mailbot never rewrites a newer one's file.
+well as a killed process. ``PRAGMA user_version`` is the schema version. A version-1 file (jobs
+only) is upgraded in place by adding the service's own state (version 2); a file of a newer
+version is refused, so an older mailbot never rewrites a newer one's file.
+
+Besides the jobs, the file keeps what the service itself must remember across a restart: the
+e-stop and where the robot last was (``service_state``).
 
 Jobs are ordered by id, never by time: the Pi has no real-time clock, so its clock can jump when
 NTP first syncs after boot, while ids (``AUTOINCREMENT``, never reused) follow arrival order.
@@ -16,6 +20,7 @@ from __future__ import annotations
 
 import contextlib
 import dataclasses
+import json
 import os
 import sqlite3
 import time
@@ -29,7 +34,9 @@ from mailbot.errors import MailbotError
 from mapping.errors import MapError
 from mapping.model import TunnelMap
 
-SCHEMA_VERSION = 1
+SCHEMA_VERSION = 2
+#: Job ids are SQLite integers: anything outside 1 … 2⁶³ − 1 names no job.
+MAX_JOB_ID = 2**63 - 1
 
 
 def station_id(tmap: TunnelMap, name: str) -> str:
@@ -99,6 +106,8 @@ _SCHEMA = (
         t REAL NOT NULL, state TEXT NOT NULL, reason TEXT)""",
     "CREATE INDEX events_job ON events (job_id, id)",
 )
+#: Version 2 adds the service's own state: one JSON value per key.
+_SCHEMA_2 = ("CREATE TABLE service_state (key TEXT PRIMARY KEY, value TEXT NOT NULL)",)
 _EVENT = "INSERT INTO events (job_id, t, state, reason) VALUES (?, ?, ?, ?)"
 #: SQLite's primary error codes, as the user should read them.
 _SQLITE_ERRORS = {
@@ -159,19 +168,19 @@ class JobStore:
         version = conn.execute("PRAGMA user_version").fetchone()[0]
         if version == 0 and conn.execute("SELECT count(*) FROM sqlite_master").fetchone()[0]:
             raise MailbotError(f"{self.path}: not a mailbot job file (an SQLite database of something else)")
-        if version not in (0, SCHEMA_VERSION):
+        if version not in (0, 1, SCHEMA_VERSION):
             raise MailbotError(
                 f"{self.path}: job file schema version {version}, this mailbot reads {SCHEMA_VERSION}"
             )
         conn.execute("PRAGMA journal_mode=WAL")  # a filesystem without WAL keeps its rollback journal
         conn.execute("PRAGMA synchronous=FULL")
-        if version == 0:
+        if version != SCHEMA_VERSION:
             with self._write():
-                # Another process may have created the schema while this one looked.
-                if conn.execute("PRAGMA user_version").fetchone()[0] == 0:
-                    for statement in _SCHEMA:
-                        conn.execute(statement)
-                    conn.execute(f"PRAGMA user_version = {SCHEMA_VERSION}")
+                # Another process may have created or upgraded the schema while this one looked.
+                version = conn.execute("PRAGMA user_version").fetchone()[0]
+                for statement in (_SCHEMA if version == 0 else ()) + (_SCHEMA_2 if version < 2 else ()):
+                    conn.execute(statement)
+                conn.execute(f"PRAGMA user_version = {SCHEMA_VERSION}")
 
     @contextlib.contextmanager
     def _guard(self) -> Iterator[sqlite3.Connection]:
@@ -237,6 +246,8 @@ class JobStore:
             return self._require(cursor.lastrowid)
 
     def get(self, job_id: int) -> Job | None:
+        if not 1 <= job_id <= MAX_JOB_ID:
+            return None  # no such id can exist (and SQLite cannot hold the number)
         return self._one("WHERE id = ?", (job_id,))
 
     def transition(self, job_id: int, state: JobState, *, reason: str | None = None) -> Job:
@@ -288,6 +299,21 @@ class JobStore:
         with self._guard() as conn:
             rows = conn.execute("SELECT t, state, reason FROM events WHERE job_id = ? ORDER BY id", (job_id,))
             return [(t, state, reason) for t, state, reason in rows]
+
+    def service_state(self, key: str) -> Any:
+        """What the service saved under ``key`` (None if nothing): it outlives the process."""
+        with self._guard() as conn:
+            row = conn.execute("SELECT value FROM service_state WHERE key = ?", (key,)).fetchone()
+        return None if row is None else json.loads(row[0])
+
+    def save_service_state(self, key: str, value: Any) -> None:
+        """Keep ``value`` (JSON-able) under ``key``, durably, before returning."""
+        with self._write() as conn:
+            conn.execute(
+                "INSERT INTO service_state (key, value) VALUES (?, ?)"
+                " ON CONFLICT (key) DO UPDATE SET value = excluded.value",
+                (key, json.dumps(value)),
+            )
 
     def close(self) -> None:
         self._conn.close()

@@ -16,6 +16,7 @@ from enum import StrEnum
 from typing import Any, ClassVar, TypeAlias
 
 from mailbot.errors import MailbotError
+from mailbot.service.jobs import MAX_JOB_ID
 
 #: The version segment of every topic; a change of payloads that breaks readers bumps it.
 TOPIC_ROOT = "mailbot/v1"
@@ -154,8 +155,8 @@ def _show(value: object, limit: int = 40) -> str:
     """A value as JSON would write it, cut short: for one-line messages."""
     try:
         text = json.dumps(value, ensure_ascii=True, allow_nan=True)
-    except (TypeError, ValueError):
-        text = repr(value)
+    except (TypeError, ValueError, RecursionError):
+        text = f"a {type(value).__name__} that cannot be shown"  # too deep, too many digits
     return text if len(text) <= limit else text[: limit - 1] + "…"
 
 
@@ -216,8 +217,10 @@ def parse_command(payload: bytes) -> Command:
         )
     if kind == "cancel":
         job = obj.get("job")
-        if job is not None and (not isinstance(job, int) or isinstance(job, bool) or job < 1):
-            raise SchemaError(f'command: "job" must be a positive integer, not {_show(job)}')
+        if job is not None and (
+            not isinstance(job, int) or isinstance(job, bool) or not 1 <= job <= MAX_JOB_ID
+        ):
+            raise SchemaError(f'command: "job" must be a positive integer below 2^63, not {_show(job)}')
         return Cancel(job=job, request_id=request_id)
     if kind == "pause":
         return Pause(request_id=request_id)

@@ -24,6 +24,7 @@ from mailbot.messages import STOP, OiMode, SensorFrame
 from mailbot.runner import PERIOD_S, Robot
 from mailbot.service import schema
 from mailbot.service.jobs import Job, JobState, JobStore, station_id
+from mailbot.service.memory import Place, remember_estop, remember_place, remembered_estop
 from mailbot.service.reporting import Link, Reporter
 from mailbot.service.schema import Activity
 from mailbot.stack import build_stack, time_limit_s, tree_context
@@ -36,18 +37,6 @@ log = logging.getLogger("mailbot.service")
 
 #: The job file is polled for jobs other processes added this often (seconds).
 JOB_POLL_S = 0.5
-
-
-@dataclass(frozen=True, slots=True)
-class Place:
-    """Where the robot is between runs: at a station, or in a hallway facing ``ahead``."""
-
-    station: str | None = None
-    behind: str | None = None
-    ahead: str | None = None
-
-    def describe(self) -> str:
-        return self.station or f"between {self.behind} and {self.ahead}"
 
 
 @dataclass(slots=True)
@@ -81,13 +70,15 @@ class Service:
         self.jobs = jobs
         self.link = link
         self.place = at
+        remember_place(jobs, at)
         self.stack = build_stack(robot, clock, tree_context(tmap, config), config, ir_profile=ir_profile)
         self.runner = self.stack.runner
         self.perception = self.stack.perception
         self.localiser = self.stack.localiser
         self.run: _Run | None = None
         self.paused = False
-        self.estop = False
+        self.estop = remembered_estop(jobs)
+        self.runner.estop = self.estop
         self.frame: SensorFrame | None = None
         self._idle_mode: OiMode | None = None
         self._next_job_poll_t = -math.inf
@@ -127,10 +118,32 @@ class Service:
                     self._event("rejected", {"request_id": command.request_id, "reason": str(exc)})
         if now >= self._next_job_poll_t:
             self._next_job_poll_t = now + JOB_POLL_S
-            if self.run is None and not self.paused and not self.estop:
+            self._follow_job_file()
+            if self.run is None and not self.paused and not self.estop and self.jobs.current() is None:
+                # A paused job (a restart's, an operator's) holds the queue until it is resumed
+                # or cancelled: a person decides whether the mail on board goes on.
                 job = self.jobs.next_queued()
                 if job is not None:
                     self._start_job(job)
+
+    def _follow_job_file(self) -> None:
+        """Take what another process (``mailbot jobs cancel|resume``) did to the current job."""
+        run = self.run
+        if run is not None and run.job is not None:
+            job = self.jobs.get(run.job)
+            if job is not None and job.state is JobState.CANCELLED:
+                log.info("job %d cancelled from the job file", job.id)
+                self._end_run()
+                self._event("job", {"job": job.as_dict()})
+            elif job is not None and job.state is JobState.RUNNING and self.paused:
+                log.info("job %d resumed from the job file", job.id)
+                self.paused = False
+                self._event("job", {"job": job.as_dict()})
+        elif run is None and not self.estop:
+            job = self.jobs.current()
+            if job is not None and job.state is JobState.RUNNING:  # resumed after a restart
+                log.info("job %d resumed from the job file", job.id)
+                self._start_job(job)
 
     def execute(self, command: schema.Command) -> None:
         """Carry out one command; a command that cannot be carried out raises ``MailbotError``."""
@@ -152,6 +165,7 @@ class Service:
         elif isinstance(command, schema.Resume):
             self._resume()
         elif isinstance(command, schema.Estop):
+            remember_estop(self.jobs, command.engaged)  # kept before it acts: a restart honours it
             self.estop = command.engaged
             self.runner.estop = command.engaged
             log.warning("e-stop %s", "engaged" if command.engaged else "released")
@@ -225,12 +239,14 @@ class Service:
         if self.place.station == stops[0] and len(stops) > 1:
             stops = stops[1:]
         if self.place.station == stops[-1] and len(stops) == 1:
-            job = self.jobs.transition(job.id, JobState.RUNNING, reason="started")
+            if job.state is not JobState.RUNNING:
+                job = self.jobs.transition(job.id, JobState.RUNNING, reason="started")
             self._finish(job, delivered=True, reason="already at the destination")
             return
         # A pickup at ``origin`` comes first; the job's destination is the last stop.
         route = self._route_to(stops[0])
-        job = self.jobs.transition(job.id, JobState.RUNNING, reason=f"driving to {route.destination}")
+        if job.state is not JobState.RUNNING:
+            job = self.jobs.transition(job.id, JobState.RUNNING, reason=f"driving to {route.destination}")
         log.info("job %d: %s → %s via %s", job.id, self.place.describe(), job.destination, route.path)
         self._event("job", {"job": job.as_dict(), "path": list(route.path)})
         self._start_run(route, job=job.id)
@@ -239,6 +255,8 @@ class Service:
         if not self._pose_known:
             self._place_pose(route)
         self.stack.start(route, self.config.service.max_speed_mps)
+        if len(route.path) > 1:  # the robot leaves its station: a restart would find it in this hallway
+            remember_place(self.jobs, Place(behind=route.path[0], ahead=route.path[1]))
         self.runner.estop = self.estop
         deadline = self.clock.now() + time_limit_s(route, self.stack.ctx.geometry)  # as simulate() allows
         self.run = _Run(route, job, deadline)
@@ -264,6 +282,8 @@ class Service:
             step = self.runner.current_leg
             passed = step.previous if step is not None else None
             self.jobs.progress(run.job, leg, passed)
+            if step is not None:  # should the service die now, the next start knows the hallway
+                remember_place(self.jobs, Place(behind=step.previous, ahead=step.junction))
             self._event("junction", {"job": run.job, "leg": leg, "passed": passed})
         outcome = self.runner.outcome
         if outcome is None and self.clock.now() > run.deadline_t:
@@ -286,6 +306,7 @@ class Service:
             pose = self.localiser.pose
             if pose.hallway is not None:
                 self.place = Place(behind=pose.hallway[0], ahead=pose.hallway[1])
+        remember_place(self.jobs, self.place)
         self.paused = False
 
     def _close_job(self, run: _Run, *, delivered: bool, reason: str) -> None:
@@ -308,7 +329,9 @@ class Service:
         self._event("job", {"job": job.as_dict()})
 
     def _recover(self) -> None:
-        """A job left running by a killed service is paused, with its progress, until resumed."""
+        """Say what this start found. A job left running by a killed service is paused, with its
+        progress, until an operator resumes or cancels it; an e-stop engaged before the restart
+        stays engaged until released."""
         job = self.jobs.current()
         if job is not None and job.state is JobState.RUNNING:
             where = f" after {job.last_junction}" if job.last_junction else ""
@@ -316,6 +339,13 @@ class Service:
                 job.id, JobState.PAUSED, reason=f"service restarted mid-delivery (leg {job.leg}{where})"
             )
             log.warning("job %d was running when the service stopped: paused; resume to continue", job.id)
+        elif job is not None:
+            log.warning("job %d is paused (%s): resume or cancel it to go on", job.id, job.reason)
+        if self.estop:
+            log.warning("the e-stop was engaged when the service stopped: still engaged; release it to drive")
+        queued = len(self.jobs.jobs([JobState.QUEUED]))
+        if queued:
+            log.info("%d job(s) queued%s", queued, " behind the paused one" if job is not None else "")
 
     def stop(self, reason: str) -> None:
         """The service is stopping: stop the wheels, and pause a job under way with its progress
@@ -325,7 +355,7 @@ class Service:
         if job is not None and job.state is JobState.RUNNING:
             job = self.jobs.transition(job.id, JobState.PAUSED, reason=f"service stopped ({reason})")
             self._event("job", {"job": job.as_dict()})
-        self.run = None
+        self._end_run()  # and where the robot stopped is remembered for the next start
         self._publish(self.clock.now())
 
     # ------------------------------------------------------------------ what the world sees

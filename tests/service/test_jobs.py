@@ -226,7 +226,7 @@ def test_jobs_persist_across_close_and_reopen(tmp_path: Path) -> None:
         assert store.add("Loeb").id > queued.id
     raw = sqlite3.connect(path)
     try:
-        assert raw.execute("PRAGMA user_version").fetchone() == (1,)
+        assert raw.execute("PRAGMA user_version").fetchone() == (2,)
         assert raw.execute("PRAGMA journal_mode").fetchone() == ("wal",)
     finally:
         raw.close()
@@ -354,7 +354,25 @@ def test_another_schema_version_is_refused(tmp_path: Path) -> None:
     raw.close()
     with pytest.raises(MailbotError) as caught:
         JobStore.open(path)
-    assert caught.value.lines == [f"{path}: job file schema version 7, this mailbot reads 1"]
+    assert caught.value.lines == [f"{path}: job file schema version 7, this mailbot reads 2"]
+
+
+def test_a_version_1_file_is_upgraded_in_place_with_its_jobs(tmp_path: Path) -> None:
+    """The first job files held jobs only; version 2 adds the service's own state."""
+    path = tmp_path / "jobs.db"
+    with JobStore.open(path) as store:
+        job = store.add("Herzberg")
+    raw = sqlite3.connect(path)
+    raw.execute("DROP TABLE service_state")
+    raw.execute("PRAGMA user_version = 1")
+    raw.commit()
+    raw.close()
+    with JobStore.open(path) as store:
+        assert store.get(job.id) == job
+        assert store.service_state("estop") is None
+        store.save_service_state("estop", True)
+    with JobStore.open(path) as store:
+        assert store.service_state("estop") is True
 
 
 def test_another_programs_database_is_refused_and_left_alone(tmp_path: Path) -> None:

@@ -15,8 +15,9 @@ from mailbot.errors import MailbotError
 from mailbot.messages import OiMode
 from mailbot.service import schema
 from mailbot.service.jobs import JobState, JobStore
+from mailbot.service.memory import Place, remembered_estop, remembered_place
 from mailbot.service.schema import Activity
-from mailbot.service.service import Place, Service
+from mailbot.service.service import Service
 from mailbot.sim.robot import SensorNoise, SimRobot
 from mailbot.sim.station import robot_at_station
 from mapping import store
@@ -187,6 +188,7 @@ def test_cancel_stops_the_run_and_the_next_job_starts_from_the_hallway(
     assert jobs.get(first.id).state is JobState.CANCELLED
     assert service.run is None
     assert service.place == Place(behind="CTTC", ahead="Robertson")
+    assert remembered_place(jobs, tmap) == service.place  # a restart would know where it is
     back = jobs.add("CTTC")
     run_until(service, lambda: jobs.get(back.id).state not in (JobState.QUEUED, JobState.RUNNING), 400)
     assert jobs.get(back.id).state is JobState.DELIVERED, jobs.get(back.id).reason
@@ -209,6 +211,64 @@ def test_a_job_left_running_by_a_killed_service_is_paused_with_its_progress(
     assert jobs.get(job.id).state is JobState.PAUSED  # waits for a resume; nothing else starts
     service.execute(schema.Resume())
     assert jobs.get(job.id).state is JobState.RUNNING
+
+
+def test_a_restart_with_a_paused_job_and_a_queued_one_comes_up_and_waits_for_an_operator(
+    tmap: TunnelMap, jobs: JobStore
+) -> None:
+    """Stopped mid-delivery with a second job queued: every restart used to exit ("job 2 cannot
+    start: job 1 is paused"), a crash loop under systemd."""
+    service, _, _, _ = make_service(tmap, jobs)
+    first, second = jobs.add("Robertson"), jobs.add("Canal")
+    run_until(service, lambda: jobs.get(first.id).leg >= 0 and service.run is not None, 5)
+    service.stop("SIGTERM")
+    assert jobs.get(first.id).state is JobState.PAUSED
+    assert remembered_place(jobs, tmap) == Place(behind="CTTC", ahead="Robertson")  # not CTTC itself
+    for _ in range(2):  # and again: a second restart finds the same
+        again, _, link, _ = make_service(tmap, jobs)
+        for _ in range(100):  # 1.5 s: three polls of the job file
+            again.step()
+        assert jobs.get(first.id).state is JobState.PAUSED
+        assert jobs.get(second.id).state is JobState.QUEUED  # the paused job holds the queue
+        assert again.run is None and again.activity is Activity.PAUSED
+        assert link.states[-1]["activity"] == "paused"
+    # `mailbot jobs resume` (another process) moves it to running in the file: the service drives it.
+    jobs.transition(first.id, JobState.RUNNING, reason="resumed by operator (mailbot jobs)")
+    run_until(again, lambda: again.run is not None, 2)
+    assert again.run is not None and again.run.job == first.id
+    # `mailbot jobs cancel`: the service stops driving it and takes the next job.
+    jobs.transition(first.id, JobState.CANCELLED, reason="cancelled by operator (mailbot jobs)")
+    run_until(again, lambda: again.run is not None and again.run.job == second.id, 2)
+    assert jobs.get(second.id).state is JobState.RUNNING
+
+
+def test_the_estop_survives_a_restart_and_holds_the_queue(tmap: TunnelMap, jobs: JobStore) -> None:
+    service, _, _, _ = make_service(tmap, jobs)
+    service.execute(schema.Estop(engaged=True))
+    assert remembered_estop(jobs)
+    job = jobs.add("Robertson")
+    restarted, _, link, _ = make_service(tmap, jobs)
+    assert restarted.estop and restarted.runner.estop
+    for _ in range(100):
+        restarted.step()
+    assert jobs.get(job.id).state is JobState.QUEUED  # it used to drive off
+    assert link.states[-1]["activity"] == "estop"
+    restarted.execute(schema.Estop(engaged=False))
+    assert not remembered_estop(jobs)
+    run_until(restarted, lambda: jobs.get(job.id).state is JobState.RUNNING, 2)
+
+
+def test_a_remembered_place_is_checked_against_the_map(tmap: TunnelMap, jobs: JobStore) -> None:
+    assert remembered_place(jobs, tmap) is None  # nothing recorded yet
+    for saved, found in (
+        ({"station": "Canal"}, Place(station="Canal")),
+        ({"station": None, "behind": "CTTC", "ahead": "Robertson"}, Place(behind="CTTC", ahead="Robertson")),
+        ({"station": "Atlantis"}, None),  # not on this map
+        ({"behind": "CTTC", "ahead": "Canal"}, None),  # no hallway between them
+        ([1, 2], None),
+    ):
+        jobs.save_service_state("place", saved)
+        assert remembered_place(jobs, tmap) == found, saved
 
 
 @pytest.mark.slow
