@@ -8,9 +8,11 @@ atomically, leaving the rest as it was (comments are not kept: TOML writers do n
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import math
 import os
+import stat
 import tempfile
 import tomllib
 import types
@@ -19,7 +21,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-import tomli_w
+import tomlkit
+import tomlkit.exceptions
 
 from mailbot.errors import MailbotError
 
@@ -112,6 +115,34 @@ class BleConfig:
     #: Per-beacon RSSI at 1 m, by beacon id, where a beacon has been calibrated on its own.
     rssi_at_1m_by_beacon: dict[str, float] = field(default_factory=dict)
 
+    def __post_init__(self) -> None:
+        """Numbers the radio model cannot run with are refused here, where the file is read and
+        before ``calibrate rssi --write-config`` writes one (a rising fit's negative exponent)."""
+        rules = {
+            "path_loss_exponent": (self.path_loss_exponent >= 0, "must be at least 0"),
+            "packet_sigma_db": (self.packet_sigma_db >= 0, "must be at least 0"),
+            "beacon_spread_sigma_db": (self.beacon_spread_sigma_db >= 0, "must be at least 0"),
+            "reception": (0 <= self.reception <= 1, "must be between 0 and 1"),
+            "reception_with_people": (0 <= self.reception_with_people <= 1, "must be between 0 and 1"),
+            "people_loss_db": (self.people_loss_db >= 0, "must be at least 0"),
+            "advertising_interval_s": (self.advertising_interval_s > 0, "must be positive"),
+            "scan_interval_s": (self.scan_interval_s > 0, "must be positive"),
+            "scan_window_s": (
+                0 < self.scan_window_s <= self.scan_interval_s,
+                f"must be positive and at most scan_interval_s ({self.scan_interval_s})",
+            ),
+        }
+        for key in ("rssi_at_1m_dbm", "sensitivity_dbm", *rules):
+            value = getattr(self, key)
+            if not math.isfinite(value):
+                raise ValueError(f"{key}: must be a finite number, not {value!r}")
+        for key, (ok, rule) in rules.items():
+            if not ok:
+                raise ValueError(f"{key}: {rule}, not {getattr(self, key)!r}")
+        for beacon_id, value in self.rssi_at_1m_by_beacon.items():
+            if not math.isfinite(value):
+                raise ValueError(f"rssi_at_1m_by_beacon: {beacon_id}: must be a finite number, not {value!r}")
+
 
 @dataclass(frozen=True, slots=True)
 class WallFollowConfig:
@@ -194,11 +225,7 @@ def load(path: Path | None = None) -> Config:
 
 def _read(path: Path) -> dict[str, Any]:
     try:
-        return tomllib.loads(path.read_text(encoding="utf-8"))
-    except OSError as exc:
-        raise MailbotError(f"{path}: cannot read: {exc.strerror}") from None
-    except UnicodeDecodeError:
-        raise MailbotError(f"{path}: not UTF-8 text") from None
+        return tomllib.loads(_read_text(path))
     except tomllib.TOMLDecodeError as exc:
         raise MailbotError(f"{path}: invalid TOML: {exc}") from None
 
@@ -282,17 +309,60 @@ def _describe(kind: Any) -> str:
 
 
 def update(path: Path, section: str, values: dict[str, Any]) -> Config:
-    """Set keys of one section in the file (creating it), validate, and write atomically."""
-    data = _read(path) if path.exists() else {}
-    data.setdefault(section, {}).update(values)
-    config = from_dict(data, str(path))
-    text = tomli_w.dumps(data)
+    """Set keys of one section in the file (creating it), validate, and write atomically.
+
+    The file keeps what a person wrote: its comments, the order of its tables and keys, its mode
+    and owner (the service user must still read it), and a symlink stays a symlink (its target is
+    rewritten). Nothing is written that ``load`` would refuse: the new file is checked first.
+    """
+    target = path.resolve() if path.is_symlink() else path
+    text = _read_text(target) if target.exists() else ""
     try:
-        path.parent.mkdir(parents=True, exist_ok=True)
-        fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-        with os.fdopen(fd, "w", encoding="utf-8") as handle:
-            handle.write(text)
-        Path(tmp).replace(path)
-    except OSError as exc:
-        raise MailbotError(f"{path}: cannot write: {exc.strerror}") from None
+        document = tomlkit.parse(text)
+    except tomlkit.exceptions.ParseError as exc:
+        raise MailbotError(f"{path}: invalid TOML: {exc}") from None
+    table = document.get(section)
+    if table is None:
+        table = tomlkit.table()
+        document.add(section, table)
+    elif not isinstance(table, dict):
+        raise MailbotError(f"{path}: [{section}] is not a table; not changing it")
+    for key, value in values.items():
+        table[key] = value
+    config = from_dict(document.unwrap(), str(path))
+    written = tomlkit.dumps(document)
+    _write_atomically(target, written if written.endswith("\n") else written + "\n", path)
     return config
+
+
+def _read_text(path: Path) -> str:
+    try:
+        return path.read_text(encoding="utf-8")
+    except OSError as exc:
+        raise MailbotError(f"{path}: cannot read: {exc.strerror}") from None
+    except UnicodeDecodeError:
+        raise MailbotError(f"{path}: not UTF-8 text") from None
+
+
+def _write_atomically(target: Path, text: str, named: Path) -> None:
+    """``text`` into ``target`` by a rename, with the old file's mode and owner (a new file gets
+    0644: a config holds no secrets, and the service user must read it)."""
+    try:
+        old = target.stat() if target.exists() else None
+        target.parent.mkdir(parents=True, exist_ok=True)
+        fd, tmp = tempfile.mkstemp(dir=target.parent, prefix=f".{target.name}.", suffix=".tmp")
+        try:
+            with os.fdopen(fd, "w", encoding="utf-8") as handle:
+                handle.write(text)
+                handle.flush()
+                os.fsync(handle.fileno())
+            Path(tmp).chmod(stat.S_IMODE(old.st_mode) if old is not None else 0o644)
+            if old is not None and (old.st_uid, old.st_gid) != (os.getuid(), os.getgid()):
+                with contextlib.suppress(PermissionError):  # only root may give a file away
+                    os.chown(tmp, old.st_uid, old.st_gid)
+            Path(tmp).replace(target)
+        except BaseException:
+            Path(tmp).unlink(missing_ok=True)
+            raise
+    except OSError as exc:
+        raise MailbotError(f"{named}: cannot write: {exc.strerror}") from None

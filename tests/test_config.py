@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import dataclasses
+import stat
 from pathlib import Path
 
 import pytest
@@ -65,6 +66,62 @@ def test_a_bad_update_writes_nothing(tmp_path: Path) -> None:
     with pytest.raises(MailbotError):
         config.update(path, "ble", {"reception": "x"})
     assert path.read_bytes() == before
+
+
+ROBOT_TOML = """# mailbot on robot-3 (the tunnel crew's notes stay)
+[service]
+robot_id = "robot-3"   # the fleet's name for it
+home = "CTTC"
+
+[ir]
+profile = "gp2y0a21"
+"""
+
+
+def test_an_update_keeps_comments_order_mode_and_owner(tmp_path: Path) -> None:
+    """``--write-config`` used to drop every comment and leave the file 0600, which locked out the
+    service user."""
+    path = tmp_path / "mailbot.toml"
+    path.write_text(ROBOT_TOML)
+    path.chmod(0o640)
+    before = path.stat()
+    config.update(path, "ble", {"rssi_at_1m_dbm": -61.0, "path_loss_exponent": 2.2})
+    config.update(path, "ir", {"profile": "lineage"})
+    text = path.read_text()
+    assert text.startswith(ROBOT_TOML.replace('"gp2y0a21"', '"lineage"'))  # all of it, as written
+    assert text.endswith("[ble]\nrssi_at_1m_dbm = -61.0\npath_loss_exponent = 2.2\n")
+    after = path.stat()
+    assert stat.S_IMODE(after.st_mode) == 0o640 and (after.st_uid, after.st_gid) == (
+        before.st_uid,
+        before.st_gid,
+    )
+    assert config.load(path).ir.profile == "lineage"
+
+
+def test_a_new_config_file_is_readable_by_the_service_user(tmp_path: Path) -> None:
+    path = tmp_path / "new" / "mailbot.toml"
+    config.update(path, "wall_follow", {"c_e": 8.0})
+    assert stat.S_IMODE(path.stat().st_mode) == 0o644
+
+
+def test_an_update_through_a_symlink_rewrites_its_target(tmp_path: Path) -> None:
+    target = tmp_path / "robot-3.toml"
+    target.write_text(ROBOT_TOML)
+    link = tmp_path / "mailbot.toml"
+    link.symlink_to(target)
+    config.update(link, "ble", {"path_loss_exponent": 2.0})
+    assert link.is_symlink() and config.load(target).ble.path_loss_exponent == 2.0
+
+
+def test_a_fit_the_checker_would_refuse_is_not_written(tmp_path: Path) -> None:
+    """A rising RSSI fit gives a negative path-loss exponent: it used to be written, and then every
+    simulated run refused the config."""
+    path = tmp_path / "mailbot.toml"
+    path.write_text(ROBOT_TOML)
+    with pytest.raises(MailbotError) as caught:
+        config.update(path, "ble", {"rssi_at_1m_dbm": -90.0, "path_loss_exponent": -1.66})
+    assert caught.value.lines == [f"{path}: [ble] path_loss_exponent: must be at least 0, not -1.66"]
+    assert path.read_text() == ROBOT_TOML
 
 
 def test_ble_defaults_are_the_documented_fit() -> None:

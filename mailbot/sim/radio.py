@@ -64,7 +64,6 @@ class _Receiver:
     )
 
     def __init__(self, config: BleConfig) -> None:
-        _check_config(config)
         self.slope = 10.0 * config.path_loss_exponent
         self.sigma = config.packet_sigma_db
         self.reception = config.reception
@@ -250,50 +249,3 @@ def probe(
         "rssi_mean": round(float(data.mean()), 2),
         "rssi_std": round(std, 2),
     }
-
-
-def _check_config(config: BleConfig) -> None:
-    """Reject numbers the model cannot run with, naming the key as the config file spells it."""
-    problems: list[str] = []
-
-    def need(key: str, ok: bool, rule: str) -> None:
-        if not ok:
-            problems.append(f"[ble] {key}: {rule}, not {getattr(config, key)!r}")
-
-    numbers = (
-        "rssi_at_1m_dbm",
-        "path_loss_exponent",
-        "packet_sigma_db",
-        "beacon_spread_sigma_db",
-        "reception",
-        "reception_with_people",
-        "people_loss_db",
-        "sensitivity_dbm",
-        "advertising_interval_s",
-        "scan_interval_s",
-        "scan_window_s",
-    )
-    for key in numbers:
-        need(key, math.isfinite(getattr(config, key)), "must be a finite number")
-    if problems:
-        raise MailbotError(problems)
-    need("path_loss_exponent", config.path_loss_exponent >= 0, "must be at least 0")
-    need("packet_sigma_db", config.packet_sigma_db >= 0, "must be at least 0")
-    need("beacon_spread_sigma_db", config.beacon_spread_sigma_db >= 0, "must be at least 0")
-    need("reception", 0 <= config.reception <= 1, "must be between 0 and 1")
-    need("reception_with_people", 0 <= config.reception_with_people <= 1, "must be between 0 and 1")
-    need("people_loss_db", config.people_loss_db >= 0, "must be at least 0")
-    need("advertising_interval_s", config.advertising_interval_s > 0, "must be positive")
-    need("scan_interval_s", config.scan_interval_s > 0, "must be positive")
-    need(
-        "scan_window_s",
-        0 < config.scan_window_s <= config.scan_interval_s,
-        f"must be positive and at most scan_interval_s ({config.scan_interval_s})",
-    )
-    for beacon_id, value in config.rssi_at_1m_by_beacon.items():
-        if not math.isfinite(value):
-            problems.append(
-                f"[ble] rssi_at_1m_by_beacon: {beacon_id}: must be a finite number, not {value!r}"
-            )
-    if problems:
-        raise MailbotError(problems)

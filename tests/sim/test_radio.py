@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 from scipy import stats
 
-from mailbot.config import BleConfig
+from mailbot.config import BleConfig, from_dict
 from mailbot.errors import MailbotError
 from mailbot.messages import BeaconSighting
 from mailbot.sim.radio import ADV_DELAY_MAX_S, BeaconRadio, Link, probe
@@ -307,12 +307,13 @@ def test_probe_with_nothing_received_has_no_mean() -> None:
         ({"advertising_interval_s": 0.0}, "[ble] advertising_interval_s:"),
         ({"scan_interval_s": 0.1, "scan_window_s": 0.2}, "[ble] scan_window_s:"),
         ({"packet_sigma_db": math.nan}, "[ble] packet_sigma_db:"),
+        ({"path_loss_exponent": -1.66}, "[ble] path_loss_exponent:"),  # a rising fit's
     ],
 )
 def test_impossible_config_is_a_user_error(change: dict[str, Any], key: str) -> None:
-    config = dataclasses.replace(BleConfig(), **change)
+    """The config refuses what the radio model cannot run with, so no BeaconRadio ever gets it."""
     with pytest.raises(MailbotError) as caught:
-        BeaconRadio(config, {}, np.random.default_rng(0))
-    assert caught.value.lines[0].startswith(key)
-    with pytest.raises(MailbotError):
-        probe(1.0, config=config)
+        from_dict({"ble": change}, "robot.toml")
+    assert caught.value.lines[0].startswith(f"robot.toml: {key}")
+    with pytest.raises(ValueError):
+        dataclasses.replace(BleConfig(), **change)
