@@ -37,6 +37,8 @@ ACTIVITIES = frozenset(str(a) for a in Activity)
 
 #: Larger command payloads are refused unread.
 MAX_COMMAND_BYTES = 16 * 1024
+#: A station, a name or a request id longer than this is refused.
+MAX_STRING_CHARS = 200
 
 
 class SchemaError(MailbotError):
@@ -169,6 +171,12 @@ def _string(obj: Mapping[str, Any], key: str, *, required: bool = False) -> str 
         if value is None:
             raise SchemaError(f'command: "{key}" is required (a non-empty string)')
         raise SchemaError(f'command: "{key}" must be a non-empty string, not {_show(value)}')
+    if len(value) > MAX_STRING_CHARS:
+        raise SchemaError(f'command: "{key}" is longer than {MAX_STRING_CHARS} characters')
+    if any(0xD800 <= ord(c) <= 0xDFFF for c in value) or not value.isprintable():
+        # A lone surrogate cannot be stored or sent on; a control character would reach a log or a
+        # terminal raw.
+        raise SchemaError(f'command: "{key}" must be printable text, not {_show(value)}')
     return value
 
 
@@ -186,6 +194,8 @@ def parse_command(payload: bytes) -> Command:
         raise SchemaError(f"command: not UTF-8 (byte {err.start}: {err.reason})") from None
     try:
         obj = json.loads(text, parse_constant=_reject_constant)
+    except RecursionError:
+        raise SchemaError("command: not valid JSON (nested too deeply)") from None
     except ValueError as err:
         message = err.msg if isinstance(err, json.JSONDecodeError) else str(err)
         where = f" at line {err.lineno} column {err.colno}" if isinstance(err, json.JSONDecodeError) else ""
