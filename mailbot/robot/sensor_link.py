@@ -18,6 +18,7 @@ from __future__ import annotations
 import contextlib
 import json
 import logging
+import math
 import os
 import socket
 import threading
@@ -111,6 +112,35 @@ class SensorLinkServer:
             self.path.unlink()
 
 
+#: The first this many bad lines are logged; the rest only counted (``SensorLinkClient.rejected``).
+MAX_LOGGED_REJECTS = 5
+#: A pin of the ADS1115 never sees more than its supply: anything beyond is not a reading.
+MAX_LINK_VOLTS = 6.0
+
+
+def parse_tick(line: str) -> tuple[list[float], list[tuple[str, float]]]:
+    """One line of the link: the pins' voltages and the sightings, or ValueError saying why not
+    (a line comes from another process: it is checked like any outside input)."""
+    try:
+        tick = json.loads(line)
+    except (ValueError, RecursionError):
+        raise ValueError("not a JSON object") from None
+    if not isinstance(tick, dict):
+        raise ValueError("not a JSON object")
+    volts, beacons = tick.get("volts", []), tick.get("beacons", [])
+    if not isinstance(volts, list) or not all(_real(v) and abs(v) <= MAX_LINK_VOLTS for v in volts):
+        raise ValueError(f"volts: must be a list of numbers within ±{MAX_LINK_VOLTS} V")
+    if not isinstance(beacons, list) or not all(
+        isinstance(b, list) and len(b) == 2 and isinstance(b[0], str) and _real(b[1]) for b in beacons
+    ):
+        raise ValueError("beacons: must be a list of [mac, rssi] pairs")
+    return [float(v) for v in volts], [(mac, float(rssi)) for mac, rssi in beacons]
+
+
+def _real(value: object) -> bool:
+    return isinstance(value, int | float) and not isinstance(value, bool) and math.isfinite(value)
+
+
 class SensorLinkClient:
     """The driver's side: a thread reading the link, keeping the latest voltages and handing each
     sighting to whoever listens (the simulated scanner)."""
@@ -130,6 +160,7 @@ class SensorLinkClient:
         self._volts: list[float] = [0.0] * channels
         self._listeners: list[Callable[[str, float], None]] = []
         self.ticks = 0
+        self.rejected = 0  # lines that were not a tick
         self.closed = threading.Event()
         self._thread = threading.Thread(target=self._run, name="sensor-link", daemon=True)
         self._thread.start()
@@ -148,25 +179,29 @@ class SensorLinkClient:
 
     def _run(self) -> None:
         try:
-            with self._sock.makefile("r", encoding="utf-8") as lines:
+            with self._sock.makefile("r", encoding="utf-8", errors="replace") as lines:
                 for line in lines:
-                    self._handle(json.loads(line))
-        except (OSError, ValueError) as exc:
+                    try:
+                        volts, beacons = parse_tick(line)
+                    except ValueError as exc:  # one bad line is skipped; the link goes on
+                        self.rejected += 1
+                        if self.rejected <= MAX_LOGGED_REJECTS:
+                            log.warning("sensor link %s: line skipped: %s", self.path, exc)
+                        continue
+                    self._take(volts, beacons)
+        except OSError as exc:
             log.warning("sensor link %s: %s", self.path, exc)
         finally:
             self.closed.set()
 
-    def _handle(self, tick: dict[str, object]) -> None:
-        volts = tick.get("volts")
-        beacons = tick.get("beacons")
+    def _take(self, volts: list[float], beacons: list[tuple[str, float]]) -> None:
         with self._lock:
-            if isinstance(volts, list):
-                self._volts[: len(volts)] = [float(v) for v in volts][: len(self._volts)]
+            self._volts[: len(volts)] = volts[: len(self._volts)]
             listeners = list(self._listeners)
             self.ticks += 1
-        for mac, rssi in beacons if isinstance(beacons, list) else ():
+        for mac, rssi in beacons:
             for callback in listeners:
-                callback(str(mac), float(rssi))
+                callback(mac, rssi)
 
     def close(self) -> None:
         with contextlib.suppress(OSError):

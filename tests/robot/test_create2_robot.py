@@ -6,6 +6,8 @@ BeaconScanner are the ones the Pi runs.
 
 from __future__ import annotations
 
+import json
+import math
 import socket
 import time
 from collections.abc import Iterator
@@ -13,6 +15,8 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from mailbot.clock import MonotonicClock, SimClock
 from mailbot.config import Config
@@ -21,7 +25,7 @@ from mailbot.ir import PROFILES, distance_from_counts
 from mailbot.messages import BeaconSighting, DriveCommand, IrSample
 from mailbot.robot.ads1115 import Ads1115, IrReader
 from mailbot.robot.create2_robot import open_robot
-from mailbot.robot.sensor_link import SensorLinkClient, SensorLinkServer, SimulatedAdcBus
+from mailbot.robot.sensor_link import SensorLinkClient, SensorLinkServer, SimulatedAdcBus, parse_tick
 from mailbot.sim.emulator import OiEmulator
 from mailbot.sim.robot import SensorNoise
 from mailbot.sim.station import robot_at_station
@@ -67,6 +71,66 @@ def test_link_carries_volts_and_sightings_to_every_listener(tmp_path: Path) -> N
         client.close()
         server.close()
     assert not (tmp_path / "s.sock").exists()
+
+
+def test_a_malformed_line_is_skipped_and_the_link_goes_on(tmp_path: Path) -> None:
+    """A bad line used to end the client's thread, and the robot drove on stale IR readings; a NaN
+    reached the simulated ADC and killed the service."""
+    path = tmp_path / "s.sock"
+    listener = socket.socket(socket.AF_UNIX, socket.SOCK_STREAM)
+    listener.bind(str(path))
+    listener.listen(1)
+    client = SensorLinkClient(path)
+    peer, _ = listener.accept()
+    try:
+        peer.sendall(b'{"volts": [1.0, 0.5], "beacons": []}\n')
+        wait_for(lambda: client.ticks == 1)
+        for bad in (
+            b"not json\n",
+            b"[1, 2]\n",
+            b'{"volts": [NaN, 0.5]}\n',
+            b'{"volts": ["1.0"]}\n',
+            b'{"volts": [1e300]}\n',
+            b'{"beacons": [["fc:e2:2e:62:9b:3d"]]}\n',
+            b'{"beacons": [[3, -70]]}\n',
+            b"\xff\xfe\n",
+            b"[" * 5000 + b"\n",
+        ):
+            peer.sendall(bad)
+        peer.sendall(b'{"volts": [2.0, 0.25], "beacons": [["fc:e2:2e:62:9b:3d", -70]]}\n')
+        wait_for(lambda: client.ticks == 2)
+        assert client.rejected == 9
+        assert (client.volts(0), client.volts(1)) == (2.0, 0.25)
+        assert not client.closed.is_set()
+    finally:
+        peer.close()
+        client.close()
+        listener.close()
+
+
+@pytest.mark.slow
+@settings(max_examples=2000, deadline=None)
+@given(
+    st.text(max_size=200)
+    | st.builds(
+        json.dumps,
+        st.dictionaries(
+            st.sampled_from(["volts", "beacons", "t"]),
+            st.recursive(
+                st.none() | st.booleans() | st.floats() | st.integers() | st.text(max_size=20),
+                lambda inner: st.lists(inner, max_size=3),
+                max_leaves=8,
+            ),
+        ),
+    )
+)
+def test_any_line_is_a_tick_or_a_value_error(line: str) -> None:
+    try:
+        volts, beacons = parse_tick(line)
+    except ValueError:
+        return
+    assert all(math.isfinite(v) and abs(v) <= 6.0 for v in volts)
+    assert all(isinstance(mac, str) and math.isfinite(rssi) for mac, rssi in beacons)
 
 
 def test_client_without_a_server_names_the_path_and_the_fix(tmp_path: Path) -> None:
