@@ -184,6 +184,11 @@ def _reject_constant(name: str) -> Any:
     raise ValueError(f"{name} is not allowed")
 
 
+def command_name(command: Command) -> str:
+    """The ``"command"`` a payload names for this command (``deliver``, ``estop``, ...)."""
+    return type(command).__name__.lower()
+
+
 def parse_command(payload: bytes) -> Command:
     """One command from a JSON payload, or SchemaError with one line saying what is wrong."""
     if len(payload) > MAX_COMMAND_BYTES:

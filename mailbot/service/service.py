@@ -111,11 +111,15 @@ class Service:
     def _take_commands(self, now: float) -> None:
         if self.link is not None:
             for command in self.link.commands():
+                # Every command is answered once: accepted (with what it did) or rejected (why).
+                answer = {"id": command.request_id, "command": schema.command_name(command)}
                 try:
-                    self.execute(command)
+                    done = self.execute(command)
                 except UserError as exc:  # the robot's own refusals, and the planner's (no route)
-                    log.warning("command %s refused: %s", type(command).__name__.lower(), exc)
-                    self._event("rejected", {"request_id": command.request_id, "reason": str(exc)})
+                    log.warning("command %s refused: %s", answer["command"], exc)
+                    self._event("rejected", {**answer, "reason": str(exc)})
+                else:
+                    self._event("accepted", {**answer, **done})
         if now >= self._next_job_poll_t:
             self._next_job_poll_t = now + JOB_POLL_S
             self._follow_job_file()
@@ -145,8 +149,9 @@ class Service:
                 log.info("job %d resumed from the job file", job.id)
                 self._start_job(job)
 
-    def execute(self, command: schema.Command) -> None:
-        """Carry out one command; a command that cannot be carried out raises ``MailbotError``."""
+    def execute(self, command: schema.Command) -> dict[str, Any]:
+        """Carry out one command, and say what it did (the ``accepted`` event's detail); a
+        command that cannot be carried out raises ``UserError`` saying why."""
         if isinstance(command, schema.Deliver):
             destination = station_id(self.tmap, command.to)
             origin = station_id(self.tmap, command.from_) if command.from_ else None
@@ -157,29 +162,29 @@ class Service:
                 sender=command.sender,
                 recipient=command.recipient,
             )
-            self._event("accepted", {"request_id": command.request_id, "job": job.as_dict()})
-        elif isinstance(command, schema.Cancel):
-            self._cancel(command.job)
-        elif isinstance(command, schema.Pause):
-            self._pause()
-        elif isinstance(command, schema.Resume):
-            self._resume()
-        elif isinstance(command, schema.Estop):
+            return {"job": job.as_dict()}
+        if isinstance(command, schema.Cancel):
+            return {"job": self._cancel(command.job)}
+        if isinstance(command, schema.Pause):
+            return {"job": self._pause()}
+        if isinstance(command, schema.Resume):
+            return {"job": self._resume()}
+        if isinstance(command, schema.Estop):
             remember_estop(self.jobs, command.engaged)  # kept before it acts: a restart honours it
             self.estop = command.engaged
             self.runner.estop = command.engaged
             log.warning("e-stop %s", "engaged" if command.engaged else "released")
-            self._event("fault" if command.engaged else "job", {"estop": command.engaged})
-        elif isinstance(command, schema.Dock):
-            self._dock(command.station)
+            return {"estop": command.engaged}
+        return {"dock": self._dock(command.station)}
 
-    def _cancel(self, job_id: int | None) -> None:
+    def _cancel(self, job_id: int | None) -> int | None:
+        """The job cancelled (None: a drive to a dock, for no job)."""
         current = self.jobs.current()
         target = job_id if job_id is not None else (current.id if current is not None else None)
         if target is None and self.run is not None and self.run.job is None:
             log.info("drive to %s cancelled", self.run.route.destination)
-            self._end_run()  # a drive to a dock, for no job
-            return
+            self._end_run()
+            return None
         if target is None:
             raise MailbotError("no job to cancel")
         job = self.jobs.transition(target, JobState.CANCELLED, reason="cancelled by command")
@@ -187,8 +192,9 @@ class Service:
         self._event("job", {"job": job.as_dict()})
         if self.run is not None and self.run.job == target:
             self._end_run()
+        return job.id
 
-    def _pause(self) -> None:
+    def _pause(self) -> int:
         job = self.jobs.current()
         if job is None or self.run is None:
             raise MailbotError("nothing to pause: no delivery under way")
@@ -197,8 +203,9 @@ class Service:
         self.paused = True
         self.robot.drive(STOP)
         self._event("job", {"job": job.as_dict()})
+        return job.id
 
-    def _resume(self) -> None:
+    def _resume(self) -> int:
         job = self.jobs.current()
         if job is None or job.state is not JobState.PAUSED:
             raise MailbotError("nothing to resume: no paused job")
@@ -210,8 +217,10 @@ class Service:
         else:
             job = self.jobs.transition(job.id, JobState.RUNNING, reason="resumed by command")
             self._event("job", {"job": job.as_dict()})
+        return job.id
 
-    def _dock(self, station: str | None) -> None:
+    def _dock(self, station: str | None) -> str:
+        """The dock driven to (or already on)."""
         if self.run is not None:
             raise MailbotError(f"busy with job {self.run.job}: cancel it before docking")
         docks = {j for j in self.tmap.junctions if self.tmap.junctions[j].dock}
@@ -224,8 +233,9 @@ class Service:
                 raise MailbotError("the map has no docks")
             target = min(docks, key=lambda d: self._route_to(d).length_m or math.inf)
         if self.place.station == target and self.frame is not None and self.frame.base.home_base:
-            return
+            return target
         self._start_run(self._route_to(target), job=None)
+        return target
 
     def _route_to(self, destination: str) -> Route:
         place = self.place

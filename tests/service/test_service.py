@@ -107,10 +107,12 @@ def test_a_queued_job_is_driven_to_its_destination_and_the_robot_left_passive(
 def test_deliver_command_adds_one_job_even_when_redelivered(tmap: TunnelMap, jobs: JobStore) -> None:
     service, _, link, _ = make_service(tmap, jobs)
     command = schema.Deliver(to="robertson", request_id="r-1")  # a station by name, any case
-    service.execute(command)
-    service.execute(command)  # QoS 1 may deliver a command twice
+    link.queued = [command, command]  # QoS 1 may deliver a command twice
+    service.step()
     assert [j.destination for j in jobs.jobs()] == ["Robertson"]
-    assert [e["kind"] for e in link.events] == ["accepted", "accepted"]
+    answers = [e for e in link.events if e["kind"] in ("accepted", "rejected")]
+    assert [e["kind"] for e in answers] == ["accepted", "accepted"]
+    assert {e["detail"]["job"]["id"] for e in answers} == {jobs.jobs()[0].id}
     with pytest.raises(MailbotError, match="unknown station 'Atlantis'"):
         service.execute(schema.Deliver(to="Atlantis"))
 
@@ -121,11 +123,61 @@ def test_a_refused_command_from_the_broker_becomes_a_rejected_event(tmap: Tunnel
     service.step()
     rejected = [e for e in link.events if e["kind"] == "rejected"]
     assert len(rejected) == 1
-    assert rejected[0]["detail"]["request_id"] == "r-9"
+    assert rejected[0]["detail"]["id"] == "r-9" and rejected[0]["detail"]["command"] == "resume"
     assert "no paused job" in rejected[0]["detail"]["reason"]
 
 
 @pytest.mark.slow
+def test_every_command_in_a_burst_is_answered_exactly_once(tmap: TunnelMap, jobs: JobStore) -> None:
+    """Each command gets one accepted or one rejected event naming its id; the e-stop's used to be
+    a "fault" event when engaged and a "job" event when released."""
+    service, _, link, _ = make_service(tmap, jobs)
+    burst: list[schema.Command] = [
+        schema.Deliver(to="Robertson", request_id="a"),
+        schema.Deliver(to="Atlantis", request_id="b"),  # no such station
+        schema.Pause(request_id="c"),  # nothing under way yet
+        schema.Estop(engaged=True, request_id="d"),
+        schema.Resume(request_id="e"),  # nothing paused
+        schema.Estop(engaged=False, request_id="f"),
+        schema.Dock(station="CTTC", request_id="g"),  # CTTC has no dock
+        schema.Cancel(job=1, request_id="h"),
+        schema.Cancel(job=1, request_id="i"),  # cancelled already
+    ]
+    link.queued = list(burst)
+    service.step()
+    answers = [e for e in link.events if e["kind"] in ("accepted", "rejected")]
+    assert [(e["detail"]["id"], e["kind"]) for e in answers] == [
+        ("a", "accepted"),
+        ("b", "rejected"),
+        ("c", "rejected"),
+        ("d", "accepted"),
+        ("e", "rejected"),
+        ("f", "accepted"),
+        ("g", "rejected"),
+        ("h", "accepted"),
+        ("i", "rejected"),
+    ]
+    assert [e["detail"]["command"] for e in answers] == [schema.command_name(c) for c in burst]
+    assert answers[3]["detail"]["estop"] is True and answers[5]["detail"]["estop"] is False
+    assert answers[7]["detail"]["job"] == 1
+    assert all(e["detail"]["reason"] for e in answers if e["kind"] == "rejected")
+    assert not [e for e in link.events if e["kind"] == "fault"]
+
+
+def test_command_names_are_the_schemas() -> None:
+    assert {
+        schema.command_name(c)
+        for c in (
+            schema.Deliver(to="x"),
+            schema.Cancel(),
+            schema.Pause(),
+            schema.Resume(),
+            schema.Estop(),
+            schema.Dock(),
+        )
+    } == set(schema.COMMAND_KEYS)
+
+
 def test_pause_holds_the_robot_still_and_resume_drives_on(tmap: TunnelMap, jobs: JobStore) -> None:
     service, sim, _, _ = make_service(tmap, jobs)
     job = jobs.add("Robertson")
