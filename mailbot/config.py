@@ -25,6 +25,7 @@ import tomlkit
 import tomlkit.exceptions
 
 from mailbot.errors import MailbotError
+from mailbot.ir import PROFILES
 
 CONFIG_ENV = "MAILBOT_CONFIG"
 
@@ -38,6 +39,16 @@ class RobotGeometry:
     counts_per_rev: float = 508.8
     body_radius_m: float = 0.17
     max_wheel_mps: float = 0.5
+
+    def __post_init__(self) -> None:
+        for name in ("wheel_base_m", "wheel_diameter_m", "counts_per_rev", "body_radius_m", "max_wheel_mps"):
+            value = getattr(self, name)
+            if not (math.isfinite(value) and value > 0):  # odometry divides by most of these
+                raise ValueError(f"{name}: must be a positive number, not {value!r}")
+        if self.max_wheel_mps > 0.5:
+            raise ValueError(
+                f"max_wheel_mps: the Create 2 drives its wheels at 0.5 m/s at most, not {self.max_wheel_mps}"
+            )
 
     @property
     def metres_per_count(self) -> float:
@@ -75,6 +86,8 @@ class IrConfig:
     rear_fit_b: float = 0.0
 
     def __post_init__(self) -> None:
+        if self.profile not in PROFILES:
+            raise ValueError(f"profile: must be one of {', '.join(sorted(PROFILES))}, not {self.profile!r}")
         for sensor in ("front", "rear"):
             a_cm, b = getattr(self, f"{sensor}_fit_a_cm"), getattr(self, f"{sensor}_fit_b")
             if not (math.isfinite(a_cm) and a_cm >= 0):

@@ -98,3 +98,59 @@ def test_no_traceback_reaches_the_user(tmp_path: Path) -> None:
         done = subprocess.run([sys.executable, "-m", "mailbot.cli", *argv], capture_output=True, text=True)
         assert done.returncode in (1, 2), argv
         assert "Traceback" not in done.stderr
+
+
+@pytest.mark.parametrize(
+    ("argv", "message"),
+    [
+        (("sim", "--seed", "-1"), "argument --seed: must be 0 or more, not -1"),  # was an internal error
+        (("sim", "--seed", str(2**40)), f"argument --seed: must be at most {2**32 - 1}"),
+        (("sim", "--pedestrians", "100000"), "argument --pedestrians: must be from 0 to 200"),
+        (("bench", "intersections", "--trials", "1000000000"), "argument --trials: must be from 1 to 100000"),
+        (("bench", "delivery", "--seed", "-5"), "argument --seed: must be 0 or more"),
+        (
+            ("probe", "ir", "--distance", "0.2", "--samples", "10000000000"),
+            "argument --samples: must be from 1",
+        ),
+        (("probe", "beacon", "--distance", "2", "--seed", "x"), "argument --seed: not a whole number: 'x'"),
+        (("emulate", "--seed", "-2"), "argument --seed: must be 0 or more"),
+        (("tune", "--seed", "-3"), "argument --seed: must be 0 or more"),
+        (("run", "--sim", "--seed", "-4"), "argument --seed: must be 0 or more"),
+        (("jobs", "list", "--limit", "0"), "argument --limit: must be from 1 to 10000"),
+    ],
+)
+def test_out_of_range_numbers_are_usage_errors_not_hangs(
+    capsys: pytest.CaptureFixture[str], argv: tuple[str, ...], message: str
+) -> None:
+    with pytest.raises(SystemExit) as exited:
+        main(list(argv))
+    out, err = capsys.readouterr()
+    assert exited.value.code == 2 and out == ""
+    assert message in err.strip().splitlines()[-1] and "Traceback" not in err
+
+
+@pytest.mark.parametrize(
+    ("text", "address"),
+    [
+        ("broker.local", ("broker.local", 1883)),
+        ("broker.local:8883", ("broker.local", 8883)),
+        ("127.0.0.1:1884", ("127.0.0.1", 1884)),
+        ("[::1]:1885", ("::1", 1885)),  # an IPv6 broker used not to parse
+        ("[fd00::5]", ("fd00::5", 1883)),
+        ("::1", ("::1", 1883)),
+    ],
+)
+def test_broker_addresses(text: str, address: tuple[str, int]) -> None:
+    from mailbot.commands.run import parse_broker
+
+    assert parse_broker(text, 1883) == address
+
+
+@pytest.mark.parametrize("text", ["host:0", "host:99999", "host:x", "[::1", "[::1]x", ":1883", "[]:1883"])
+def test_bad_broker_addresses_are_one_line(text: str) -> None:
+    from mailbot.commands.run import parse_broker
+    from mailbot.errors import MailbotError
+
+    with pytest.raises(MailbotError) as caught:
+        parse_broker(text, 1883)
+    assert len(caught.value.lines) == 1 and caught.value.lines[0].startswith("--broker: ")

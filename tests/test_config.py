@@ -141,3 +141,24 @@ def test_the_deployed_example_config_loads_and_says_what_it_sets() -> None:
     assert loaded.service.home == "UC"
     assert loaded.service.robot_id == "robot-1"
     assert loaded.ir.profile == "gp2y0a41"
+
+
+@pytest.mark.parametrize(
+    ("text", "line"),
+    [
+        ("[robot]\nwheel_base_m = 0\n", "[robot] wheel_base_m: must be a positive number, not 0.0"),
+        ("[robot]\ncounts_per_rev = -508.8\n", "[robot] counts_per_rev: must be a positive number"),
+        ("[robot]\nmax_wheel_mps = 2.0\n", "[robot] max_wheel_mps: the Create 2 drives its wheels at 0.5"),
+        (
+            '[ir]\nprofile = "sharp"\n',
+            "[ir] profile: must be one of gp2y0a21, gp2y0a41, lineage, not 'sharp'",
+        ),
+    ],
+)
+def test_values_the_physics_cannot_run_with_are_refused(tmp_path: Path, text: str, line: str) -> None:
+    """These used to load, and divided by zero (or looked up a missing profile) mid-run."""
+    path = tmp_path / "mailbot.toml"
+    path.write_text(text)
+    with pytest.raises(MailbotError) as caught:
+        config.load(path)
+    assert len(caught.value.lines) == 1 and caught.value.lines[0].startswith(f"{path}: {line}")

@@ -4,6 +4,7 @@ speeds, checked by argparse (a bad value is a usage error, exit 2)."""
 from __future__ import annotations
 
 import argparse
+from collections.abc import Callable
 from typing import TYPE_CHECKING
 
 from mailbot.config import RobotGeometry
@@ -33,6 +34,35 @@ def positive_int(text: str) -> int:
     if value == 0:
         raise argparse.ArgumentTypeError("must be 1 or more, not 0")
     return value
+
+
+#: More people than this in the tunnels is not a simulation anyone waits for.
+MAX_PEDESTRIANS = 200
+#: A probe's samples: a million takes seconds; more only takes longer.
+MAX_SAMPLES = 1_000_000
+#: Seeds are what numpy's generators take and the benchmarks mix: 0 … 2³² − 1.
+MAX_SEED = 2**32 - 1
+
+
+def seed(text: str) -> int:
+    """A simulation's seed (a negative one used to end in an internal error)."""
+    value = non_negative_int(text)
+    if value > MAX_SEED:
+        raise argparse.ArgumentTypeError(f"must be at most {MAX_SEED}, not {value}")
+    return value
+
+
+def count(low: int, high: int) -> Callable[[str], int]:
+    """A whole number from ``low`` to ``high``: a count past ``high`` would run for days."""
+
+    def parse(text: str) -> int:
+        value = non_negative_int(text)
+        if not low <= value <= high:
+            raise argparse.ArgumentTypeError(f"must be from {low} to {high}, not {value}")
+        return value
+
+    parse.__name__ = f"count from {low} to {high}"
+    return parse
 
 
 def job_id(text: str) -> int:

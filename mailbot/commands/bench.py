@@ -19,7 +19,15 @@ import json
 import os
 
 from mailbot import config as robot_config
-from mailbot.commands.args import DEFAULT_MAP, add_noise_option, noise_of, non_negative_int, positive_int
+from mailbot.commands.args import (
+    DEFAULT_MAP,
+    MAX_PEDESTRIANS,
+    add_noise_option,
+    count,
+    noise_of,
+    positive_int,
+    seed,
+)
 from mailbot.errors import MailbotError
 
 
@@ -36,8 +44,8 @@ def register(verbs: argparse._SubParsersAction[argparse.ArgumentParser]) -> None
         description="Randomised single junctions (widths, lengths, start offset and heading), split "
         "evenly over straight, left, right and u-turn. Success: delivered with no collision.",
     )
-    inter.add_argument("--trials", type=positive_int, default=500, metavar="N")
-    inter.add_argument("--seed", type=int, default=0)
+    inter.add_argument("--trials", type=count(1, 100_000), default=500, metavar="N")
+    inter.add_argument("--seed", type=seed, default=0)
     add_noise_option(inter)
     _workers_option(inter)
     inter.add_argument("--json", action="store_true")
@@ -49,9 +57,9 @@ def register(verbs: argparse._SubParsersAction[argparse.ArgumentParser]) -> None
         "by the seed); every run uses --seed, so a pair's run is what `mailbot sim` gives.",
     )
     delivery.add_argument("--map", default=DEFAULT_MAP, metavar="MAP")
-    delivery.add_argument("--seed", type=int, default=0)
+    delivery.add_argument("--seed", type=seed, default=0)
     delivery.add_argument("--pairs", type=positive_int, metavar="N", help="N ordered pairs drawn by the seed")
-    delivery.add_argument("--pedestrians", type=non_negative_int, default=0, metavar="K")
+    delivery.add_argument("--pedestrians", type=count(0, MAX_PEDESTRIANS), default=0, metavar="K")
     add_noise_option(delivery)
     _workers_option(delivery)
     delivery.add_argument("--json", action="store_true")

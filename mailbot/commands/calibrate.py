@@ -106,7 +106,6 @@ def _ir(args: argparse.Namespace) -> int:
     import sys
 
     from mailbot import config
-    from mailbot.errors import MailbotError
     from mailbot.ir import PROFILES
     from mailbot.ir_calibration import fit_ir, plot_ir_fit, read_ir_csv
     from mailbot.plot import check_plot_path
@@ -114,9 +113,7 @@ def _ir(args: argparse.Namespace) -> int:
     path = Path(args.file)
     target = _config_target(args)
     robot = config.load(target)  # the profile the robot uses sets the valid range checked against
-    profile = PROFILES.get(robot.ir.profile)
-    if profile is None:
-        raise MailbotError(f"unknown IR profile {robot.ir.profile!r} (known: {', '.join(PROFILES)})")
+    profile = PROFILES[robot.ir.profile]  # the config checked the name
     plot = _plot_path(args)
     if plot is not None:
         check_plot_path(plot)

@@ -13,7 +13,7 @@ from pathlib import Path
 from types import FrameType
 from typing import TYPE_CHECKING
 
-from mailbot.commands.args import DEFAULT_MAP, add_noise_option, noise_of
+from mailbot.commands.args import DEFAULT_MAP, add_noise_option, noise_of, seed
 from mailbot.errors import MailbotError
 
 if TYPE_CHECKING:
@@ -33,7 +33,7 @@ def register(verbs: argparse._SubParsersAction[argparse.ArgumentParser]) -> None
     emulate.add_argument(
         "--at", metavar="STATION", help="junction to start at (id or name; default the first station)"
     )
-    emulate.add_argument("--seed", type=int, default=0)
+    emulate.add_argument("--seed", type=seed, default=0)
     add_noise_option(emulate)
     emulate.add_argument(
         "--fault",

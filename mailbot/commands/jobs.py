@@ -12,7 +12,7 @@ import datetime as dt
 import json
 from typing import TYPE_CHECKING
 
-from mailbot.commands.args import job_id
+from mailbot.commands.args import count, job_id
 from mailbot.commands.run import add_service_options, jobs_path, load_config
 from mailbot.errors import MailbotError
 
@@ -38,7 +38,7 @@ def register(verbs: argparse._SubParsersAction[argparse.ArgumentParser]) -> None
     add.set_defaults(handler=_add)
     listing = actions.add_parser("list", help="the newest jobs", description="The newest jobs.")
     add_service_options(listing)
-    listing.add_argument("--limit", type=int, default=20)
+    listing.add_argument("--limit", type=count(1, 10_000), default=20)
     listing.add_argument("--json", action="store_true", help="one JSON object per line")
     listing.set_defaults(handler=_list)
     show = actions.add_parser("show", help="one job and its history", description="One job and its history.")
@@ -85,8 +85,6 @@ def _add(args: argparse.Namespace) -> int:
 
 
 def _list(args: argparse.Namespace) -> int:
-    if args.limit < 1:
-        raise MailbotError(f"--limit must be at least 1, not {args.limit}")
     with _store(args) as jobs:
         found = jobs.jobs(limit=args.limit)
     for job in found:

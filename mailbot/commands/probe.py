@@ -6,6 +6,8 @@ import argparse
 import json
 from typing import Any
 
+from mailbot.commands.args import MAX_SAMPLES, count, seed
+
 
 def register(verbs: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     probe = verbs.add_parser(
@@ -20,8 +22,10 @@ def register(verbs: argparse._SubParsersAction[argparse.ArgumentParser]) -> None
     )
     beacon.add_argument("--distance", type=float, required=True, metavar="M", help="metres")
     beacon.add_argument("--people", action="store_true", help="people near the line of sight")
-    beacon.add_argument("--samples", type=int, default=1000, metavar="N", help="advertisements sent")
-    beacon.add_argument("--seed", type=int, default=0)
+    beacon.add_argument(
+        "--samples", type=count(1, MAX_SAMPLES), default=1000, metavar="N", help="advertisements sent"
+    )
+    beacon.add_argument("--seed", type=seed, default=0)
     beacon.add_argument("--config", type=str, metavar="FILE", help="robot config (TOML) for the radio model")
     beacon.add_argument("--json", action="store_true")
     beacon.set_defaults(handler=_beacon)
@@ -35,8 +39,8 @@ def register(verbs: argparse._SubParsersAction[argparse.ArgumentParser]) -> None
     )
     ir.add_argument("--angle", type=float, default=0.0, metavar="DEG", help="beam incidence on the wall")
     ir.add_argument("--profile", default="gp2y0a41", help="gp2y0a41, gp2y0a21 or lineage")
-    ir.add_argument("--samples", type=int, default=1000, metavar="N")
-    ir.add_argument("--seed", type=int, default=0)
+    ir.add_argument("--samples", type=count(1, MAX_SAMPLES), default=1000, metavar="N")
+    ir.add_argument("--seed", type=seed, default=0)
     ir.add_argument("--json", action="store_true")
     ir.set_defaults(handler=_ir)
 

@@ -18,7 +18,7 @@ from pathlib import Path
 from types import FrameType
 from typing import TYPE_CHECKING
 
-from mailbot.commands.args import add_noise_option, noise_of
+from mailbot.commands.args import add_noise_option, noise_of, seed
 from mailbot.errors import MailbotError
 
 if TYPE_CHECKING:
@@ -50,7 +50,7 @@ def register(verbs: argparse._SubParsersAction[argparse.ArgumentParser]) -> None
     broker = run.add_mutually_exclusive_group()
     broker.add_argument("--broker", metavar="HOST[:PORT]", help="the MQTT broker (default: the config's)")
     broker.add_argument("--offline", action="store_true", help="no broker: jobs come from the job file only")
-    run.add_argument("--seed", type=int, default=0, help="with --sim: the simulation's seed")
+    run.add_argument("--seed", type=seed, default=0, help="with --sim: the simulation's seed")
     add_noise_option(run)
     run.add_argument(
         "--fast", action="store_true", help="with --sim: simulated time, as fast as the CPU allows"
@@ -87,9 +87,23 @@ def jobs_path(args: argparse.Namespace, cfg: Config) -> Path:
 def _broker(args: argparse.Namespace, cfg: Config) -> tuple[str, int]:
     if not args.broker:
         return cfg.service.broker_host, cfg.service.broker_port
-    host, _, port = args.broker.rpartition(":") if ":" in args.broker else (args.broker, "", "")
+    return parse_broker(args.broker, cfg.service.broker_port)
+
+
+def parse_broker(text: str, default_port: int) -> tuple[str, int]:
+    """``HOST``, ``HOST:PORT``, ``[IPV6]:PORT`` or a bare IPv6 address (``::1``)."""
+    host, port = text, ""
+    if text.startswith("["):
+        host, bracket, rest = text[1:].partition("]")
+        if not bracket or (rest and not rest.startswith(":")):
+            raise MailbotError(f"--broker: {text!r} is not [ADDRESS] or [ADDRESS]:PORT")
+        port = rest[1:]
+    elif text.count(":") == 1:
+        host, _, port = text.partition(":")
+    if not host:
+        raise MailbotError(f"--broker: no host in {text!r}")
     if not port:
-        return args.broker, cfg.service.broker_port
+        return host, default_port
     if not port.isdigit() or not 0 < int(port) < 65536:
         raise MailbotError(f"--broker: port must be 1–65535, not {port!r}")
     return host, int(port)

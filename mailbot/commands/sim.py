@@ -15,7 +15,15 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import TYPE_CHECKING
 
-from mailbot.commands.args import DEFAULT_MAP, add_noise_option, noise_of, non_negative_int, speed
+from mailbot.commands.args import (
+    DEFAULT_MAP,
+    MAX_PEDESTRIANS,
+    add_noise_option,
+    count,
+    noise_of,
+    seed,
+    speed,
+)
 from mailbot.errors import MailbotError
 
 if TYPE_CHECKING:
@@ -39,9 +47,9 @@ def register(verbs: argparse._SubParsersAction[argparse.ArgumentParser]) -> None
     sim.add_argument("--map", default=DEFAULT_MAP, metavar="MAP", help="map directory, CSV or bundled name")
     sim.add_argument("--from", dest="origin", metavar="A", help="start junction (id or name)")
     sim.add_argument("--to", dest="destination", metavar="B", help="destination junction (id or name)")
-    sim.add_argument("--seed", type=int, default=0)
+    sim.add_argument("--seed", type=seed, default=0)
     add_noise_option(sim)
-    sim.add_argument("--pedestrians", type=non_negative_int, default=0, metavar="K")
+    sim.add_argument("--pedestrians", type=count(0, MAX_PEDESTRIANS), default=0, metavar="K")
     sim.add_argument("--max-speed", type=speed, default=0.45, metavar="V", help="m/s (default 0.45)")
     sim.add_argument("--json", action="store_true", help="print the summary as one JSON object")
     sim.add_argument("--plot", metavar="FILE", help="draw the run to FILE.png or FILE.svg")

@@ -19,7 +19,7 @@ from dataclasses import replace
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
-from mailbot.commands.args import MAX_SPEED_LIMIT, positive_int
+from mailbot.commands.args import MAX_SPEED_LIMIT, positive_int, seed
 from mailbot.errors import MailbotError
 
 if TYPE_CHECKING:
@@ -57,7 +57,7 @@ def register(verbs: argparse._SubParsersAction[argparse.ArgumentParser]) -> None
         metavar="SECONDS",
         help=f"time for the search (default {DEFAULT_BUDGET_S:g})",
     )
-    tune.add_argument("--seed", type=int, default=0, help="the search's seed (the scenarios' are fixed)")
+    tune.add_argument("--seed", type=seed, default=0, help="the search's seed (the scenarios' are fixed)")
     tune.add_argument(
         "--workers", type=positive_int, default=1, metavar="W", help="processes to score in (default 1)"
     )
