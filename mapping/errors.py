@@ -61,12 +61,13 @@ class MapError(UserError):
 
 #: How a command line ends: done, the user's input was wrong, usage, a bug of ours.
 EXIT_OK, EXIT_INVALID, EXIT_USAGE, EXIT_INTERNAL = 0, 1, 2, 3
+EXIT_INTERRUPTED = 130  # as a shell reports SIGINT
 
 
 def run_verb(prog: str, verb: Callable[[], int]) -> int:
     """Run one CLI verb and say how it ended, never with a traceback: a ``UserError`` prints its
-    lines (exit 1); a closed stdout pipe is not an error (exit 0); anything else is a bug of ours,
-    said in one line (exit 3; ``MAILBOT_DEBUG=1`` lets it raise)."""
+    lines (exit 1); a closed stdout pipe is not an error (exit 0); Ctrl-C is one line (exit 130);
+    anything else is a bug of ours, said in one line (exit 3; ``MAILBOT_DEBUG=1`` lets it raise)."""
     try:
         return verb()
     except UserError as exc:
@@ -76,6 +77,9 @@ def run_verb(prog: str, verb: Callable[[], int]) -> int:
     except BrokenPipeError:
         os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
         return EXIT_OK
+    except KeyboardInterrupt:
+        print(f"{prog}: interrupted", file=sys.stderr)
+        return EXIT_INTERRUPTED
     except Exception as exc:
         if os.environ.get("MAILBOT_DEBUG"):
             raise

@@ -154,3 +154,25 @@ def test_bad_broker_addresses_are_one_line(text: str) -> None:
     with pytest.raises(MailbotError) as caught:
         parse_broker(text, 1883)
     assert len(caught.value.lines) == 1 and caught.value.lines[0].startswith("--broker: ")
+
+
+def test_the_service_refuses_a_config_env_that_names_no_file(
+    capsys: pytest.CaptureFixture[str], tmp_path: Path
+) -> None:
+    """``mailbot run`` used to drive on the defaults when $MAILBOT_CONFIG had a typo in it."""
+    code = main(["run", "--sim", "--offline", "--jobs", str(tmp_path / "jobs.sqlite")])
+    out, err = capsys.readouterr()
+    assert out == ""
+    assert code == 1
+    assert err == f"{tmp_path / 'absent.toml'}: no such config file (named by $MAILBOT_CONFIG)\n"
+    assert not (tmp_path / "jobs.sqlite").exists()  # nothing started, nothing written
+
+
+def test_ctrl_c_is_one_line_not_a_traceback(capsys: pytest.CaptureFixture[str]) -> None:
+    from mapping.errors import run_verb
+
+    def interrupted() -> int:
+        raise KeyboardInterrupt
+
+    assert run_verb("mailbot-map", interrupted) == 130
+    assert capsys.readouterr().err == "mailbot-map: interrupted\n"

@@ -64,11 +64,17 @@ def add_service_options(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--jobs", metavar="FILE", help="the SQLite job file (default: [service] jobs_db)")
 
 
-def load_config(args: argparse.Namespace) -> Config:
+def load_config(args: argparse.Namespace, *, named_must_exist: bool = False) -> Config:
+    """``--config``, else the default file (``config.default_path``). With ``named_must_exist``
+    (the service), a ``$MAILBOT_CONFIG`` that names no file is an error, not the defaults: a robot
+    must not drive on defaults because of a typo in its unit file."""
     from mailbot import config
 
     if args.config and not Path(args.config).is_file():
         raise MailbotError(f"{args.config}: no such config file")
+    named = os.environ.get(config.CONFIG_ENV)
+    if named_must_exist and not args.config and named and not Path(named).is_file():
+        raise MailbotError(f"{named}: no such config file (named by ${config.CONFIG_ENV})")
     return config.load(Path(args.config) if args.config else None)
 
 
@@ -143,7 +149,7 @@ def _run(args: argparse.Namespace) -> int:
         raise MailbotError("--sensors needs --port (the emulator's device)")
     if args.fast and not args.sim:
         raise MailbotError("--fast needs --sim: a real robot runs in real time")
-    cfg = load_config(args)
+    cfg = load_config(args, named_must_exist=True)
     tmap = store.load(cfg.service.map).require_valid()
     home = _station(tmap, args.at, cfg)
     jobs = JobStore.open(jobs_path(args, cfg))
