@@ -5,7 +5,8 @@ happen. The payloads are ``schema``'s; the link is the broker's (``MqttLink``) o
 from __future__ import annotations
 
 import math
-from collections.abc import Mapping, Sequence
+import time
+from collections.abc import Callable, Mapping, Sequence
 from typing import Any, Protocol
 
 from mailbot.service import schema
@@ -30,8 +31,21 @@ class Link(Protocol):
 
 
 class Reporter:
-    def __init__(self, link: Link | None, robot_id: str, telemetry_hz: float) -> None:
+    """``now`` is the service's clock (rates are counted on it); every payload's ``t`` is Unix
+    seconds from ``wall``, and a ``simulated`` service adds its clock's seconds as ``sim_t``."""
+
+    def __init__(
+        self,
+        link: Link | None,
+        robot_id: str,
+        telemetry_hz: float,
+        *,
+        wall: Callable[[], float] = time.time,
+        simulated: bool = False,
+    ) -> None:
         self.link = link
+        self._wall = wall
+        self._simulated = simulated
         self.robot_id = robot_id
         self.telemetry_period_s = 1.0 / telemetry_hz
         self._last_state: dict[str, Any] | None = None
@@ -45,7 +59,8 @@ class Reporter:
         self.link.publish_state(
             schema.state_payload(
                 robot=self.robot_id,
-                t=now,
+                t=self._wall(),
+                sim_t=self._sim_t(now),
                 activity=state["activity"],
                 mode=state["mode"],
                 battery_fraction=state["battery_fraction"],
@@ -76,7 +91,8 @@ class Reporter:
         x, y, heading = pose
         self.link.publish_telemetry(
             schema.telemetry_payload(
-                t=now,
+                t=self._wall(),
+                sim_t=self._sim_t(now),
                 x_m=x,
                 y_m=y,
                 heading_rad=heading,
@@ -89,4 +105,7 @@ class Reporter:
 
     def event(self, now: float, kind: str, detail: Mapping[str, Any]) -> None:
         if self.link is not None:
-            self.link.publish_event(schema.event_payload(now, kind, detail))
+            self.link.publish_event(schema.event_payload(self._wall(), kind, detail, self._sim_t(now)))
+
+    def _sim_t(self, now: float) -> float | None:
+        return now if self._simulated else None

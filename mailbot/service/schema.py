@@ -302,6 +302,7 @@ def state_payload(
     docked: bool,
     job: Mapping[str, Any] | None,
     queued: int,
+    sim_t: float | None = None,
 ) -> bytes:
     """``state`` (retained): what the robot is doing, published on every change."""
     if activity not in ACTIVITIES:
@@ -309,7 +310,7 @@ def state_payload(
     return _dump(
         {
             "robot": robot,
-            "t": _num(t, 3),
+            **_stamp(t, sim_t),
             "activity": activity,
             "mode": mode,
             "battery_fraction": _num(battery_fraction, 3),
@@ -330,11 +331,12 @@ def telemetry_payload(
     wall_m: float | None,
     hallway: Sequence[str] | None,
     leg: int | None,
+    sim_t: float | None = None,
 ) -> bytes:
     """``telemetry`` (QoS 0, a few times a second): the pose and what the runner is following."""
     return _dump(
         {
-            "t": _num(t, 3),
+            **_stamp(t, sim_t),
             "x_m": _num(x_m, 3),
             "y_m": _num(y_m, 3),
             "heading_rad": _num(heading_rad, 4),
@@ -346,8 +348,13 @@ def telemetry_payload(
     )
 
 
-def event_payload(t: float, kind: str, detail: Mapping[str, Any]) -> bytes:
+def event_payload(t: float, kind: str, detail: Mapping[str, Any], sim_t: float | None = None) -> bytes:
     """``events`` (QoS 1, not retained): something that happened once."""
     if not kind:
         raise ValueError("kind: must be a non-empty string")
-    return _dump({"t": _num(t, 3), "kind": kind, "detail": _clean(detail)})
+    return _dump({**_stamp(t, sim_t), "kind": kind, "detail": _clean(detail)})
+
+
+def _stamp(t: float, sim_t: float | None) -> dict[str, float | None]:
+    """``t``, Unix seconds; and ``sim_t``, the simulated clock's seconds, for a simulated robot."""
+    return {"t": _num(t, 3)} if sim_t is None else {"t": _num(t, 3), "sim_t": _num(sim_t, 3)}

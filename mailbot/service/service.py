@@ -16,7 +16,7 @@ import math
 from dataclasses import dataclass
 from typing import Any
 
-from mailbot.clock import Clock
+from mailbot.clock import Clock, SimClock
 from mailbot.config import Config
 from mailbot.errors import MailbotError
 from mailbot.ir import IrProfile
@@ -82,7 +82,12 @@ class Service:
         self.frame: SensorFrame | None = None
         self._idle_mode: OiMode | None = None
         self._next_job_poll_t = -math.inf
-        self.reporter = Reporter(link, config.service.robot_id, config.service.telemetry_hz)
+        self.reporter = Reporter(
+            link,
+            config.service.robot_id,
+            config.service.telemetry_hz,
+            simulated=isinstance(clock, SimClock),
+        )
         self._pose_known = False
         self._recover()
 

@@ -4,6 +4,7 @@ real tree and runner. Commands go in through ``execute`` (the broker's path) or 
 from __future__ import annotations
 
 import json
+import time
 from collections.abc import Iterator
 from pathlib import Path
 
@@ -349,3 +350,32 @@ def test_dock_drives_to_the_nearest_dock_and_cancel_stops_it(tmap: TunnelMap, jo
     for _ in range(60):
         service.step()
     assert sim._command.linear_mps == 0.0
+
+
+def test_the_wire_matches_the_documented_examples(tmap: TunnelMap, jobs: JobStore) -> None:
+    """Every state, telemetry and event the service publishes has the keys docs/mqtt.md's examples
+    show (plus sim_t for a simulated service), its job the keys of the documented job, and t is
+    Unix time, not the service's clock."""
+    doc = (Path(__file__).resolve().parents[2] / "docs" / "mqtt.md").read_text()
+    examples = [json.loads(line) for line in doc.splitlines() if line.startswith('{"')]
+    documented_state = next(e for e in examples if "activity" in e)
+    documented_telemetry = next(e for e in examples if "x_m" in e)
+    documented_event = next(e for e in examples if e.get("kind") == "accepted")
+    service, _, link, clock = make_service(tmap, jobs)
+    link.queued = [schema.Deliver(to="Robertson", request_id="w1"), schema.Pause(request_id="w2")]
+    before = time.time()
+    run_until(service, lambda: clock.now() > 2.0, 3)
+    assert link.states and link.telemetry and link.events
+    for published, documented in (
+        *((s, documented_state) for s in link.states),
+        *((t, documented_telemetry) for t in link.telemetry),
+        *((e, documented_event) for e in link.events),
+    ):
+        assert set(published) == set(documented) | {"sim_t"}
+        assert before - 1 <= published["t"] <= time.time() + 1  # Unix seconds
+        assert published["sim_t"] <= clock.now()
+    jobs_published = [s["job"] for s in link.states if s["job"]] + [
+        e["detail"]["job"] for e in link.events if isinstance(e["detail"].get("job"), dict)
+    ]
+    assert jobs_published and all(set(j) == set(documented_state["job"]) for j in jobs_published)
+    assert {s["mode"] for s in link.states} <= {"off", "passive", "safe", "full", "unknown"}
