@@ -17,8 +17,6 @@ import datetime as dt
 import io
 import itertools
 import math
-import os
-import tempfile
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -28,6 +26,7 @@ import numpy as np
 import numpy.typing as npt
 
 from mailbot.errors import MailbotError
+from mapping.commit import write_atomically
 
 #: The 2023 report's range: the beacons averaged above −90 dBm within 14.2 m (seed §3.3).
 REFERENCE_RANGE_M = 14.2
@@ -358,20 +357,7 @@ def plot_fit(fit: PathLossFit, distances: npt.ArrayLike, rssi: npt.ArrayLike, pa
         buffer = io.BytesIO()
         metadata: dict[str, str | None] = {"Date": None} if fmt == "svg" else {}
         figure.savefig(buffer, format=fmt, metadata=metadata)
-    _write_atomically(path, buffer.getvalue())
-
-
-def _write_atomically(path: Path, data: bytes) -> None:
-    tmp: str | None = None
-    try:
-        fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-        with os.fdopen(fd, "wb") as handle:
-            handle.write(data)
-        Path(tmp).replace(path)
-    except OSError as exc:
-        if tmp is not None:
-            Path(tmp).unlink(missing_ok=True)
-        raise MailbotError(f"{path}: cannot write: {exc.strerror}") from None
+    write_atomically({path: buffer.getvalue()})
 
 
 def read_text(path: Path) -> str:

@@ -8,12 +8,9 @@ atomically, leaving the rest as it was (comments are not kept: TOML writers do n
 
 from __future__ import annotations
 
-import contextlib
 import dataclasses
 import math
 import os
-import stat
-import tempfile
 import tomllib
 import types
 import typing
@@ -26,6 +23,7 @@ import tomlkit.exceptions
 
 from mailbot.errors import MailbotError
 from mailbot.ir import PROFILES
+from mapping.commit import write_atomically
 
 CONFIG_ENV = "MAILBOT_CONFIG"
 
@@ -328,8 +326,7 @@ def update(path: Path, section: str, values: dict[str, Any]) -> Config:
     and owner (the service user must still read it), and a symlink stays a symlink (its target is
     rewritten). Nothing is written that ``load`` would refuse: the new file is checked first.
     """
-    target = path.resolve() if path.is_symlink() else path
-    text = _read_text(target) if target.exists() else ""
+    text = _read_text(path) if path.exists() else ""
     try:
         document = tomlkit.parse(text)
     except tomlkit.exceptions.ParseError as exc:
@@ -344,7 +341,14 @@ def update(path: Path, section: str, values: dict[str, Any]) -> Config:
         table[key] = value
     config = from_dict(document.unwrap(), str(path))
     written = tomlkit.dumps(document)
-    _write_atomically(target, written if written.endswith("\n") else written + "\n", path)
+    if not path.parent.exists():
+        try:
+            path.parent.mkdir(parents=True)
+        except OSError as exc:
+            raise MailbotError(f"{path}: cannot create {path.parent}: {exc.strerror}") from None
+    # One rename of a fsynced sibling; a symlink's target is the file replaced, its mode and
+    # owner kept (a new file gets the umask's 0644: the service user must read it).
+    write_atomically({path: (written if written.endswith("\n") else written + "\n").encode()})
     return config
 
 
@@ -355,27 +359,3 @@ def _read_text(path: Path) -> str:
         raise MailbotError(f"{path}: cannot read: {exc.strerror}") from None
     except UnicodeDecodeError:
         raise MailbotError(f"{path}: not UTF-8 text") from None
-
-
-def _write_atomically(target: Path, text: str, named: Path) -> None:
-    """``text`` into ``target`` by a rename, with the old file's mode and owner (a new file gets
-    0644: a config holds no secrets, and the service user must read it)."""
-    try:
-        old = target.stat() if target.exists() else None
-        target.parent.mkdir(parents=True, exist_ok=True)
-        fd, tmp = tempfile.mkstemp(dir=target.parent, prefix=f".{target.name}.", suffix=".tmp")
-        try:
-            with os.fdopen(fd, "w", encoding="utf-8") as handle:
-                handle.write(text)
-                handle.flush()
-                os.fsync(handle.fileno())
-            Path(tmp).chmod(stat.S_IMODE(old.st_mode) if old is not None else 0o644)
-            if old is not None and (old.st_uid, old.st_gid) != (os.getuid(), os.getgid()):
-                with contextlib.suppress(PermissionError):  # only root may give a file away
-                    os.chown(tmp, old.st_uid, old.st_gid)
-            Path(tmp).replace(target)
-        except BaseException:
-            Path(tmp).unlink(missing_ok=True)
-            raise
-    except OSError as exc:
-        raise MailbotError(f"{named}: cannot write: {exc.strerror}") from None

@@ -147,10 +147,10 @@ def cmd_new(args: argparse.Namespace) -> int:
 
 
 def _edit(ref: str, change: Callable[[TunnelMap], str]) -> int:
-    loaded = store.load(ref)
-    before = list(loaded.problems)
-    message = change(loaded.map)
-    after = store.save(loaded, before)
+    with store.editing(ref) as loaded:  # locked from the read to the write: no edit is lost
+        before = list(loaded.problems)
+        message = change(loaded.map)
+        after = store.save(loaded, before)
     warnings = [p for p in after if not p.is_error]
     print(f"{message}" + (f" ({len(warnings)} warnings: mailbot-map validate {ref})" if warnings else ""))
     return EXIT_OK

@@ -29,12 +29,12 @@ from matplotlib.text import Annotation
 from shapely.geometry import Polygon
 from shapely.geometry.polygon import orient
 
+from mapping.commit import write_atomically
 from mapping.errors import MapError
 from mapping.geometry import build_geometry
 from mapping.labels import Label, place_labels
 from mapping.model import Junction, TunnelMap
 from mapping.planner import Route
-from mapping.store import write_atomically
 
 FORMATS: dict[str, str] = {".svg": "svg", ".png": "png"}
 FIGSIZE_IN: tuple[float, float] = (10.0, 7.5)

@@ -5,19 +5,39 @@ A MAP argument is a map directory (``junctions.csv``, optional ``beacons.csv`` a
 
 Saving serialises the edited map, parses those bytes again and validates the result, so the
 problems an edit would cause are reported with the line numbers of the file that would be
-written. An edit that adds an error writes nothing; otherwise every changed file is written to a
-temporary file first and only then renamed into place.
+written. An edit that adds an error writes nothing.
+
+How an edit reaches the disk:
+
+* **One edit at a time.** :func:`editing` takes an exclusive ``flock`` on a lock file beside the
+  map (``DIR/.mailbot-map.lock``, or ``.FILE.lock`` beside a bare CSV) *before* it reads the map,
+  and holds it until the edit is saved, so concurrent edits serialise and none is lost. It waits
+  up to :data:`LOCK_TIMEOUT_S`, then refuses in one line. The lock file is removed on release
+  (while still locked; a waiter that then locks the removed file notices and locks afresh).
+  Plain reads take no lock.
+* **Wholly or not at all.** Each changed file is written to a temporary sibling and fsynced.
+  A one-file edit is then a single rename. A multi-file edit first records its ``temp → target``
+  pairs in a journal (``DIR/.mailbot-map.journal``, written atomically and fsynced), then renames,
+  then removes the journal. A journal found later (by :func:`load`, which then takes the lock, or
+  by :func:`editing`) means a crash between renames: every temporary file it names that still
+  exists is renamed into place (roll forward) and the journal removed, so the map has the whole
+  edit. A failure before the journal is in place removes the temporary files and leaves every
+  file as it was; temporary files orphaned by a hard crash are removed by the next edit.
+* **Permissions.** A file, or the directory holding it, that is not writable, or has no write
+  bit for anyone (which even root honours here), is refused in one line before anything is
+  written. A symlinked file is edited through: its target is replaced, keeping its mode (and
+  owner where permitted), and the link stays a link.
 """
 
 from __future__ import annotations
 
 import contextlib
-import os
-import tempfile
+from collections.abc import Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import maps
+from mapping import commit
 from mapping.errors import MapError, Problem, errors_in
 from mapping.formats import (
     Dialect,
@@ -35,6 +55,9 @@ JUNCTIONS_FILE = "junctions.csv"
 BEACONS_FILE = "beacons.csv"
 HALLWAYS_FILE = "hallways.csv"
 BUNDLED_DIR = Path(maps.__file__).parent
+#: How long an edit waits for another process's edit of the same map to finish.
+LOCK_TIMEOUT_S = 10.0
+LOCK, JOURNAL = "lock", "journal"  # the kinds of MapSource.sidecar
 
 
 def bundled_maps() -> list[str]:
@@ -56,6 +79,7 @@ class MapSource:
     extended: bool = False
     has_beacon_file: bool = False
     has_hallway_file: bool = False
+    locked: bool = False  # True inside editing(): only then may save() write
 
     def display(self, path: Path) -> str:
         if self.bundled:
@@ -63,6 +87,12 @@ class MapSource:
         with contextlib.suppress(ValueError):
             return str(path.resolve().relative_to(Path.cwd()))
         return str(path)
+
+    def sidecar(self, kind: str) -> Path:
+        """The map's lock or journal file: one per directory map (a bare ``junctions.csv``
+        shares it), one per other bare CSV."""
+        stem = "mailbot-map" if self.junctions.name == JUNCTIONS_FILE else self.junctions.name
+        return self.junctions.parent / f".{stem}.{kind}"
 
     @property
     def files(self) -> MapFiles:
@@ -120,7 +150,39 @@ def _read(path: Path) -> bytes:
 
 
 def load(ref: str | Path) -> LoadedMap:
+    """Read a map. Takes no lock, unless an edit was interrupted mid-commit: then it waits for
+    the lock and finishes that edit first."""
     source = resolve(ref)
+    if source.sidecar(JOURNAL).exists():
+        with commit.locked(source.sidecar(LOCK), source.name, LOCK_TIMEOUT_S):
+            _recover(source)
+    return _read_map(source)
+
+
+@contextlib.contextmanager
+def editing(ref: str | Path, timeout: float | None = None) -> Iterator[LoadedMap]:
+    """Lock the map, finish any interrupted edit, load it and yield it for :func:`save`.
+
+    The lock is held from before the read until the save is on disk, so an edit never works
+    on a map another process is about to replace."""
+    source = resolve(ref)
+    if source.bundled:
+        raise MapError(
+            f"{source.name} is a bundled map and read-only; copy its directory "
+            f"({source.junctions.parent}) and edit the copy"
+        )
+    commit.refuse_read_only(source.sidecar(LOCK).parent)
+    with commit.locked(source.sidecar(LOCK), source.name, LOCK_TIMEOUT_S if timeout is None else timeout):
+        _recover(source)
+        loaded = _read_map(source)
+        source.locked = True
+        try:
+            yield loaded
+        finally:
+            source.locked = False
+
+
+def _read_map(source: MapSource) -> LoadedMap:
     if not source.junctions.is_file():
         raise MapError(f"{source.display(source.junctions)}: no junction file in map {source.name}")
     data = {source.junctions: _read(source.junctions)}
@@ -177,63 +239,46 @@ def serialise(loaded: LoadedMap) -> dict[Path, bytes]:
 
 
 def save(edited: LoadedMap, before: list[Problem]) -> list[Problem]:
-    """Write an edited map unless the edit adds an error; returns the saved map's problems."""
-    if edited.source.bundled:
-        raise MapError(
-            f"{edited.source.name} is a bundled map and read-only; copy its directory "
-            f"({edited.source.junctions.parent}) and edit the copy"
-        )
+    """Write an edited map unless the edit adds an error; returns the saved map's problems.
+
+    Only inside :func:`editing`, whose lock makes the read, the change and this write one step."""
+    source = edited.source
+    if not source.locked:
+        raise RuntimeError("store.save() outside store.editing(): the edit would not hold the map's lock")
     data = serialise(edited)
-    check = parse(
-        MapSource(edited.source.name, edited.source.junctions, edited.source.beacons, edited.source.hallways),
-        data,
-    )
+    check = parse(MapSource(source.name, source.junctions, source.beacons, source.hallways), data)
     known = {p.key for p in errors_in(before)}
     new = [p for p in check.errors if p.key not in known]
     if new:
-        raise MapError([str(p) for p in new] + [f"{edited.source.name}: not saved; the files are unchanged"])
+        raise MapError([str(p) for p in new] + [f"{source.name}: not saved; the files are unchanged"])
     changed = {path: blob for path, blob in data.items() if not path.is_file() or path.read_bytes() != blob}
-    write_atomically(changed)
+    for path in changed:
+        commit.refuse_read_only(path, source.display(path))
+        commit.refuse_read_only(commit.target_of(path).parent)
+    commit.write_atomically(changed, source.sidecar(JOURNAL))
     return check.problems
 
 
-def write_atomically(files: dict[Path, bytes]) -> None:
-    """Write every file to a temporary sibling, then rename them all into place."""
-    staged: list[tuple[Path, Path]] = []
-    try:
-        for path, blob in files.items():
-            fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-            staged.append((Path(tmp), path))
-            with os.fdopen(fd, "wb") as handle:
-                handle.write(blob)
-                handle.flush()
-                os.fsync(handle.fileno())
-            Path(tmp).chmod(path.stat().st_mode & 0o7777 if path.exists() else _new_file_mode())
-        for tmp_path, path in staged:
-            tmp_path.replace(path)
-    except OSError as exc:
-        for tmp_path, _ in staged:
-            tmp_path.unlink(missing_ok=True)
-        raise MapError(f"cannot write {exc.filename or 'map'}: {exc.strerror}") from None
-
-
-def _new_file_mode() -> int:
-    umask = os.umask(0o022)
-    os.umask(umask)
-    return 0o666 & ~umask
+def _recover(source: MapSource) -> None:
+    files = [p for p in (source.junctions, source.beacons, source.hallways) if p is not None]
+    commit.recover(source.sidecar(JOURNAL), files)
 
 
 def create(directory: Path) -> None:
     """A new, empty map directory in this project's extended format."""
-    if (directory / JUNCTIONS_FILE).exists():
-        raise MapError(f"{directory}: already holds a map")
     try:
         directory.mkdir(parents=True, exist_ok=True)
     except OSError as exc:
         raise MapError(f"{directory}: cannot create: {exc.strerror}") from None
-    write_atomically(
-        {
-            directory / JUNCTIONS_FILE: write_junctions([], Dialect(), extended=True),
-            directory / BEACONS_FILE: b"",
-        }
-    )
+    source = resolve(directory)
+    commit.refuse_read_only(directory)
+    with commit.locked(source.sidecar(LOCK), source.name, LOCK_TIMEOUT_S):
+        if source.junctions.exists():
+            raise MapError(f"{directory}: already holds a map")
+        commit.write_atomically(
+            {
+                source.junctions: write_junctions([], Dialect(), extended=True),
+                directory / BEACONS_FILE: b"",
+            },
+            source.sidecar(JOURNAL),
+        )

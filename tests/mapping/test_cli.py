@@ -158,7 +158,7 @@ def test_edit_of_a_headerless_lineage_file_stays_in_lineage_format(
     tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
     path = tmp_path / "map.csv"
-    shutil.copy(lineage_file("2021-22/map.csv"), path)
+    shutil.copyfile(lineage_file("2021-22/map.csv"), path)
     code, _, err = run(capsys, "add", str(path), "30")
     assert code == 0, err
     code, _, err = run(capsys, "link", str(path), "30", "W", "18")
