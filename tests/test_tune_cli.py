@@ -55,7 +55,9 @@ def test_json_plot_and_config(tmp_path: Path, capsys: pytest.CaptureFixture[str]
     # The defaults are in the first generation, so the tuned gains are never worse on the set.
     assert figures["set_score_tuned"] <= figures["set_score_default"]
     assert figures["itae_default"] == pytest.approx(0.145, rel=0.1)
-    assert 0 < figures["elapsed_s"] < 30
+    # How long a full run takes is a benchmark figure (docs/tuning.md), not a test's: this one only
+    # checks that the one-second budget stopped the search.
+    assert figures["elapsed_s"] > 0 and figures["stopped"] == "budget"
     assert plot.read_text().startswith("<?xml")
     written = config.load(target)
     assert written.wall_follow == WallFollowConfig(**figures["gains"])

@@ -12,7 +12,7 @@ from typing import Any
 
 import py_trees
 import pytest
-from hypothesis import given, settings
+from hypothesis import example, given, settings
 from hypothesis import strategies as st
 from py_trees.common import Status
 
@@ -404,6 +404,7 @@ def test_commands_stay_within_limits(
 @pytest.mark.slow
 @settings(max_examples=300, deadline=None)
 @given(v=st.floats(-2.0, 2.0), w=st.floats(-10.0, 10.0), max_speed=st.floats(0.05, 1.0))
+@example(v=1.22e-9, w=6.0, max_speed=1.0)  # scaled below the sign's 1e-9 tolerance, still positive
 def test_limit_contract(v: float, w: float, max_speed: float) -> None:
     out = limit(DriveCommand(v, w), max_speed, RobotGeometry())
     assert_within_limits(out, max_speed)
@@ -411,7 +412,9 @@ def test_limit_contract(v: float, w: float, max_speed: float) -> None:
     # Only scaled down, never reversed or amplified, and the turn sense kept.
     assert abs(out.linear_mps) <= abs(clamped) + 1e-12
     assert abs(out.angular_radps) <= abs(w) + 1e-12
-    assert sign(out.linear_mps) == sign(clamped)
-    assert sign(out.angular_radps) == sign(w)
+    # Scaling multiplies by a positive factor, so the signs hold exactly (no tolerance: a tiny speed
+    # scaled down is still a forward one).
+    assert sign(out.linear_mps, eps=0.0) == sign(clamped, eps=0.0)
+    assert sign(out.angular_radps, eps=0.0) == sign(w, eps=0.0)
     if abs(clamped) > 1e-6 and abs(out.linear_mps) > 1e-9:  # the wheel scaling keeps the path's curvature
         assert out.angular_radps / out.linear_mps == pytest.approx(w / clamped, rel=1e-9, abs=1e-9)
