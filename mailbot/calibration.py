@@ -31,6 +31,11 @@ from mapping.commit import write_atomically
 #: The 2023 report's range: the beacons averaged above −90 dBm within 14.2 m (seed §3.3).
 REFERENCE_RANGE_M = 14.2
 REFERENCE_RSSI_DBM = -90.0
+#: A fit whose exponent is below this says the RSSI hardly falls with distance: not a path loss
+#: (free space is 2; the lineage's tunnels measure about 1.8).
+MIN_PATH_LOSS_EXPONENT = 0.5
+#: A reading farther than this from its beacon is a typo: beacons go unheard beyond tens of metres.
+MAX_DISTANCE_M = 1000.0
 #: HCI reports RSSI from −127 dBm; anything at or above 0 dBm is a sign-dropped value such as
 #: the lineage's ``abs(rssi)`` thresholds.
 MIN_RSSI_DBM = -127.0
@@ -75,7 +80,10 @@ class PathLossFit:
         """The distance (m) at which the mean RSSI falls to ``rssi_dbm``: the range for a threshold."""
         if self.path_loss_exponent <= 0:
             return math.inf
-        return float(10.0 ** ((self.rssi_at_1m_dbm - rssi_dbm) / (10.0 * self.path_loss_exponent)))
+        try:
+            return float(10.0 ** ((self.rssi_at_1m_dbm - rssi_dbm) / (10.0 * self.path_loss_exponent)))
+        except OverflowError:  # an exponent near zero: the level hardly falls at all
+            return math.inf
 
     def config_values(self) -> dict[str, float]:
         """The ``[ble]`` keys this fit determines, rounded to what the data supports."""
@@ -98,8 +106,13 @@ class PathLossFit:
             "within_std_db": None if self.within_std_db is None else round(self.within_std_db, 2),
             "samples": self.samples,
             "distances": list(self.distances),
-            "range_at_minus_90_dbm_m": round(self.distance_at(REFERENCE_RSSI_DBM), 2),
+            "range_at_minus_90_dbm_m": _finite(self.distance_at(REFERENCE_RSSI_DBM), 2),
         }
+
+
+def _finite(value: float, digits: int) -> float | None:
+    """``value`` rounded, or None (JSON's null) where it is not a number JSON can hold."""
+    return round(value, digits) if math.isfinite(value) else None
 
 
 def read_rssi_csv(path: Path) -> tuple[FloatArray, FloatArray]:
@@ -132,8 +145,9 @@ def read_rssi_csv(path: Path) -> tuple[FloatArray, FloatArray]:
         rssi = parse_number(cells[1])
         if distance is None:
             problems.append(f"{where}: distance {cells[0]!r} is not a number")
-        elif distance <= 0:
-            problems.append(f"{where}: distance must be positive metres, not {cells[0]}")
+        elif not 0 < distance <= MAX_DISTANCE_M:
+            limit = f"{MAX_DISTANCE_M:g} m"
+            problems.append(f"{where}: distance must be positive metres, at most {limit}, not {cells[0]}")
         if rssi is None:
             problems.append(f"{where}: rssi {cells[1]!r} is not a number")
         elif rssi >= 0:

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import datetime as dt
+import json
 import math
 import xml.etree.ElementTree as ET
 from pathlib import Path
@@ -254,3 +255,32 @@ def test_lineage_default_fit_is_reproduced() -> None:
     assert (
         fits["2023-24 without d0:6a"]["residual_std_db"] < fits["2023-24 all eight"]["residual_std_db"] / 1.5
     )
+
+
+@pytest.mark.parametrize(
+    ("rows", "message"),
+    [
+        # Flat RSSI: an exponent near 0 overflowed the -90 dBm range into an internal error.
+        ("1,-60\n2,-60\n4,-60\n", "the fitted path-loss exponent is"),
+        ("1,-90\n2,-85\n4,-80\n8,-75\n", "below 0.5: the RSSI does not fall with distance"),
+        ("1e300,-60\n2,-66\n", "distance must be positive metres, at most 1000 m, not 1e300"),
+    ],
+)
+def test_degenerate_rssi_data_is_one_line(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str], rows: str, message: str
+) -> None:
+    from mailbot.cli import main
+
+    path = tmp_path / "walk.csv"
+    path.write_text("distance_m,rssi\n" + rows)
+    code = main(["calibrate", "rssi", str(path), "--json", "--no-plot"])
+    out, err = capsys.readouterr()
+    assert code == 1 and out == "" and "Traceback" not in err
+    assert len(err.strip().splitlines()) == 1 and message in err
+
+
+def test_a_fit_that_never_reaches_minus_90_dbm_says_null_not_infinity() -> None:
+    fit = fit_path_loss(np.array([1.0, 2.0, 4.0]), np.array([-60.0, -60.0 - 1e-13, -60.0 - 2e-13]))
+    summary = fit.as_dict()
+    assert summary["range_at_minus_90_dbm_m"] is None
+    json.dumps(summary, allow_nan=False)  # valid JSON: no Infinity

@@ -6,6 +6,8 @@ import argparse
 import json
 from pathlib import Path
 
+from mailbot.errors import MailbotError
+
 
 def register(verbs: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     calibrate = verbs.add_parser(
@@ -74,10 +76,15 @@ def _config_target(args: argparse.Namespace) -> Path | None:
 
 def _rssi(args: argparse.Namespace) -> int:
     from mailbot import config
-    from mailbot.calibration import fit_path_loss, plot_fit, read_rssi_csv
+    from mailbot.calibration import MIN_PATH_LOSS_EXPONENT, fit_path_loss, plot_fit, read_rssi_csv
 
     distances, rssi = read_rssi_csv(Path(args.file))
     fit = fit_path_loss(distances, rssi)
+    if not fit.path_loss_exponent >= MIN_PATH_LOSS_EXPONENT:
+        raise MailbotError(
+            f"{args.file}: the fitted path-loss exponent is {fit.path_loss_exponent:.3g}, below "
+            f"{MIN_PATH_LOSS_EXPONENT}: the RSSI does not fall with distance; is the file distance_m,rssi?"
+        )
     plot = _plot_path(args)
     if plot is not None:
         plot_fit(fit, distances, rssi, plot)
