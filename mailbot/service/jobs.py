@@ -35,6 +35,9 @@ from mapping.errors import MapError
 from mapping.model import TunnelMap
 
 SCHEMA_VERSION = 2
+#: The queue holds at most this many jobs waiting: a flood of deliver commands (or a script gone
+#: wrong) is refused at the door rather than filling the robot's disk and day.
+MAX_QUEUED_JOBS = 100
 #: Job ids are SQLite integers: anything outside 1 … 2⁶³ − 1 names no job.
 MAX_JOB_ID = 2**63 - 1
 
@@ -235,6 +238,11 @@ class JobStore:
             existing = None if request_id is None else self._one("WHERE request_id = ?", (request_id,))
             if existing is not None:
                 return existing
+            waiting = conn.execute("SELECT count(*) FROM jobs WHERE state = ?", (JobState.QUEUED.value,))
+            if waiting.fetchone()[0] >= MAX_QUEUED_JOBS:
+                raise MailbotError(
+                    f"the queue is full: {MAX_QUEUED_JOBS} jobs are waiting; cancel some first"
+                )
             t = self._now()
             cursor = conn.execute(
                 "INSERT INTO jobs (origin, destination, state, request_id, sender, recipient,"

@@ -16,7 +16,7 @@ from pathlib import Path
 import pytest
 
 from mailbot.errors import MailbotError
-from mailbot.service.jobs import TRANSITIONS, JobState, JobStore
+from mailbot.service.jobs import MAX_QUEUED_JOBS, TRANSITIONS, JobState, JobStore
 
 ROOT = Path(__file__).resolve().parents[2]
 #: The transitions that bring a new job to each state.
@@ -399,3 +399,18 @@ def test_a_read_only_file_is_named(tmp_path: Path) -> None:
     with pytest.raises(MailbotError) as caught:
         JobStore.open(path)
     assert caught.value.lines == [f"{path}: cannot read and write the job file: permission denied"]
+
+
+def test_the_queue_is_bounded_and_an_overflow_is_refused(tmp_path: Path) -> None:
+    with JobStore.open(tmp_path / "jobs.db") as store:
+        for i in range(MAX_QUEUED_JOBS):
+            store.add("Canal", request_id=f"r{i}")
+        assert store.add("Canal", request_id="r7").id == 8  # a redelivered command is no new job
+        with pytest.raises(MailbotError) as caught:
+            store.add("Canal", request_id="one-too-many")
+        assert caught.value.lines == [
+            f"the queue is full: {MAX_QUEUED_JOBS} jobs are waiting; cancel some first"
+        ]
+        assert len(store.jobs([JobState.QUEUED], limit=1000)) == MAX_QUEUED_JOBS
+        store.transition(1, JobState.CANCELLED)
+        assert store.add("Canal", request_id="now-there-is-room").state is JobState.QUEUED
