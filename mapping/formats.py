@@ -147,6 +147,9 @@ def read_junctions(data: bytes | str, file: str) -> JunctionFile:
     decoded = decode(data, file, header_test=(LINEAGE_COLUMNS[0],))
     problems = decoded.problems
     rows = decoded.rows
+    if not rows and not problems:
+        # Not even a header: a truncated or never-written file, not a map (`new` writes a header).
+        problems.append(_problem(file, None, "empty-file", "empty file: no header and no junctions"))
     columns: list[str] = list(LINEAGE_COLUMNS)
     if decoded.dialect.header:
         _, header = rows.pop(0)

@@ -251,3 +251,23 @@ def test_render_and_show_on_the_bundled_map(tmp_path: Path, capsys: pytest.Captu
     code, _, err = run(capsys, "render", "carleton", "-o", str(tmp_path / "map.gif"))
     assert code == 1
     assert ".gif" in err and not (tmp_path / "map.gif").exists()
+
+
+@pytest.mark.parametrize("content", ["", "\n\n  \n"])
+def test_an_empty_junction_file_is_an_error_not_a_valid_map(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str], content: str
+) -> None:
+    """A truncated or never-written file used to validate as a map of 0 junctions."""
+    path = tmp_path / "map.csv"
+    path.write_text(content)
+    code, out, _ = run(capsys, "validate", str(path))
+    assert code == 1
+    assert f"{path}: error: empty file: no header and no junctions" in out
+
+
+def test_a_new_map_is_valid_while_it_has_no_junctions(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    assert run(capsys, "new", str(tmp_path / "fresh"))[0] == 0
+    code, out, _ = run(capsys, "validate", str(tmp_path / "fresh"))
+    assert code == 0 and "valid: 0 junctions" in out
