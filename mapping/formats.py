@@ -175,6 +175,19 @@ def read_junctions(data: bytes | str, file: str) -> JunctionFile:
         if not junction_id:
             problems.append(_problem(file, line, "empty-id", "empty junction id", str(line)))
             continue
+        unprintable = next((c for c in cells if not c.isprintable()), None)
+        if unprintable is not None:
+            # A control character in a cell would reach a terminal raw (show, validate, route).
+            problems.append(
+                _problem(
+                    file,
+                    line,
+                    "control-character",
+                    f"a cell holds a control character: {unprintable!r}",
+                    str(line),
+                )
+            )
+            continue
         if junction_id in junctions:
             problems.append(
                 _problem(

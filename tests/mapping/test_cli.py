@@ -271,3 +271,14 @@ def test_a_new_map_is_valid_while_it_has_no_junctions(
     assert run(capsys, "new", str(tmp_path / "fresh"))[0] == 0
     code, out, _ = run(capsys, "validate", str(tmp_path / "fresh"))
     assert code == 0 and "valid: 0 junctions" in out
+
+
+def test_a_control_character_in_a_cell_is_an_error_never_printed_raw(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """Ids went to the terminal as written: an escape sequence in one could clear the screen."""
+    path = tmp_path / "map.csv"
+    path.write_text("A\x1b[2J,none,none,none,none,none,none,none,none\n")
+    code, out, _ = run(capsys, "validate", str(path))
+    assert code == 1 and "\x1b" not in out
+    assert f"{path}:1: error: a cell holds a control character: 'A\\x1b[2J'" in out
