@@ -8,7 +8,6 @@ from collections.abc import Callable
 from typing import TYPE_CHECKING
 
 from mailbot.config import RobotGeometry
-from mailbot.service.jobs import MAX_JOB_ID
 
 if TYPE_CHECKING:
     from mailbot.sim.robot import SensorNoise
@@ -67,6 +66,8 @@ def count(low: int, high: int) -> Callable[[str], int]:
 
 def job_id(text: str) -> int:
     """A job's number: 1 or more, and within what the job file can hold."""
+    from mailbot.service.jobs import MAX_JOB_ID  # here, not at the top: every verb imports this module
+
     value = positive_int(text)
     if value > MAX_JOB_ID:
         raise argparse.ArgumentTypeError(f"no job has a number that large: {text}")
