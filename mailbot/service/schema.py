@@ -173,9 +173,9 @@ def _string(obj: Mapping[str, Any], key: str, *, required: bool = False) -> str 
         raise SchemaError(f'command: "{key}" must be a non-empty string, not {_show(value)}')
     if len(value) > MAX_STRING_CHARS:
         raise SchemaError(f'command: "{key}" is longer than {MAX_STRING_CHARS} characters')
-    if any(0xD800 <= ord(c) <= 0xDFFF for c in value) or not value.isprintable():
-        # A lone surrogate cannot be stored or sent on; a control character would reach a log or a
-        # terminal raw.
+    if not value.isprintable():
+        # Neither a control character (it would reach a log or a terminal raw) nor a lone
+        # surrogate (it cannot be stored or sent on) is printable.
         raise SchemaError(f'command: "{key}" must be printable text, not {_show(value)}')
     return value
 
