@@ -3,7 +3,7 @@
 Every section is a frozen dataclass with defaults fitted to the lineage's hardware, so an empty
 (or missing) file is a working configuration. Loading checks every key and names the file, the
 section and the key of each mistake; calibration tools update one section and write the file
-atomically, leaving the rest as it was (comments are not kept: TOML writers do not keep them).
+atomically, leaving the rest as it was, comments included (``update``).
 """
 
 from __future__ import annotations
@@ -183,8 +183,6 @@ class ServiceConfig:
     map: str = "carleton"
     #: The SQLite job file; empty means ``$STATE_DIRECTORY`` (systemd), else the user's state dir.
     jobs_db: str = ""
-    broker_host: str = "localhost"
-    broker_port: int = 1883
     #: The Create 2's serial device (a udev name survives the cable being replugged).
     serial_port: str = "/dev/ttyUSB0"
     i2c_bus: int = 1
@@ -198,12 +196,44 @@ class ServiceConfig:
             raise ValueError(
                 f"robot_id: must be non-empty without '/', '+', '#' or spaces, not {self.robot_id!r}"
             )
-        if not 0 < self.broker_port < 65536:
-            raise ValueError(f"broker_port: must be 1–65535, not {self.broker_port}")
         if not (math.isfinite(self.max_speed_mps) and 0 < self.max_speed_mps <= 0.5):
             raise ValueError(f"max_speed_mps: must be above 0 and at most 0.5, not {self.max_speed_mps}")
         if not (math.isfinite(self.telemetry_hz) and 0 < self.telemetry_hz <= 66):
             raise ValueError(f"telemetry_hz: must be above 0 and at most 66, not {self.telemetry_hz}")
+
+
+@dataclass(frozen=True, slots=True)
+class BrokerConfig:
+    """How to reach the MQTT broker and who to be there (docs/mqtt.md, "Security").
+
+    Paths are read when the link starts, so a secret never sits in this world-readable file."""
+
+    host: str = "localhost"
+    #: 1883 is MQTT's port, 8883 MQTT over TLS.
+    port: int = 1883
+    #: The broker account; empty means the robot id (``mailbot run``) or the operator's login
+    #: name (``mailbot dash``). Sent only with a password.
+    username: str = ""
+    #: A file holding the password on its first line, readable by its owner (and group) only.
+    #: Empty: connect without credentials (a development broker).
+    password_file: str = ""
+    #: The CA certificate(s) the broker's certificate must chain to; set means TLS. Empty: plain TCP.
+    ca_file: str = ""
+    #: A client certificate and its private key, for a broker that asks for one (needs ca_file).
+    cert_file: str = ""
+    key_file: str = ""
+
+    def __post_init__(self) -> None:
+        if not self.host or any(c.isspace() for c in self.host):
+            raise ValueError(f"host: must be a host name or address, not {self.host!r}")
+        if not 0 < self.port < 65536:
+            raise ValueError(f"port: must be 1–65535, not {self.port}")
+        if self.username and not self.password_file:
+            raise ValueError("username: needs password_file (a user name alone authenticates nothing)")
+        if self.cert_file and not self.ca_file:
+            raise ValueError("cert_file: needs ca_file (a client certificate is sent only over TLS)")
+        if bool(self.cert_file) != bool(self.key_file):
+            raise ValueError("cert_file and key_file: give both or neither")
 
 
 @dataclass(frozen=True, slots=True)
@@ -213,6 +243,7 @@ class Config:
     ble: BleConfig = BleConfig()
     wall_follow: WallFollowConfig = WallFollowConfig()
     service: ServiceConfig = ServiceConfig()
+    broker: BrokerConfig = BrokerConfig()
 
 
 def default_path() -> Path:
@@ -241,6 +272,10 @@ def _read(path: Path) -> dict[str, Any]:
         raise MailbotError(f"{path}: invalid TOML: {exc}") from None
 
 
+#: Keys that moved, with where they live now: an old file gets told, not "unknown key".
+_MOVED = {("service", "broker_host"): "[broker] host", ("service", "broker_port"): "[broker] port"}
+
+
 def from_dict(data: dict[str, Any], source: str = "config") -> Config:
     problems: list[str] = []
     config = _build(Config, data, source, "", problems)
@@ -260,6 +295,10 @@ def _build(cls: type, data: Any, source: str, section: str, problems: list[str])
     values: dict[str, Any] = {}
     for key, value in data.items():
         if key not in fields:
+            moved = _MOVED.get((section, key))
+            if moved:
+                problems.append(f"{source}: {where} {key}: moved to {moved}")
+                continue
             problems.append(f"{source}: {where}: unknown key {key!r} (known: {', '.join(fields)})")
             continue
         name = f"{section}.{key}" if section else key

@@ -23,6 +23,7 @@ from mailbot.errors import MailbotError
 
 if TYPE_CHECKING:
     from mailbot.config import Config
+    from mailbot.service.credentials import BrokerAccess
     from mapping.model import TunnelMap
 
 log = logging.getLogger("mailbot.service")
@@ -90,10 +91,12 @@ def jobs_path(args: argparse.Namespace, cfg: Config) -> Path:
     return base / "mailbot" / "jobs.sqlite"
 
 
-def _broker(args: argparse.Namespace, cfg: Config) -> tuple[str, int]:
-    if not args.broker:
-        return cfg.service.broker_host, cfg.service.broker_port
-    return parse_broker(args.broker, cfg.service.broker_port)
+def broker_access(args: argparse.Namespace, cfg: Config, default_username: str) -> BrokerAccess:
+    """The config's ``[broker]``, at ``--broker`` where given, its files read and checked."""
+    from mailbot.service.credentials import broker_access
+
+    host, port = (None, None) if not args.broker else parse_broker(args.broker, cfg.broker.port)
+    return broker_access(cfg.broker, default_username, host, port)
 
 
 def parse_broker(text: str, default_port: int) -> tuple[str, int]:
@@ -150,6 +153,8 @@ def _run(args: argparse.Namespace) -> int:
     if args.fast and not args.sim:
         raise MailbotError("--fast needs --sim: a real robot runs in real time")
     cfg = load_config(args, named_must_exist=True)
+    # Checked before anything opens: a bad password file must stop the service with nothing started.
+    access = None if args.offline else broker_access(args, cfg, cfg.service.robot_id)
     tmap = store.load(cfg.service.map).require_valid()
     home = _station(tmap, args.at, cfg)
     jobs = JobStore.open(jobs_path(args, cfg))
@@ -181,9 +186,8 @@ def _run(args: argparse.Namespace) -> int:
         robot = hardware
         closers.append(hardware.close)
     link = None
-    if not args.offline:
-        host, port = _broker(args, cfg)
-        link = MqttLink(cfg.service.robot_id, host, port)
+    if access is not None:
+        link = MqttLink(cfg.service.robot_id, access)
         link.start()
         closers.append(link.close)
     closers.append(jobs.close)
@@ -203,7 +207,7 @@ def _run(args: argparse.Namespace) -> int:
             place.describe(),
             " (where it was when the service last stopped)" if remembered is not None else "",
             jobs.path,
-            "offline (no broker)" if link is None else f"broker {link.address}",
+            "offline (no broker)" if access is None else f"broker {access.describe()}",
         )
         while not received:
             service.step()

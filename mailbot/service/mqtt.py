@@ -28,6 +28,7 @@ from paho.mqtt.reasoncodes import ReasonCode
 from paho.mqtt.subscribeoptions import SubscribeOptions
 
 from mailbot.service import schema
+from mailbot.service.credentials import BrokerAccess
 from mailbot.service.schema import Command, SchemaError, Topics
 
 log = logging.getLogger("mailbot.mqtt")
@@ -40,6 +41,20 @@ MAX_PENDING_COMMANDS = 256
 SEEN_REQUEST_IDS = 512
 #: How long :meth:`MqttLink.close` waits for the offline message to reach the broker.
 CLOSE_WAIT_S = 2.0
+#: paho's retry delays, seconds: after a lost connection, and after the broker refused who we are
+#: (that takes a person to fix, so the link asks less often and says so once).
+RETRY_DELAY_S = (1, 10)
+REFUSED_RETRY_DELAY_S = (30, 60)
+#: CONNACK reasons that mean the broker will not have us as we are (MQTT 5 §3.2.2.2).
+#: (Mosquitto answers "Not authorized" to a wrong password as well as to an unknown account.)
+REFUSALS = {
+    "Not authorized": "check [broker] username and password_file against the broker's accounts",
+    "Bad user name or password": "check [broker] username and password_file against the broker's accounts",
+    "Client identifier not valid": "the broker refused the client id",
+    "Banned": "the broker has banned this client",
+}
+#: Without credentials, what a refusal means.
+ANONYMOUS_REFUSED = "the broker wants an account: set [broker] password_file (docs/mqtt.md, Security)"
 
 
 class _Client(mqtt.Client):
@@ -62,8 +77,7 @@ class MqttLink:
     def __init__(
         self,
         robot_id: str,
-        host: str = "localhost",
-        port: int = 1883,
+        access: BrokerAccess,
         *,
         session_expiry_s: int = 7 * 24 * 3600,
         keepalive_s: int = 10,
@@ -71,13 +85,14 @@ class MqttLink:
     ) -> None:
         self.topics = Topics(robot_id)  # validates the id
         self.robot_id = robot_id
-        self.host = host
-        self.port = port
+        self.access = access
         self.session_expiry_s = session_expiry_s
         self.keepalive_s = keepalive_s
         self._now = now
         self._lock = threading.Lock()
         self._online: bool | None = None  # None: no attempt has finished yet
+        self._offline_reason = ""
+        self._was_refused = False  # the broker's last CONNACK said no
         self._closing = False
         self._started = False
         self._commands: queue.Queue[Command] = queue.Queue(MAX_PENDING_COMMANDS)
@@ -92,7 +107,11 @@ class MqttLink:
         )
         # An exception in a callback must not end paho's thread (ours catch their own as well).
         client.suppress_exceptions = True
-        client.reconnect_delay_set(min_delay=1, max_delay=10)
+        client.reconnect_delay_set(*RETRY_DELAY_S)
+        if access.username is not None:
+            client.username_pw_set(access.username, access.password)
+        if access.tls is not None:
+            client.tls_set_context(access.tls)
         client.max_queued_messages_set(MAX_QUEUED_MESSAGES)
         client.will_set(self.topics.connection, self._connection(False), qos=1, retain=True)
         client.on_pre_connect = self._on_pre_connect
@@ -112,7 +131,7 @@ class MqttLink:
 
     @property
     def address(self) -> str:
-        return f"{self.host}:{self.port}"
+        return self.access.address
 
     def start(self) -> None:
         """Start connecting in paho's thread; returns at once and never raises for the broker."""
@@ -125,7 +144,11 @@ class MqttLink:
         # clean_start=False on every connect, the first included (paho's default cleans the first
         # one, which would drop the commands queued for us while the service was down).
         self._client.connect_async(
-            self.host, self.port, keepalive=self.keepalive_s, clean_start=False, properties=properties
+            self.access.host,
+            self.access.port,
+            keepalive=self.keepalive_s,
+            clean_start=False,
+            properties=properties,
         )
         self._client.loop_start()
 
@@ -207,17 +230,22 @@ class MqttLink:
         self._queue_full_logged = False
         return info
 
-    def _set_online(self, online: bool, reason: str = "") -> None:
+    def _set_online(
+        self, online: bool, reason: str = "", *, level: int = logging.WARNING, retry: str = "retrying"
+    ) -> None:
         """Record a change and log it once (a retry that fails again is not a change)."""
         with self._lock:
             previous, self._online = self._online, online
+            last_reason, self._offline_reason = self._offline_reason, ("" if online else reason)
             closing = self._closing
-        if previous == online or closing:
+        # Offline again for another transient reason is not news; a refusal, the first time, is.
+        repeated = previous == online and (online or level < logging.ERROR or reason == last_reason)
+        if closing or repeated:
             return
         if online:
             log.info("broker %s online", self.address)
         else:
-            log.warning("broker %s offline: %s; retrying", self.address, reason or "connection lost")
+            log.log(level, "broker %s offline: %s; %s", self.address, reason or "connection lost", retry)
 
     # -- paho's thread -------------------------------------------------------------------------
 
@@ -238,8 +266,11 @@ class MqttLink:
     ) -> None:
         try:
             if reason_code.is_failure:
-                self._set_online(False, f"refused: {reason_code}")
+                self._refused(str(reason_code))
                 return
+            client.reconnect_delay_set(*RETRY_DELAY_S)
+            with self._lock:
+                self._was_refused = False
             # Retained commands are not replayed on subscribe: a command is meant once.
             options = SubscribeOptions(qos=1, retainHandling=SubscribeOptions.RETAIN_DO_NOT_SEND)
             client.subscribe(self.topics.command, options=options)
@@ -253,6 +284,25 @@ class MqttLink:
         except Exception:
             log.exception("on_connect failed")
 
+    def _refused(self, reason: str) -> None:
+        """The broker answered, and said no: log what to fix (once) and retry less often."""
+        hint = REFUSALS.get(reason)
+        if hint is None:
+            self._set_online(False, f"refused: {reason}")
+            return
+        self._client.reconnect_delay_set(*REFUSED_RETRY_DELAY_S)
+        with self._lock:
+            self._was_refused = True  # the disconnect that follows is not news
+        if self.access.username is None:
+            hint = ANONYMOUS_REFUSED
+        who = f" as {self.access.username}" if self.access.username else " without credentials"
+        self._set_online(
+            False,
+            f"refused{who}: {reason}; {hint}",
+            level=logging.ERROR,
+            retry=f"retrying every {REFUSED_RETRY_DELAY_S[1]} s",
+        )
+
     def _on_connect_fail(self, client: mqtt.Client, userdata: Any) -> None:
         reason = self._client.last_error or "connection failed"
         self._set_online(False, reason)
@@ -265,6 +315,9 @@ class MqttLink:
         reason_code: ReasonCode,
         properties: Properties | None,
     ) -> None:
+        with self._lock:
+            if self._was_refused:
+                return
         reason = str(reason_code)
         if reason == "Unspecified error" and not flags.is_disconnect_packet_from_server:
             reason = "connection lost"

@@ -51,15 +51,18 @@ class Mosquitto:
         self._process: subprocess.Popen[bytes] | None = None
         data = directory / "data"
         data.mkdir(parents=True, exist_ok=True)
-        self.conf_path.write_text(
+        self.write_config(
             f"listener {self.port} 127.0.0.1\n"
             "allow_anonymous true\n"
             "persistence true\n"
             f"persistence_location {data}/\n"
-            "log_dest stdout\n"
-            "log_type all\n" + (f"user {getpass.getuser()}\n" if os.geteuid() == 0 else "")
-            # As root, mosquitto switches to the user "mosquitto", who cannot write under tmp_path.
         )
+
+    def write_config(self, text: str) -> None:
+        """Use ``text`` as the broker's config, with logging to stdout added (and, as root, the
+        current user: mosquitto would switch to the user "mosquitto", who cannot write under tmp)."""
+        user = f"user {getpass.getuser()}\n" if os.geteuid() == 0 else ""
+        self.conf_path.write_text(text + "log_dest stdout\nlog_type all\n" + user)
 
     @property
     def running(self) -> bool:

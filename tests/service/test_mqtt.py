@@ -22,6 +22,7 @@ from paho.mqtt.enums import CallbackAPIVersion, MQTTProtocolVersion
 from paho.mqtt.packettypes import PacketTypes
 from paho.mqtt.properties import Properties
 
+from mailbot.service.credentials import BrokerAccess
 from mailbot.service.mqtt import MqttLink
 from mailbot.service.schema import (
     Cancel,
@@ -146,7 +147,7 @@ def links() -> Iterator[Callable[..., MqttLink]]:
     made: list[MqttLink] = []
 
     def make(port: int, robot_id: str = ROBOT, **kwargs: Any) -> MqttLink:
-        link = MqttLink(robot_id, "127.0.0.1", port, **kwargs)
+        link = MqttLink(robot_id, BrokerAccess("127.0.0.1", port), **kwargs)
         made.append(link)
         link.start()
         return link
@@ -305,8 +306,9 @@ def test_close_says_offline(broker: Mosquitto, links: Links, watchers: Watchers)
 
 CHILD = """
 import sys, time
+from mailbot.service.credentials import BrokerAccess
 from mailbot.service.mqtt import MqttLink
-link = MqttLink(sys.argv[1], "127.0.0.1", int(sys.argv[2]), keepalive_s=2)
+link = MqttLink(sys.argv[1], BrokerAccess("127.0.0.1", int(sys.argv[2])), keepalive_s=2)
 link.start()
 deadline = time.monotonic() + 10
 while not link.online:
