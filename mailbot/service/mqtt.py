@@ -8,6 +8,13 @@ without one the link reports offline and paho keeps retrying, 1 s doubling to 10
 The session is persistent (MQTT 5, ``clean_start`` false, a session expiry interval), so QoS 1
 commands sent while the robot is out of wifi, or while the service is restarting, are kept by the
 broker and delivered when it reconnects.
+
+Every command is answered, so a burst of commands is a burst of answers. The link acknowledges a
+command (PUBACK) only while fewer than ``HOLD_ACKS_AT`` of its own QoS 1 messages await the broker's
+acknowledgement and the control loop has room for more; past that it holds the PUBACK back, and the
+broker, which may have only ``RECEIVE_MAXIMUM`` unacknowledged commands out to us, slows down.
+(Mosquitto 2.0 lets more through than that while the client publishes too; a command that finds the
+control loop's queue full is answered "rejected" all the same.) Online, no answer is dropped.
 """
 
 from __future__ import annotations
@@ -33,8 +40,12 @@ from mailbot.service.schema import Command, SchemaError, Topics
 
 log = logging.getLogger("mailbot.mqtt")
 
-#: QoS 1 messages (events, state, connection) paho holds while offline; more are dropped.
+#: QoS 1 messages (events, state, connection) held while offline; more are dropped, with one warning.
 MAX_QUEUED_MESSAGES = 500
+#: With this many of ours unacknowledged, commands' PUBACKs are held back (flow control).
+HOLD_ACKS_AT = 100
+#: Unacknowledged commands the broker may have out to us (MQTT 5 Receive Maximum).
+RECEIVE_MAXIMUM = 20
 #: Commands parsed but not yet drained by the control loop; more are rejected.
 MAX_PENDING_COMMANDS = 256
 #: Request ids remembered to drop a redelivered command (QoS 1 is at least once).
@@ -71,6 +82,13 @@ class _Client(mqtt.Client):
             raise
 
 
+def _acknowledged(info: mqtt.MQTTMessageInfo) -> bool:
+    """Whether the broker has acknowledged a QoS 1 message. ``is_published()`` raises for one
+    queued while offline (its ``rc`` stays "not connected" after paho sends it on reconnection),
+    so this reads the flag paho sets on PUBACK either way."""
+    return bool(info._published)
+
+
 class MqttLink:
     """One robot's broker connection: commands in, state/telemetry/events out."""
 
@@ -99,11 +117,14 @@ class MqttLink:
         self._seen_ids: collections.deque[str] = collections.deque(maxlen=SEEN_REQUEST_IDS)
         self._last_state: bytes | None = None
         self._queue_full_logged = False
+        self._held: collections.deque[mqtt.MQTTMessageInfo] = collections.deque()  # ours, QoS 1, unacked
+        self._held_acks: collections.deque[int] = collections.deque()  # commands whose PUBACK waits
 
         client = _Client(
             CallbackAPIVersion.VERSION2,
             client_id=f"mailbot-{robot_id}",
             protocol=MQTTProtocolVersion.MQTTv5,
+            manual_ack=True,  # a command is acknowledged once it is queued or answered (flow control)
         )
         # An exception in a callback must not end paho's thread (ours catch their own as well).
         client.suppress_exceptions = True
@@ -112,13 +133,15 @@ class MqttLink:
             client.username_pw_set(access.username, access.password)
         if access.tls is not None:
             client.tls_set_context(access.tls)
-        client.max_queued_messages_set(MAX_QUEUED_MESSAGES)
+        # The cap is ours (_publish), for while offline; paho's own would drop answers online too.
+        client.max_queued_messages_set(0)
         client.will_set(self.topics.connection, self._connection(False), qos=1, retain=True)
         client.on_pre_connect = self._on_pre_connect
         client.on_connect = self._on_connect
         client.on_connect_fail = self._on_connect_fail
         client.on_disconnect = self._on_disconnect
         client.on_message = self._on_message
+        client.on_publish = self._on_publish
         self._client = client
 
     # -- the control loop's side -----------------------------------------------------------------
@@ -141,6 +164,7 @@ class MqttLink:
             self._started = True
         properties = Properties(PacketTypes.CONNECT)  # type: ignore[no-untyped-call]
         properties.SessionExpiryInterval = self.session_expiry_s
+        properties.ReceiveMaximum = RECEIVE_MAXIMUM
         # clean_start=False on every connect, the first included (paho's default cleans the first
         # one, which would drop the commands queued for us while the service was down).
         self._client.connect_async(
@@ -159,7 +183,10 @@ class MqttLink:
             try:
                 drained.append(self._commands.get_nowait())
             except queue.Empty:
-                return drained
+                break
+        if self._held_acks and not self._busy():
+            self._release_acks()  # the broker may send the commands it held back
+        return drained
 
     def publish_state(self, payload: bytes) -> None:
         """Retained, QoS 1. While offline only the latest is kept; it is published on reconnect."""
@@ -217,18 +244,68 @@ class MqttLink:
         return schema.connection_payload(self.robot_id, online, self._now())
 
     def _publish(self, topic: str, payload: bytes, *, qos: int, retain: bool) -> mqtt.MQTTMessageInfo | None:
+        # Offline, what is held is capped. Online it is not: a command's answer must not be lost,
+        # and the backlog drains at the network's pace while acknowledgements hold commands back.
+        if qos and not self.online and self._backlog() >= MAX_QUEUED_MESSAGES:
+            if not self._queue_full_logged:
+                self._queue_full_logged = True
+                log.warning("offline with %d messages held: dropping new ones", MAX_QUEUED_MESSAGES)
+            return None
         try:
             info = self._client.publish(topic, payload, qos=qos, retain=retain)
         except Exception as err:  # a bad argument is a bug, but it must not stop the control loop
             log.error("publish to %s failed: %s", topic, err)
             return None
-        if info.rc == MQTTErrorCode.MQTT_ERR_QUEUE_SIZE:
-            if not self._queue_full_logged:
-                self._queue_full_logged = True
-                log.warning("offline with %d messages held: dropping new ones", MAX_QUEUED_MESSAGES)
+        if info.rc not in (MQTTErrorCode.MQTT_ERR_SUCCESS, MQTTErrorCode.MQTT_ERR_NO_CONN):
+            log.error("publish to %s failed: %s", topic, mqtt.error_string(info.rc))
             return None
         self._queue_full_logged = False
+        if qos:
+            with self._lock:
+                self._held.append(info)
         return info
+
+    def _backlog(self) -> int:
+        """Our QoS 1 messages the broker has not acknowledged yet (held while offline included)."""
+        with self._lock:
+            while self._held and _acknowledged(self._held[0]):
+                self._held.popleft()
+            return sum(not _acknowledged(info) for info in self._held)
+
+    def _busy(self, acknowledging: int = 0) -> bool:
+        """Too much waiting to take another command now: our answers at the broker (less the
+        ``acknowledging`` being acknowledged now), or commands for the control loop (less the
+        RECEIVE_MAXIMUM that may arrive before the broker stops)."""
+        return (
+            self._backlog() - acknowledging >= HOLD_ACKS_AT
+            or self._commands.qsize() >= MAX_PENDING_COMMANDS - RECEIVE_MAXIMUM
+        )
+
+    def _acknowledge(self, mid: int) -> None:
+        """PUBACK a command now, or once the link has caught up (flow control, see the top)."""
+        if not self._busy():
+            self._client.ack(mid, 1)
+            return
+        with self._lock:
+            self._held_acks.append(mid)
+        if not self._busy():  # caught up meanwhile (the release below ran before the append)
+            self._release_acks()
+
+    def _release_acks(self) -> None:
+        with self._lock:
+            released, self._held_acks = list(self._held_acks), collections.deque()
+        for mid in released:
+            self._client.ack(mid, 1)
+
+    def _on_publish(
+        self, client: mqtt.Client, userdata: Any, mid: int, reason: ReasonCode, props: Any
+    ) -> None:
+        try:
+            # The message acknowledged now is marked published only after this callback: count it out.
+            if self._held_acks and not self._busy(acknowledging=1):
+                self._release_acks()
+        except Exception:
+            log.exception("on_publish failed")
 
     def _set_online(
         self, online: bool, reason: str = "", *, level: int = logging.WARNING, retry: str = "retrying"
@@ -316,6 +393,7 @@ class MqttLink:
         properties: Properties | None,
     ) -> None:
         with self._lock:
+            self._held_acks.clear()  # the broker sends those commands again on the next connect
             if self._was_refused:
                 return
         reason = str(reason_code)
@@ -325,13 +403,20 @@ class MqttLink:
 
     def _on_message(self, client: mqtt.Client, userdata: Any, message: mqtt.MQTTMessage) -> None:
         try:
+            self._take(message)
+        finally:
+            if message.qos == 1:
+                self._acknowledge(message.mid)
+
+    def _take(self, message: mqtt.MQTTMessage) -> None:
+        try:
             if message.topic != self.topics.command:
                 return
             payload = bytes(message.payload)
             try:
                 command = schema.parse_command(payload)
             except SchemaError as err:
-                self._reject(str(err), schema.command_request_id(payload))
+                self._reject(str(err), schema.command_identity(payload))
                 return
             request_id = command.request_id
             if request_id is not None:
@@ -343,7 +428,8 @@ class MqttLink:
             try:
                 self._commands.put_nowait(command)
             except queue.Full:
-                self._reject(f"command: {MAX_PENDING_COMMANDS} commands waiting already", request_id)
+                identity = schema.Identity(request_id, schema.command_name(command))
+                self._reject(f"command: {MAX_PENDING_COMMANDS} commands waiting already", identity)
                 return
             if request_id is not None:
                 with self._lock:
@@ -351,9 +437,11 @@ class MqttLink:
         except Exception:
             log.exception("handling a command failed")
 
-    def _reject(self, reason: str, request_id: str | None) -> None:
+    def _reject(self, reason: str, identity: schema.Identity) -> None:
         log.warning("command rejected: %s", reason)
         detail: dict[str, Any] = {"reason": reason}
-        if request_id is not None:
-            detail["id"] = request_id
+        if identity.request_id is not None:
+            detail["id"] = identity.request_id
+        if identity.command is not None:
+            detail["command"] = identity.command
         self.publish_event(schema.event_payload(self._now(), "rejected", detail))

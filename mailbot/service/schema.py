@@ -13,7 +13,7 @@ import math
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from enum import StrEnum
-from typing import Any, ClassVar, TypeAlias
+from typing import Any, ClassVar, NamedTuple, TypeAlias
 
 from mailbot.errors import MailbotError
 from mailbot.service.jobs import MAX_JOB_ID
@@ -249,14 +249,30 @@ def parse_command(payload: bytes) -> Command:
     return Dock(station=_string(obj, "station"), request_id=request_id)
 
 
-def command_request_id(payload: bytes) -> str | None:
-    """The ``"id"`` of a payload that may not parse as a command, so a rejection can name it."""
+class Identity(NamedTuple):
+    """What a rejection can say about a payload that did not parse: its id and command, where the
+    payload gave them in a form fit to echo back (known command names, ids that ``_string`` takes)."""
+
+    request_id: str | None
+    command: str | None
+
+
+def command_identity(payload: bytes) -> Identity:
+    """The ``"id"`` and ``"command"`` of a payload that may not parse as a command."""
+    if len(payload) > MAX_COMMAND_BYTES:
+        return Identity(None, None)
     try:
         obj = json.loads(bytes(payload).decode("utf-8"))
-    except (UnicodeDecodeError, ValueError):
-        return None
-    value = obj.get("id") if isinstance(obj, dict) else None
-    return value if isinstance(value, str) else None
+    except (UnicodeDecodeError, ValueError, RecursionError):
+        return Identity(None, None)
+    if not isinstance(obj, dict):
+        return Identity(None, None)
+    try:
+        request_id = _string(obj, "id")
+    except SchemaError:
+        request_id = None
+    kind = obj.get("command")
+    return Identity(request_id, kind if isinstance(kind, str) and kind in COMMAND_KEYS else None)
 
 
 # -- outgoing payloads ------------------------------------------------------------------------------

@@ -20,7 +20,7 @@ from mailbot.service.schema import (
     Resume,
     SchemaError,
     Topics,
-    command_request_id,
+    command_identity,
     connection_payload,
     event_payload,
     parse_command,
@@ -120,10 +120,14 @@ def test_bad_payloads_give_one_line(payload: bytes, message: str) -> None:
     assert isinstance(caught.value, MailbotError)
 
 
-def test_request_id_of_a_bad_payload() -> None:
-    assert command_request_id(b'{"command": "fly", "id": "q1"}') == "q1"
-    assert command_request_id(b"{") is None
-    assert command_request_id(b'{"id": 4}') is None
+def test_identity_of_a_bad_payload() -> None:
+    assert command_identity(b'{"command": "fly", "id": "q1"}') == ("q1", None)
+    assert command_identity(b'{"command": "deliver", "id": "q2", "to": 5}') == ("q2", "deliver")
+    assert command_identity(b"{") == (None, None)
+    assert command_identity(b'{"id": 4}') == (None, None)
+    assert command_identity(b'{"id": "\\u001b[2J"}') == (None, None)  # not echoed: not printable
+    assert command_identity(b"[" * 100_000) == (None, None)  # too large, or nested too deeply
+    assert command_identity(b'{"id": "q3", "x": ' + b"[" * 5000 + b"]" * 5000 + b"}") == (None, None)
 
 
 def test_connection_payload() -> None:
