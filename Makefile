@@ -5,7 +5,7 @@ BIN    := $(VENV)/bin
 STAMP  := $(VENV)/.installed-stamp
 OUT    := out
 
-.PHONY: sim test test-fast lint bench clean
+.PHONY: sim test test-fast fuzz lint bench clean
 
 $(STAMP): pyproject.toml
 	@$(PYTHON) -c 'import sys; sys.exit(0 if sys.version_info >= (3, 11) else "mailbot needs Python 3.11 or newer; found " + sys.version.split()[0])'
@@ -26,9 +26,13 @@ test: $(STAMP)
 
 # The inner loop: everything except tests marked slow (pyproject.toml). `make test` and CI run all.
 test-fast: $(STAMP)
-	@$(BIN)/python -m pytest -q -m "not slow"; status=$$?; \
+	@MAILBOT_FUZZ_EXAMPLES=100 $(BIN)/python -m pytest -q -m "not slow"; status=$$?; \
 	if [ $$status -eq 5 ]; then echo "make test-fast: pytest collected no tests" >&2; fi; \
 	exit $$status
+
+# The fuzz suite alone (tests/fuzz/, 2000 examples per property): its size and time.
+fuzz: $(STAMP)
+	$(BIN)/python -m pytest -q -m fuzz --durations=0 --durations-min=0.5 tests/fuzz
 
 lint: $(STAMP)
 	$(BIN)/ruff check .

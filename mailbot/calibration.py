@@ -116,13 +116,17 @@ def _finite(value: float, digits: int) -> float | None:
 
 
 def read_rssi_csv(path: Path) -> tuple[FloatArray, FloatArray]:
-    """Distances (m) and RSSI readings (dBm) from a ``distance_m,rssi`` CSV.
+    """Distances (m) and RSSI readings (dBm) from a ``distance_m,rssi`` CSV file."""
+    return parse_rssi_csv(read_text(path), str(path))
+
+
+def parse_rssi_csv(text: str, path: str) -> tuple[FloatArray, FloatArray]:
+    """Distances (m) and RSSI readings (dBm) from the text of a ``distance_m,rssi`` CSV.
 
     A header row is allowed as the first non-blank line; blank lines are skipped. Every bad row
     is reported as ``FILE:LINE: message`` (up to 20 of them), so a hand-typed file can be fixed
     in one pass.
     """
-    text = read_text(path)
     problems: list[str] = []
     distances: list[float] = []
     readings: list[float] = []
@@ -239,12 +243,16 @@ def pooled_std(groups: npt.ArrayLike, values: npt.ArrayLike) -> float | None:
 
 
 def read_ping_log(path: Path) -> tuple[FloatArray, list[str], FloatArray]:
-    """Times (POSIX s), addresses (lower case) and RSSI (dBm) from a ``timestamp,address,rssi`` log.
+    """Times (POSIX s), addresses (lower case) and RSSI (dBm) from a ``timestamp,address,rssi`` log."""
+    return parse_ping_log(read_text(path), str(path))
+
+
+def parse_ping_log(text: str, path: str) -> tuple[FloatArray, list[str], FloatArray]:
+    """Times, addresses and RSSI from the text of a ping log.
 
     Timestamps are ISO 8601; one without a zone is taken as UTC, which is how the lineage's
     scanner wrote them. Bad rows raise ``FILE:LINE: message``.
     """
-    text = read_text(path)
     problems: list[str] = []
     times: list[float] = []
     macs: list[str] = []
@@ -377,11 +385,19 @@ def plot_fit(fit: PathLossFit, distances: npt.ArrayLike, rssi: npt.ArrayLike, pa
 def read_text(path: Path) -> str:
     """A hand-made CSV's text (a UTF-8 BOM allowed); unreadable or not UTF-8 is one line."""
     try:
-        return path.read_text(encoding="utf-8-sig")
+        data = path.read_bytes()
     except OSError as exc:
         raise MailbotError(f"{path}: cannot read: {exc.strerror}") from None
-    except UnicodeDecodeError:
-        raise MailbotError(f"{path}: not UTF-8 text") from None
+    return decode_text(data, str(path))
+
+
+def decode_text(data: bytes, path: str) -> str:
+    """``data`` as UTF-8 text (a BOM allowed), or one line naming the file and the line."""
+    try:
+        return data.decode("utf-8-sig")
+    except UnicodeDecodeError as err:
+        line = data.count(b"\n", 0, err.start) + 1
+        raise MailbotError(f"{path}:{line}: not UTF-8 text") from None
 
 
 def parse_number(cell: str) -> float | None:

@@ -262,14 +262,18 @@ def load(path: Path | None = None) -> Config:
     path = path or default_path()
     if not path.exists():
         return Config()
-    return from_dict(_read(path), str(path))
+    return parse(_read_text(path), str(path))
 
 
-def _read(path: Path) -> dict[str, Any]:
+def parse(text: str, source: str = "config") -> Config:
+    """The configuration a TOML text gives; ``source`` (the file) names every problem."""
     try:
-        return tomllib.loads(_read_text(path))
+        data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
-        raise MailbotError(f"{path}: invalid TOML: {exc}") from None
+        raise MailbotError(f"{source}: invalid TOML: {exc}") from None
+    except RecursionError:  # tomllib recurses into nested arrays and inline tables
+        raise MailbotError(f"{source}: invalid TOML: nested too deeply") from None
+    return from_dict(data, source)
 
 
 #: Keys that moved, with where they live now: an old file gets told, not "unknown key".
@@ -288,7 +292,7 @@ def _build(cls: type, data: Any, source: str, section: str, problems: list[str])
     where = f"[{section}]" if section else "top level"
     if not isinstance(data, dict):
         problems.append(f"{source}: {where}: expected a table, not {data!r}")
-        return cls()
+        return None  # the caller raises with every problem (IrMount has no defaults to build)
     known_problems = len(problems)
     hints = typing.get_type_hints(cls)
     fields = {f.name: f for f in dataclasses.fields(cls)}
@@ -368,7 +372,7 @@ def update(path: Path, section: str, values: dict[str, Any]) -> Config:
     text = _read_text(path) if path.exists() else ""
     try:
         document = tomlkit.parse(text)
-    except tomlkit.exceptions.ParseError as exc:
+    except tomlkit.exceptions.TOMLKitError as exc:
         raise MailbotError(f"{path}: invalid TOML: {exc}") from None
     table = document.get(section)
     if table is None:
@@ -378,8 +382,10 @@ def update(path: Path, section: str, values: dict[str, Any]) -> Config:
         raise MailbotError(f"{path}: [{section}] is not a table; not changing it")
     for key, value in values.items():
         table[key] = value
-    config = from_dict(document.unwrap(), str(path))
     written = tomlkit.dumps(document)
+    written = written if written.endswith("\n") else written + "\n"
+    # What is checked is what will be read: the text written, parsed as `load` parses it.
+    config = parse(written, str(path))
     if not path.parent.exists():
         try:
             path.parent.mkdir(parents=True)
@@ -387,7 +393,7 @@ def update(path: Path, section: str, values: dict[str, Any]) -> Config:
             raise MailbotError(f"{path}: cannot create {path.parent}: {exc.strerror}") from None
     # One rename of a fsynced sibling; a symlink's target is the file replaced, its mode and
     # owner kept (a new file gets the umask's 0644: the service user must read it).
-    write_atomically({path: (written if written.endswith("\n") else written + "\n").encode()})
+    write_atomically({path: written.encode()})
     return config
 
 

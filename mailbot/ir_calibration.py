@@ -92,7 +92,12 @@ class IrFit:
 
 
 def read_ir_csv(path: Path, sensor: str | None = None) -> dict[str, IrReadings]:
-    """Each sensor's readings from a ``[sensor,]distance_m,volts`` CSV, by sensor name.
+    """Each sensor's readings from a ``[sensor,]distance_m,volts`` CSV file, by sensor name."""
+    return parse_ir_csv(read_text(path), str(path), sensor)
+
+
+def parse_ir_csv(text: str, path: str, sensor: str | None = None) -> dict[str, IrReadings]:
+    """Each sensor's readings from the text of a ``[sensor,]distance_m,volts`` CSV, by sensor name.
 
     Without a sensor column ``sensor`` says whose the rows are (and is required); with one,
     ``sensor`` keeps only that sensor's rows. Every bad row is reported as ``FILE:LINE: message``
@@ -100,7 +105,6 @@ def read_ir_csv(path: Path, sensor: str | None = None) -> dict[str, IrReadings]:
     """
     if sensor is not None and sensor not in SENSORS:
         raise MailbotError(f"unknown sensor {sensor!r} (known: {', '.join(SENSORS)})")
-    text = read_text(path)
     problems: list[str] = []
     rows: dict[str, list[tuple[float, float]]] = {}
     last_lines: dict[str, int] = {}

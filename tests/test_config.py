@@ -162,3 +162,29 @@ def test_values_the_physics_cannot_run_with_are_refused(tmp_path: Path, text: st
     with pytest.raises(MailbotError) as caught:
         config.load(path)
     assert len(caught.value.lines) == 1 and caught.value.lines[0].startswith(f"{path}: {line}")
+
+
+@pytest.mark.parametrize(
+    ("text", "line"),
+    [
+        # Found by the fuzz suite (tests/fuzz/test_config_toml.py): these raised instead.
+        ("a = " + "[" * 5000 + "]" * 5000 + "\n", "invalid TOML: nested too deeply"),  # RecursionError
+        ("[ir]\nfront = 0\n", "[ir.front]: expected a table, not 0"),  # TypeError: IrMount()
+        ("[service]\nbroker_port = 1\n", "[service] broker_port: moved to [broker] port"),
+    ],
+)
+def test_hostile_configs_are_one_line(tmp_path: Path, text: str, line: str) -> None:
+    path = tmp_path / "mailbot.toml"
+    path.write_text(text)
+    with pytest.raises(MailbotError) as caught:
+        config.load(path)
+    assert caught.value.lines == [f"{path}: {line}"]
+
+
+def test_the_deployed_example_says_how_to_reach_the_broker() -> None:
+    broker = config.load(REPO / "deploy" / "mailbot.toml").broker
+    assert (broker.port, broker.password_file, broker.ca_file) == (
+        8883,
+        "/etc/mailbot/broker-password",
+        "/etc/mailbot/broker-ca.crt",
+    )

@@ -6,8 +6,6 @@ BeaconScanner are the ones the Pi runs.
 
 from __future__ import annotations
 
-import json
-import math
 import socket
 import time
 from collections.abc import Iterator
@@ -15,8 +13,6 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from hypothesis import given, settings
-from hypothesis import strategies as st
 
 from mailbot.clock import MonotonicClock, SimClock
 from mailbot.config import Config
@@ -25,7 +21,7 @@ from mailbot.ir import PROFILES, distance_from_counts
 from mailbot.messages import BeaconSighting, DriveCommand, IrSample
 from mailbot.robot.ads1115 import Ads1115, IrReader
 from mailbot.robot.create2_robot import open_robot
-from mailbot.robot.sensor_link import SensorLinkClient, SensorLinkServer, SimulatedAdcBus, parse_tick
+from mailbot.robot.sensor_link import SensorLinkClient, SensorLinkServer, SimulatedAdcBus
 from mailbot.sim.emulator import OiEmulator
 from mailbot.sim.robot import SensorNoise
 from mailbot.sim.station import robot_at_station
@@ -106,31 +102,6 @@ def test_a_malformed_line_is_skipped_and_the_link_goes_on(tmp_path: Path) -> Non
         peer.close()
         client.close()
         listener.close()
-
-
-@pytest.mark.slow
-@settings(max_examples=2000, deadline=None)
-@given(
-    st.text(max_size=200)
-    | st.builds(
-        json.dumps,
-        st.dictionaries(
-            st.sampled_from(["volts", "beacons", "t"]),
-            st.recursive(
-                st.none() | st.booleans() | st.floats() | st.integers() | st.text(max_size=20),
-                lambda inner: st.lists(inner, max_size=3),
-                max_leaves=8,
-            ),
-        ),
-    )
-)
-def test_any_line_is_a_tick_or_a_value_error(line: str) -> None:
-    try:
-        volts, beacons = parse_tick(line)
-    except ValueError:
-        return
-    assert all(math.isfinite(v) and abs(v) <= 6.0 for v in volts)
-    assert all(isinstance(mac, str) and math.isfinite(rssi) for mac, rssi in beacons)
 
 
 def test_client_without_a_server_names_the_path_and_the_fix(tmp_path: Path) -> None:

@@ -6,12 +6,9 @@ import json
 import math
 
 import pytest
-from hypothesis import given, settings
-from hypothesis import strategies as st
 
 from mailbot.errors import MailbotError
 from mailbot.service.schema import (
-    COMMAND_KEYS,
     Cancel,
     Deliver,
     Dock,
@@ -237,52 +234,6 @@ def test_payloads_are_strict_json() -> None:
         "kind": "fault",
         "detail": {"nested": [None, {"a": None}]},
     }
-
-
-# ------------------------------------------------------------------------------- fuzzing the parser
-
-JSON_VALUES = st.recursive(
-    st.none() | st.booleans() | st.integers() | st.floats() | st.text(max_size=30),
-    lambda inner: st.lists(inner, max_size=4) | st.dictionaries(st.text(max_size=10), inner, max_size=4),
-    max_leaves=12,
-)
-COMMAND_LIKE = st.fixed_dictionaries(
-    {"command": st.sampled_from(sorted(COMMAND_KEYS)) | st.text(max_size=8)},
-    optional={
-        key: JSON_VALUES
-        for key in ("id", "to", "from", "sender", "recipient", "job", "engaged", "station", "other")
-    },
-)
-
-
-def _parsed_or_refused(payload: bytes) -> None:
-    """The property for every payload from outside: a command, or one SchemaError line."""
-    try:
-        command = parse_command(payload)
-    except SchemaError as exc:
-        assert len(exc.lines) == 1 and exc.lines[0].startswith("command: ") and "\n" not in exc.lines[0]
-        return
-    for name in getattr(command, "__slots__", ()):
-        value = getattr(command, name)
-        if isinstance(value, str):
-            value.encode("utf-8")  # storable in the job file, publishable on the broker
-            assert value.isprintable()
-        if isinstance(value, int) and not isinstance(value, bool):
-            assert 1 <= value <= 2**63 - 1
-
-
-@pytest.mark.slow
-@settings(max_examples=1500, deadline=None)
-@given(st.binary(max_size=300))
-def test_any_bytes_are_a_command_or_one_line(payload: bytes) -> None:
-    _parsed_or_refused(payload)
-
-
-@pytest.mark.slow
-@settings(max_examples=1500, deadline=None)
-@given(COMMAND_LIKE)
-def test_any_command_shaped_json_is_a_command_or_one_line(obj: dict[str, object]) -> None:
-    _parsed_or_refused(json.dumps(obj, allow_nan=True).encode())
 
 
 @pytest.mark.parametrize(
