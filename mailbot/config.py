@@ -11,6 +11,7 @@ from __future__ import annotations
 import dataclasses
 import math
 import os
+import re
 import tomllib
 import types
 import typing
@@ -26,6 +27,16 @@ from mailbot.ir import PROFILES
 from mapping.commit import write_atomically
 
 CONFIG_ENV = "MAILBOT_CONFIG"
+#: A robot id: a topic level, a broker account and a client id, so plain ASCII, 1–64 characters.
+ROBOT_ID = re.compile(r"[A-Za-z0-9][A-Za-z0-9._-]{0,63}")
+
+
+def robot_id_problem(value: object) -> str | None:
+    """Why ``value`` cannot be a robot id, or None."""
+    if isinstance(value, str) and ROBOT_ID.fullmatch(value):
+        return None
+    shown = value if not isinstance(value, str) or len(value) <= 70 else value[:67] + "..."
+    return f"must be 1–64 letters, digits, '.', '_' or '-', starting with a letter or digit, not {shown!r}"
 
 
 @dataclass(frozen=True, slots=True)
@@ -192,10 +203,9 @@ class ServiceConfig:
     telemetry_hz: float = 2.0
 
     def __post_init__(self) -> None:
-        if not self.robot_id or any(c in self.robot_id for c in "/+# "):
-            raise ValueError(
-                f"robot_id: must be non-empty without '/', '+', '#' or spaces, not {self.robot_id!r}"
-            )
+        problem = robot_id_problem(self.robot_id)
+        if problem:
+            raise ValueError(f"robot_id: {problem}")
         if not (math.isfinite(self.max_speed_mps) and 0 < self.max_speed_mps <= 0.5):
             raise ValueError(f"max_speed_mps: must be above 0 and at most 0.5, not {self.max_speed_mps}")
         if not (math.isfinite(self.telemetry_hz) and 0 < self.telemetry_hz <= 66):

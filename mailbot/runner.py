@@ -18,6 +18,7 @@ import py_trees
 from py_trees.blackboard import Client
 
 from mailbot.clock import Clock
+from mailbot.errors import MailbotError
 from mailbot.messages import DriveCommand, OiMode, PerceptionState, SensorFrame
 from mailbot.perception.localiser import Localiser
 from mailbot.perception.pipeline import Perception
@@ -71,7 +72,10 @@ class Recorder:
 
     @classmethod
     def to_file(cls, path: Path) -> Recorder:
-        return cls(path.open("w", encoding="utf-8"))
+        try:
+            return cls(path.open("w", encoding="utf-8"))
+        except OSError as exc:
+            raise MailbotError(f"{path}: cannot write the record: {exc.strerror or exc}") from None
 
     def write(self, t: float, tree: py_trees.trees.BehaviourTree, command: DriveCommand) -> None:
         statuses = {

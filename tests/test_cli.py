@@ -146,7 +146,9 @@ def test_broker_addresses(text: str, address: tuple[str, int]) -> None:
     assert parse_broker(text, 1883) == address
 
 
-@pytest.mark.parametrize("text", ["host:0", "host:99999", "host:x", "[::1", "[::1]x", ":1883", "[]:1883"])
+@pytest.mark.parametrize(
+    "text", ["host:0", "host:99999", "host:x", "[::1", "[::1]x", ":1883", "[]:1883", "", "ho\nst:1883", "a b"]
+)
 def test_bad_broker_addresses_are_one_line(text: str) -> None:
     from mailbot.commands.run import parse_broker
     from mailbot.errors import MailbotError

@@ -117,6 +117,13 @@ def test_sim_bad_plot_suffix_is_one_line_and_writes_nothing(
     assert list(tmp_path.iterdir()) == []
 
 
+def test_sim_record_where_nothing_can_be_written_is_one_line(capsys: pytest.CaptureFixture[str]) -> None:
+    """/proc is a directory, so the path looked writable; opening it was an internal error."""
+    code, out, err = run(capsys, "sim", "--from", "UC", "--to", "Canal", "--record", "/proc/run.jsonl")
+    assert code == 1 and out == ""
+    assert err == "/proc/run.jsonl: cannot write the record: No such file or directory\n"
+
+
 def test_sim_unknown_junction_is_one_line(capsys: pytest.CaptureFixture[str]) -> None:
     code, out, err = run(capsys, "sim", "--from", "Nowhere", "--to", "Canal", "--json")
     assert code == 1 and out == ""

@@ -95,7 +95,7 @@ def broker_access(args: argparse.Namespace, cfg: Config, default_username: str) 
     """The config's ``[broker]``, at ``--broker`` where given, its files read and checked."""
     from mailbot.service.credentials import broker_access
 
-    host, port = (None, None) if not args.broker else parse_broker(args.broker, cfg.broker.port)
+    host, port = (None, None) if args.broker is None else parse_broker(args.broker, cfg.broker.port)
     return broker_access(cfg.broker, default_username, host, port)
 
 
@@ -111,6 +111,8 @@ def parse_broker(text: str, default_port: int) -> tuple[str, int]:
         host, _, port = text.partition(":")
     if not host:
         raise MailbotError(f"--broker: no host in {text!r}")
+    if not host.isprintable() or any(c.isspace() for c in host):
+        raise MailbotError(f"--broker: {host!r} is not a host name or address")
     if not port:
         return host, default_port
     if not port.isdigit() or not 0 < int(port) < 65536:

@@ -13,8 +13,9 @@ import math
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from enum import StrEnum
-from typing import Any, ClassVar, NamedTuple, TypeAlias
+from typing import Any, ClassVar, NamedTuple, TypeAlias, cast
 
+from mailbot.config import robot_id_problem
 from mailbot.errors import MailbotError
 from mailbot.service.jobs import MAX_JOB_ID
 
@@ -46,9 +47,10 @@ class SchemaError(MailbotError):
 
 
 def _check_robot_id(robot_id: object) -> str:
-    if not isinstance(robot_id, str) or not robot_id or any(c in robot_id for c in "/+# \t\r\n"):
-        raise MailbotError(f"robot id: must be non-empty without '/', '+', '#' or spaces, not {robot_id!r}")
-    return robot_id
+    problem = robot_id_problem(robot_id)
+    if problem:
+        raise MailbotError(f"robot id: {problem}")
+    return cast(str, robot_id)
 
 
 @dataclass(frozen=True, slots=True)

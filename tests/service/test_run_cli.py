@@ -137,6 +137,8 @@ def test_sigterm_mid_delivery_pauses_the_job_and_exits_0(
         (["--sim"], "[broker]\nport = 0\n", "[broker] port: must be 1–65535"),
         (["--sim"], "[service]\nbroker_host = 'pi'\n", "[service] broker_host: moved to [broker] host"),
         (["--sim"], "[broker]\nusername = 'robot-1'\n", "[broker] username: needs password_file"),
+        (["--sim"], "[service]\nrobot_id = 'a\\u0000b'\n", "[service] robot_id: must be 1–64 letters"),
+        (["--sim"], f"[service]\nrobot_id = '{'r' * 65}'\n", "[service] robot_id: must be 1–64 letters"),
         (["--sim"], "[service]\nspeed = 1\n", "unknown key 'speed'"),
         (["--sim"], "[service\n", "invalid TOML"),
     ],
