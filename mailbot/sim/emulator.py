@@ -3,26 +3,27 @@
 ``OiEmulator`` opens a pty pair and behaves, on the slave side (``device``), like the robot's
 serial port: a driver opens it with pyserial at 115200 and sends OI bytes; the emulator executes
 each command once all its bytes have arrived, moves a ``SimRobot``, and answers Sensors and Query
-List requests and the 15 ms stream from the robot's latest ``BaseSensors``.
+List requests and the 15 ms stream from the robot's latest ``BaseSensors``. ``feed(data)`` is the
+same input handling without the pty, for tests: it returns the replies.
+
+How bytes become commands, in which modes each command runs, and how sensor values become reply
+bytes is ``mailbot.sim.oi_commands``: unknown opcodes are skipped, an incomplete command waits for
+the rest of its bytes, and in Off only Start and Reset are listened for.
 
 Time comes from the SimRobot's clock. With a ``MonotonicClock`` the thread started by ``start()``
 runs in real time, so a real driver can talk to it; with a ``SimClock`` a test calls ``step()``,
 which handles the bytes received and then advances one 15 ms period, deterministically and fast.
 
-Modelled: the mode machine (Off listens only for Start and Reset; Passive ignores motion; Safe
-trips to Passive on a cliff, wheel drop or dock, as SimRobot does), Drive, Drive Direct and Drive
-PWM (PWM taken as a fraction of 500 mm/s), Sensors, Query List, Stream and Pause/Resume, LEDs,
-songs and Play (recorded, not sounded), distance and angle reset on every report, 16-bit
-encoders. Not modelled: Seek Dock's docking behaviour and Clean/Spot/Max (they only switch to
-Passive), Baud (recorded; a pty has no rate, and a stream over the 115200 budget is not
-corrupted), the 5-minute Passive sleep, brushes and vacuum, buttons and schedules (accepted and
-ignored), Reset's banner.
-
-Packets with no simulator source are sent as fixed values: wall 8, virtual wall 13, overcurrents
-14, dirt 15, unused 16/32/33, buttons 18, wall signal 27 and stasis 58 as 0; temperature 24 as
-25 °C; cliff signals 28–31 as 2600 (0 when the cliff sensor fires); the light bumper bits 45 are
-the signals 46–51 at or above ``LIGHT_BUMP_THRESHOLD``; the left and right IR characters 52/53
-repeat the omni one (17); motor and brush currents 54–57 as 0; song playing 37 as 0.
+Modelled: the mode machine (Off listens only for Start and Reset; Passive ignores motion, LEDs
+and Play; Safe trips to Passive on a cliff, wheel drop or dock, as SimRobot does), Drive, Drive
+Direct and Drive PWM (PWM taken as a fraction of 500 mm/s), Sensors, Query List, Stream and
+Pause/Resume, LEDs, songs and Play (recorded, not sounded; packet 37 reads 1 while a song would
+be playing), distance and angle reset on every report, 16-bit encoders, Reset's banner. Not
+modelled: Seek Dock's docking behaviour and Clean/Spot/Max (they only switch to Passive), Baud
+(recorded; a pty has no rate, and a stream over the 115200 budget is not corrupted), Power's
+sleep (it is Off until the next Start), the 5-minute Passive sleep, brushes and vacuum, buttons
+and schedules (accepted and ignored). The packets with no simulator source are sent as the
+fixed values listed in ``mailbot.sim.oi_commands``.
 """
 
 from __future__ import annotations
@@ -32,28 +33,54 @@ import os
 import threading
 import tty
 from collections import deque
-from collections.abc import Mapping
 from dataclasses import dataclass, fields
 from pathlib import Path
 from types import TracebackType
 
 import numpy as np
 
+from mailbot.errors import MailbotError
 from mailbot.messages import BaseSensors, DriveCommand, OiMode, count_delta
-from mailbot.robot import oi, packets
+from mailbot.robot import oi
 from mailbot.robot.sensor_link import SensorLinkServer
-from mailbot.robot.stream import build_frame
+from mailbot.robot.stream import HEADER, checksum
+from mailbot.sim.oi_commands import (
+    MEMBERS,
+    RUNS_IN,
+    CommandReader,
+    base_packet_values,
+    drive_request,
+    encode_values,
+    fit,
+    known_ids,
+    reply_members,
+)
 from mailbot.sim.robot import SimRobot
 
+__all__ = [
+    "FRAME_HISTORY",
+    "MAX_LAG_S",
+    "PERIOD_S",
+    "RESET_BANNER",
+    "Faults",
+    "OiEmulator",
+    "base_packet_values",  # defined in oi_commands since the split; imported from here too
+]
+
 PERIOD_S = oi.STREAM_PERIOD_S
-LIGHT_BUMP_THRESHOLD = 100
-CLIFF_SIGNAL_CLEAR = 2600
-TEMPERATURE_C = 25
 #: Clean frames kept for tests (``sent_frames``).
 FRAME_HISTORY = 4096
 #: Falling further than this behind real time restarts the schedule rather than bursting frames.
 MAX_LAG_S = 0.1
 _MOTION = (oi.Opcode.DRIVE, oi.Opcode.DRIVE_DIRECT, oi.Opcode.DRIVE_PWM)
+_MODE_CHANGES = (oi.Opcode.SEEK_DOCK, oi.Opcode.CLEAN, oi.Opcode.SPOT, oi.Opcode.MAX)
+#: What Reset prints, as the robot does while it boots: an abridged banner in the real one's shape
+#: (the spec's example firmware version; a driver should look only for the ``r3_robot`` line).
+RESET_BANNER = (
+    b"bl-start\r\nSTR730\r\nRoomba by iRobot!\r\nr3_robot/tags/release-3.3.0\r\nbattery-current-zero 256\r\n"
+)
+#: A song note's duration unit (Song 140: durations in 1/64 s).
+NOTE_TICK_S = 1 / 64
 
 
 @dataclass(frozen=True, slots=True)
@@ -106,14 +133,6 @@ class Faults:
         return bytes(out)
 
 
-def _fit(packet_id: int, value: int) -> int:
-    """Clamp to what the packet's bytes hold (a current or a charge can exceed them)."""
-    spec = packets.PACKETS[packet_id]
-    bits = 8 * spec.size
-    low, high = (-(1 << (bits - 1)), (1 << (bits - 1)) - 1) if spec.signed else (0, (1 << bits) - 1)
-    return max(low, min(high, value))
-
-
 class OiEmulator:
     """The OI of a Create 2 on a pty, in front of ``robot`` (whose clock sets the pace)."""
 
@@ -143,7 +162,8 @@ class OiEmulator:
         self._slave = -1
         self.device = ""
         self._open_pty()
-        self._input = bytearray()
+        self._reader = CommandReader()
+        self._capture: bytearray | None = None  # feed()'s replies, instead of the pty
         self.stream_ids: tuple[int, ...] = ()
         self.streaming = False
         self.stream_paused = False
@@ -153,15 +173,19 @@ class OiEmulator:
         self.sent_frames: deque[bytes] = deque(maxlen=FRAME_HISTORY)
         self.commands: list[bytes] = []
         self.ignored: list[bytes] = []
-        self.dropped_bytes = 0  # unknown opcodes, and output the pty had no room for
+        self._lost_output = 0  # bytes the pty had no room for
         self.leds: tuple[int, int, int] | None = None
         self.songs: dict[int, tuple[tuple[int, int], ...]] = {}
         self.played: list[int] = []
-        self.baud_code: int | None = None
+        self.baud_code: int | None = None  # None: the default, 115200
         self.seek_dock_requests = 0
+        self.resets = 0
         self._requested = (0, 0, 0, 0)  # velocity, radius, right, left (mm/s, mm) of the last drive
+        self._song_number = 0  # the last song played (packet 36)
+        self._song_end_t = -math.inf  # when it stops playing (packet 37)
         self._next_t = self.clock.now() + PERIOD_S
         self.latest: BaseSensors = robot.read().base
+        self._base_values: tuple[BaseSensors | None, dict[int, int]] = (None, {})
         self._odometry_mark = (self.latest.left_encoder, self.latest.right_encoder)
 
     # ------------------------------------------------------------------ the pty
@@ -174,9 +198,15 @@ class OiEmulator:
         self.device = os.ttyname(slave)
         if self.link is not None:
             tmp = self.link.with_name(self.link.name + ".tmp")
-            tmp.unlink(missing_ok=True)
-            tmp.symlink_to(self.device)
-            tmp.replace(self.link)
+            try:
+                tmp.unlink(missing_ok=True)
+                tmp.symlink_to(self.device)
+                tmp.replace(self.link)
+            except OSError as exc:
+                self._close_pty()
+                raise MailbotError(
+                    f"{self.link}: cannot make the device link: {exc.strerror or exc}"
+                ) from None
 
     def _close_pty(self) -> None:
         for fd in (self._master, self._slave):
@@ -191,7 +221,7 @@ class OiEmulator:
             if not self.unplugged:
                 self._close_pty()
                 self.unplugged = True
-                self._input.clear()
+                self._reader.clear()
 
     def replug(self) -> str:
         """A fresh pty (``device`` may name a different path; ``link`` follows it). The OI keeps
@@ -211,8 +241,24 @@ class OiEmulator:
         with self._lock:
             self.silenced = False
 
+    @property
+    def dropped_bytes(self) -> int:
+        """Input bytes skipped (unknown opcodes, and in Off all but Start and Reset), and output
+        the pty had no room for because nobody was reading."""
+        return self._reader.skipped + self._lost_output
+
+    @property
+    def pending_input(self) -> int:
+        """Bytes received that do not yet make a whole command (at most ``oi_commands.MAX_PENDING``)."""
+        return self._reader.pending
+
     def _write(self, data: bytes) -> None:
-        if self.silenced or self.unplugged or not data:
+        if self.silenced or not data:
+            return
+        if self._capture is not None:
+            self._capture += data
+            return
+        if self.unplugged:
             return
         try:
             written = os.write(self._master, data)
@@ -220,7 +266,7 @@ class OiEmulator:
             written = 0  # nobody is reading and the pty's buffer is full: the bytes are lost
         except OSError:
             written = 0
-        self.dropped_bytes += len(data) - written
+        self._lost_output += len(data) - written
 
     def _read(self) -> None:
         if self.unplugged:
@@ -232,7 +278,7 @@ class OiEmulator:
                 return  # EAGAIN: nothing waiting (EIO cannot happen while we hold the slave open)
             if not chunk:
                 return
-            self._input += chunk
+            self._reader.add(chunk)
 
     # ------------------------------------------------------------------ the loop
 
@@ -254,10 +300,37 @@ class OiEmulator:
             self._next_t += PERIOD_S
             if self._next_t < now - MAX_LAG_S:
                 self._next_t = now + PERIOD_S
-            if self.streaming and not self.stream_paused and self.stream_ids:
-                frame = build_frame(self.stream_ids, self.packet_values(self.stream_ids))
+            frame = self.stream_frame()
+            if frame is not None:
                 self.sent_frames.append(frame)
                 self._write(self.faults.apply(frame, self._rng))
+
+    def feed(self, data: bytes) -> bytes:
+        """Take ``data`` as received on the serial line and run every command it completes, in
+        process: no pty, no clock. Returns what those commands sent back (Sensors and Query List
+        replies, Reset's banner), which then does not go to the pty; stream frames are ``step()``'s
+        (or ``stream_frame()``'s). Bytes of an incomplete command wait for the next call."""
+        with self._lock:
+            self._capture = bytearray()
+            try:
+                self._reader.add(data)
+                self._execute_input()
+                return bytes(self._capture)
+            finally:
+                self._capture = None
+
+    def stream_frame(self) -> bytes | None:
+        """The stream frame due now, ``[19][N][id][data…]…[checksum]``, None when no stream runs.
+        It reports distance and angle, so they count again from zero. N is one byte: a packet list
+        whose data passes 255 bytes (only possible by repeating ids) wraps it, and no driver can
+        parse such a frame; the spec's limit is lower still, 172 bytes a frame at 115200 baud."""
+        with self._lock:
+            if not (self.streaming and not self.stream_paused and self.stream_ids):
+                return None
+            values = self.packet_values(self.stream_ids)
+            body = b"".join(bytes([pid]) + encode_values(MEMBERS[pid], values) for pid in self.stream_ids)
+            frame = bytes([HEADER, len(body) & 0xFF]) + body
+            return frame + bytes([checksum(frame)])
 
     def start(self) -> None:
         """Run ``step()`` in a thread until ``stop()``: meant for a real-time clock."""
@@ -302,200 +375,148 @@ class OiEmulator:
     # ------------------------------------------------------------------ commands
 
     def _execute_input(self) -> None:
-        buf = self._input
-        while buf:
-            try:
-                length = oi.command_length(bytes(buf[:3]))
-            except ValueError:
-                del buf[:1]  # an unknown opcode: the robot ignores the byte
-                self.dropped_bytes += 1
-                continue
-            if length is None or len(buf) < length:
-                return  # wait for the rest of the command
-            command = bytes(buf[:length])
-            del buf[:length]
+        while (command := self._reader.next(self.robot.mode)) is not None:
             if self._execute(command):
                 self.commands.append(command)
             else:
                 self.ignored.append(command)
 
     def _execute(self, command: bytes) -> bool:
-        """Carry out one whole command; False when the OI ignores it in its mode."""
+        """Carry out one whole command; False when the OI ignores it (in its mode, or a value the
+        spec does not define)."""
         op, data, robot = oi.Opcode(command[0]), command[1:], self.robot
-        mode = robot.mode
-        if op in (oi.Opcode.RESET, oi.Opcode.STOP, oi.Opcode.POWER):
-            robot.mode = OiMode.OFF
+        if robot.mode not in RUNS_IN[op]:
+            return False
+        if op is oi.Opcode.RESET:
+            self._reset()
+        elif op in (oi.Opcode.STOP, oi.Opcode.POWER):
+            robot.mode = OiMode.OFF  # Power: asleep, which here is Off until the next Start
             self._stop_motion()
-            self.streaming = False
-            return True
-        if op is oi.Opcode.START:
+            self._end_stream()
+        elif op is oi.Opcode.START:
             robot.start()
             self._stop_motion()
-            return True
-        if mode is OiMode.OFF:
-            return False  # Off listens only for Start and Reset
-        if op in (oi.Opcode.SAFE, oi.Opcode.CONTROL):
+        elif op in (oi.Opcode.SAFE, oi.Opcode.CONTROL):
             robot.safe()
             self._stop_motion()
         elif op is oi.Opcode.FULL:
             robot.full()
             self._stop_motion()
-        elif op in (oi.Opcode.SEEK_DOCK, oi.Opcode.CLEAN, oi.Opcode.SPOT, oi.Opcode.MAX):
+        elif op in _MODE_CHANGES:
             robot.passive()  # no built-in behaviour is modelled
             self._stop_motion()
             self.seek_dock_requests += op is oi.Opcode.SEEK_DOCK
         elif op in _MOTION:
-            if mode not in (OiMode.SAFE, OiMode.FULL):
-                return False
-            self._drive(op, data)
+            self._drive(command)
         elif op is oi.Opcode.SENSORS or op is oi.Opcode.QUERY_LIST:
-            ids = tuple(data) if op is oi.Opcode.SENSORS else tuple(data[1:])
-            try:
-                packets.expand(ids)
-            except ValueError:
-                return False
-            self._write(packets.encode_packets(ids, self.packet_values(ids)))
+            ids = data if op is oi.Opcode.SENSORS else data[1:]
+            self._write(self._reply(ids))
         elif op is oi.Opcode.STREAM:
-            ids = tuple(data[1:])
-            try:
-                packets.expand(ids)
-            except ValueError:
-                return False
-            self.stream_ids, self.streaming, self.stream_paused = ids, bool(ids), False
+            self.stream_ids = known_ids(data[1:])
+            self.streaming, self.stream_paused = bool(self.stream_ids), False
         elif op is oi.Opcode.PAUSE_RESUME_STREAM:
             self.stream_paused = data[0] == 0
         elif op is oi.Opcode.LEDS:
             self.leds = (data[0], data[1], data[2])
         elif op is oi.Opcode.SONG:
-            notes = data[2:]
-            self.songs[data[0]] = tuple((notes[i], notes[i + 1]) for i in range(0, len(notes), 2))
+            return self._store_song(data)
         elif op is oi.Opcode.PLAY:
-            if data[0] not in self.songs:
-                return False
-            self.played.append(data[0])
+            return self._play(data[0])
         elif op is oi.Opcode.BAUD:
+            if data[0] >= len(oi.BAUD_RATES):
+                return False
             self.baud_code = data[0]
         # Motors, PWM motors, digit and scheduling LEDs, buttons, schedules: accepted, no effect.
+        return True
+
+    def _reset(self) -> None:
+        """As if the battery were pulled and put back: Off, the stream, songs, LEDs and baud rate
+        forgotten, and the boot banner printed."""
+        self.robot.mode = OiMode.OFF
+        self._stop_motion()
+        self._end_stream()
+        self.songs.clear()
+        self.leds = None
+        self.baud_code = None
+        self._song_number, self._song_end_t = 0, -math.inf
+        self.resets += 1
+        self._write(RESET_BANNER)
+
+    def _end_stream(self) -> None:
+        self.stream_ids, self.streaming, self.stream_paused = (), False, False
+
+    def _store_song(self, data: bytes) -> bool:
+        number, count, notes = data[0], data[1], data[2:]
+        if number >= oi.SONG_SLOTS or not 1 <= count <= oi.MAX_SONG_NOTES:
+            return False  # read whole (2N data bytes) but outside the spec's ranges
+        self.songs[number] = tuple((notes[i], notes[i + 1]) for i in range(0, len(notes), 2))
+        return True
+
+    def _play(self, number: int) -> bool:
+        song = self.songs.get(number)
+        if song is None:
+            return False
+        self.played.append(number)
+        self._song_number = number
+        self._song_end_t = self.clock.now() + sum(duration for _, duration in song) * NOTE_TICK_S
         return True
 
     def _stop_motion(self) -> None:
         self.robot.drive(DriveCommand())
         self._requested = (0, 0, 0, 0)
 
-    def _drive(self, op: oi.Opcode, data: bytes) -> None:
-        first = int.from_bytes(data[0:2], "big", signed=True)
-        second = int.from_bytes(data[2:4], "big", signed=True)
-        limit = packets.MAX_WHEEL_MMPS
-        if op is oi.Opcode.DRIVE:
-            velocity = max(-limit, min(limit, first))
-            radius = int.from_bytes(data[2:4], "big")
-            if radius in (oi.RADIUS_STRAIGHT, 0x7FFF):
-                right = left = float(velocity)
-            elif second == oi.RADIUS_SPIN_CW:
-                right, left = -float(velocity), float(velocity)
-            elif second == oi.RADIUS_SPIN_CCW:
-                right, left = float(velocity), -float(velocity)
-            else:
-                r = max(-oi.MAX_RADIUS_MM, min(oi.MAX_RADIUS_MM, second))
-                half = self.robot.geometry.wheel_base_m * 1000 / 2
-                right, left = velocity * (r + half) / r, velocity * (r - half) / r
-                peak = max(abs(right), abs(left))
-                if peak > limit:  # the firmware keeps the turn and slows both wheels
-                    right, left = right * limit / peak, left * limit / peak
-            self._requested = (velocity, second, round(right), round(left))
-        else:
-            if op is oi.Opcode.DRIVE_PWM:
-                scale = limit / oi.MAX_PWM
-                first, second = round(first * scale), round(second * scale)
-            right = float(max(-limit, min(limit, first)))
-            left = float(max(-limit, min(limit, second)))
-            self._requested = (round((right + left) / 2), 0, round(right), round(left))
-        self.robot.drive(
-            DriveCommand.from_wheels(left / 1000, right / 1000, self.robot.geometry.wheel_base_m)
-        )
+    def _drive(self, command: bytes) -> None:
+        wheel_base_m = self.robot.geometry.wheel_base_m
+        request = drive_request(command, wheel_base_m * 1000)
+        self._requested = (request.velocity, request.radius, request.right, request.left)
+        self.robot.drive(DriveCommand.from_wheels(request.left_mps, request.right_mps, wheel_base_m))
 
     # ------------------------------------------------------------------ sensor packets
 
+    def _reply(self, ids: bytes) -> bytes:
+        """A Sensors or Query List reply: each id's data in request order, a repeated id repeated,
+        an id the spec does not define left out (it returns nothing)."""
+        return encode_values(reply_members(ids), self.packet_values(tuple(ids)))
+
+    def held_values(self) -> dict[int, int]:
+        """Every single packet (7–58) as a report now would send it, without reporting: from the
+        latest BaseSensors but the mode, which is the robot's now, and the OI's own state (song,
+        stream, requested drive); distance and angle count from their previous report."""
+        return {**self._sensor_values(), **self._own_values()}
+
     def packet_values(self, ids: tuple[int, ...]) -> dict[int, int]:
-        """Every packet that ``ids`` return, from the latest BaseSensors but the mode, which is
-        the robot's now (distance and angle, if asked for, count from their previous report)."""
-        members = packets.expand(ids)
-        values = dict(base_packet_values(self.latest))
-        values.update(
-            {
-                35: int(self.robot.mode),  # a mode command takes effect at once
-                36: self.played[-1] if self.played else 0,
-                38: len(self.stream_ids),
-                39: self._requested[0],
-                40: self._requested[1],
-                41: self._requested[2],
-                42: self._requested[3],
-            }
-        )
+        """The value of every packet that ``ids`` return (groups expanded, unknown ids left out), as
+        ``held_values``; reporting distance or angle (19, 20) starts them again from zero."""
+        members = reply_members(ids)
+        sensed, own = self._sensor_values(), self._own_values()
         if 19 in members or 20 in members:
-            left, right = self.latest.left_encoder, self.latest.right_encoder
-            d_left = count_delta(left, self._odometry_mark[0])
-            d_right = count_delta(right, self._odometry_mark[1])
-            self._odometry_mark = (left, right)
-            geometry = self.robot.geometry
-            mm = geometry.metres_per_count * 1000
-            values[19] = round((d_left + d_right) / 2 * mm)
-            values[20] = round(
-                math.degrees((d_right - d_left) * geometry.metres_per_count / geometry.wheel_base_m)
-            )
-        return {pid: _fit(pid, values[pid]) for pid in members}
+            self._odometry_mark = (self.latest.left_encoder, self.latest.right_encoder)
+        return {m: own[m] if m in own else sensed[m] for m in members}
 
+    def _sensor_values(self) -> dict[int, int]:
+        if self._base_values[0] is not self.latest:  # the conversion, once per reading
+            fitted = {pid: fit(pid, v) for pid, v in base_packet_values(self.latest).items()}
+            self._base_values = (self.latest, fitted)
+        return self._base_values[1]
 
-def base_packet_values(base: BaseSensors) -> Mapping[int, int]:
-    """Packet values (OI units) for a BaseSensors: the inverse of ``packets.base_sensors``, plus the
-    fixed values of packets the simulator has no source for. Distance and angle (19, 20) are 0
-    here; the emulator fills them in from the encoders."""
-    bumps = base.bump_right | base.bump_left << 1 | base.wheel_drop_right << 2 | base.wheel_drop_left << 3
-    cliff = int(base.cliff)
-    values: dict[int, int] = {
-        7: bumps,
-        8: 0,
-        9: cliff,
-        10: cliff,
-        11: cliff,
-        12: cliff,
-        13: 0,
-        14: 0,
-        15: 0,
-        16: 0,
-        17: base.dock_ir,
-        18: 0,
-        19: 0,
-        20: 0,
-        21: int(base.charging_state),
-        22: round(base.battery_voltage_v * 1000),
-        23: round(base.battery_current_a * 1000),
-        24: TEMPERATURE_C,
-        25: round(base.battery_charge_ah * 1000),
-        26: round(base.battery_capacity_ah * 1000),
-        27: 0,
-        **{pid: 0 if base.cliff else CLIFF_SIGNAL_CLEAR for pid in (28, 29, 30, 31)},
-        32: 0,
-        33: 0,
-        34: 2 if base.home_base else 0,
-        35: int(base.mode),
-        36: 0,
-        37: 0,
-        38: 0,
-        39: 0,
-        40: 0,
-        41: 0,
-        42: 0,
-        43: base.left_encoder,
-        44: base.right_encoder,
-        45: sum(1 << i for i, s in enumerate(base.light_bumper) if s >= LIGHT_BUMP_THRESHOLD),
-        **{46 + i: signal for i, signal in enumerate(base.light_bumper)},
-        52: base.dock_ir,
-        53: base.dock_ir,
-        54: 0,
-        55: 0,
-        56: 0,
-        57: 0,
-        58: 0,
-    }
-    return values
+    def _own_values(self) -> dict[int, int]:
+        """Distance and angle since their last report, the mode now, and what the OI itself keeps."""
+        left, right = self.latest.left_encoder, self.latest.right_encoder
+        d_left, d_right = (
+            count_delta(left, self._odometry_mark[0]),
+            count_delta(right, self._odometry_mark[1]),
+        )
+        geometry = self.robot.geometry
+        own = {
+            19: round((d_left + d_right) / 2 * geometry.metres_per_count * 1000),
+            20: round(math.degrees((d_right - d_left) * geometry.metres_per_count / geometry.wheel_base_m)),
+            35: int(self.robot.mode),  # a mode command takes effect at once
+            36: self._song_number,
+            37: int(self.clock.now() < self._song_end_t),
+            38: len(self.stream_ids),
+            39: self._requested[0],
+            40: self._requested[1],
+            41: self._requested[2],
+            42: self._requested[3],
+        }
+        return {pid: fit(pid, value) for pid, value in own.items()}

@@ -15,10 +15,11 @@ import serial
 
 from mailbot.cli import main
 from mailbot.clock import Clock, MonotonicClock, SimClock
-from mailbot.messages import OiMode
+from mailbot.errors import MailbotError
+from mailbot.messages import BaseSensors, OiMode
 from mailbot.robot import oi, packets
 from mailbot.robot.stream import StreamParser
-from mailbot.sim.emulator import Faults, OiEmulator, base_packet_values
+from mailbot.sim.emulator import RESET_BANNER, Faults, OiEmulator, base_packet_values
 from mailbot.sim.robot import SensorNoise, SimRobot, TruePose
 from mailbot.sim.station import robot_at_station
 from mapping import store
@@ -254,7 +255,7 @@ def test_safe_mode_trips_to_passive_on_a_cliff(emulator: OiEmulator, client: Cli
 
 
 def test_leds_songs_and_play_are_recorded(emulator: OiEmulator, client: Client) -> None:
-    client.send(oi.start() + oi.leds(dock=True, power_colour=255, power_intensity=128))
+    client.send(oi.start() + oi.safe() + oi.leds(dock=True, power_colour=255, power_intensity=128))
     client.send(oi.song(1, [(60, 16), (64, 16)]) + oi.play(1) + oi.play(2) + oi.seek_dock())
     emulator.step()
     assert emulator.leds == (4, 255, 128)
@@ -345,6 +346,14 @@ def test_real_time_with_a_pyserial_client_and_unplug(tmap: TunnelMap) -> None:
         assert emu.error is None
 
 
+def test_a_link_that_cannot_be_made_is_one_line_and_leaves_no_pty(tmap: TunnelMap) -> None:
+    """/proc is a directory where no link can be made: that was an internal error (FileNotFoundError)."""
+    before = len(list(Path("/proc/self/fd").iterdir()))
+    with pytest.raises(MailbotError, match=r"^/proc/create2: cannot make the device link: No such file"):
+        OiEmulator(robot_on(tmap, SimClock()), link=Path("/proc/create2"))
+    assert len(list(Path("/proc/self/fd").iterdir())) == before  # both ends of the pty closed
+
+
 def test_the_link_follows_the_device_through_a_replug(tmap: TunnelMap, tmp_path: Path) -> None:
     link = tmp_path / "create2"
     emu = OiEmulator(robot_on(tmap, SimClock()), link=link)
@@ -357,3 +366,136 @@ def test_the_link_follows_the_device_through_a_replug(tmap: TunnelMap, tmp_path:
     finally:
         emu.close()
     assert not link.is_symlink()
+
+
+# ------------------------------------------------------------------ hostile-input review: regressions
+
+
+def test_drive_with_radius_zero_drives_straight_rather_than_killing_the_emulator(
+    emulator: OiEmulator, client: Client
+) -> None:
+    start = emulator.robot.truth
+    client.send(oi.start() + oi.full() + oi.drive(200, 0))  # 0 is inside the spec's ±2000 mm
+    steps(emulator, 60)
+    now = emulator.robot.truth
+    assert forward_of(start, now) > 0.1
+    assert abs(math.sin(now.heading - start.heading)) < 1e-6
+    assert query(emulator, client, [39, 40, 41, 42]) == {39: 200, 40: 0, 41: 200, 42: 200}
+
+
+def test_a_query_list_naming_a_packet_twice_is_answered_twice(emulator: OiEmulator, client: Client) -> None:
+    client.send(oi.start() + bytes([oi.Opcode.QUERY_LIST, 3, 35, 35, 35]))
+    emulator.step()
+    assert client.receive() == bytes([OiMode.PASSIVE] * 3)
+    # A group and one of its members: the group's 26 bytes, then packet 7's again.
+    emulator.robot.set_hazard(wheel_drop=True)
+    emulator.step()
+    client.send(bytes([oi.Opcode.QUERY_LIST, 2, 0, 7]) + bytes([oi.Opcode.SENSORS, 7]))
+    emulator.step()
+    reply = client.receive()
+    assert len(reply) == packets.GROUPS[0].size + 1 + 1
+    group = packets.decode_packets([0], reply[:26])
+    assert group[7] == 0b1100 and reply[26:] == bytes([0b1100, 0b1100])
+
+
+def test_a_stream_naming_a_packet_twice_streams_it_twice(emulator: OiEmulator, client: Client) -> None:
+    client.send(oi.start() + bytes([oi.Opcode.STREAM, 2, 35, 35]))
+    steps(emulator, 3)
+    body = bytes([35, OiMode.PASSIVE, 35, OiMode.PASSIVE])
+    frame = bytes([19, len(body)]) + body
+    frame += bytes([-sum(frame) & 0xFF])
+    assert client.receive() == frame * 3
+    assert emulator.packet_values((38,)) == {38: 2}
+
+
+def test_unknown_packet_ids_return_nothing_and_the_known_ones_are_answered(
+    emulator: OiEmulator, client: Client
+) -> None:
+    client.send(oi.start() + bytes([oi.Opcode.QUERY_LIST, 3, 35, 200, 43]) + bytes([oi.Opcode.SENSORS, 59]))
+    client.send(bytes([oi.Opcode.STREAM, 3, 1, 99, 35]))
+    emulator.step()
+    reply = client.receive()
+    assert reply[:3] == bytes([OiMode.PASSIVE, 0, 0])  # 35, then 43 (two bytes); 200 and 59: nothing
+    assert StreamParser([1, 35], confirm=False).feed(reply[3:])[0][35] == OiMode.PASSIVE
+    assert emulator.stream_ids == (1, 35)
+
+
+def test_reset_prints_the_banner_and_forgets_the_stream_and_songs(
+    emulator: OiEmulator, client: Client
+) -> None:
+    client.send(oi.start() + oi.song(0, [(60, 8)]) + oi.stream([35]))
+    steps(emulator, 2)
+    client.receive()
+    client.send(oi.reset())
+    steps(emulator, 3)
+    banner = client.receive()
+    assert banner == RESET_BANNER and b"r3_robot/tags/release-3.3.0" in banner
+    assert emulator.robot.mode is OiMode.OFF
+    assert emulator.songs == {} and emulator.stream_ids == () and emulator.resets == 1
+    client.send(oi.start() + oi.resume_stream() + oi.query_list([35, 38]))
+    steps(emulator, 3)
+    assert client.receive() == bytes([OiMode.PASSIVE, 0])  # the stream does not come back
+
+
+def test_passive_ignores_leds_play_and_the_motors_as_the_spec_does(
+    emulator: OiEmulator, client: Client
+) -> None:
+    leds = oi.leds(dock=True, power_intensity=255)
+    motors = bytes([oi.Opcode.MOTORS, 0b111])
+    digits = bytes([oi.Opcode.DIGIT_LEDS_ASCII]) + b"MAIL"
+    client.send(oi.start() + leds + oi.song(0, [(60, 8)]) + oi.play(0) + motors + digits)
+    emulator.step()
+    assert (emulator.leds, emulator.played) == (None, [])
+    assert emulator.songs == {0: ((60, 8),)}  # Song itself is Passive's
+    assert emulator.ignored == [leds, oi.play(0), motors, digits]
+    client.send(oi.safe() + leds + oi.play(0))
+    emulator.step()
+    assert (emulator.leds, emulator.played) == ((4, 0, 255), [0])
+
+
+def test_off_listens_for_start_even_after_a_stray_byte(emulator: OiEmulator, client: Client) -> None:
+    # A stray Query List opcode before the driver's Start: in Off it is not parsed, so it cannot
+    # take the Start (128) as its count and swallow the next 128 bytes.
+    client.send(bytes([oi.Opcode.QUERY_LIST]) + oi.start() + oi.query_list([35]))
+    emulator.step()
+    assert client.receive() == bytes([OiMode.PASSIVE])
+    # Data bytes of a command sent in Off are not data either: a 128 among them is a Start.
+    client.send(oi.stop() + bytes([oi.Opcode.DRIVE, 0, oi.Opcode.START]) + oi.query_list([35]))
+    emulator.step()
+    assert client.receive() == bytes([OiMode.PASSIVE])
+
+
+def test_baud_and_song_outside_the_spec_ranges_are_read_whole_and_ignored(
+    emulator: OiEmulator, client: Client
+) -> None:
+    bad_baud = bytes([oi.Opcode.BAUD, 12])
+    bad_slot = bytes([oi.Opcode.SONG, 5, 1, 60, 8])
+    no_notes = bytes([oi.Opcode.SONG, 1, 0])
+    client.send(oi.start() + bad_baud + bad_slot + no_notes + oi.baud(19200) + oi.query_list([35]))
+    emulator.step()
+    assert client.receive() == bytes([OiMode.PASSIVE])  # each command took exactly its bytes
+    assert emulator.ignored == [bad_baud, bad_slot, no_notes]
+    assert emulator.baud_code == oi.BAUD_RATES.index(19200) and emulator.songs == {}
+
+
+def test_song_playing_reads_one_for_the_songs_length(emulator: OiEmulator, client: Client) -> None:
+    client.send(oi.start() + oi.safe() + oi.song(2, [(60, 32), (62, 32)]) + oi.play(2))  # 1 s
+    emulator.step()
+    steps(emulator, 60)  # 0.9 s in
+    assert query(emulator, client, [36, 37]) == {36: 2, 37: 1}
+    steps(emulator, 10)
+    assert query(emulator, client, [36, 37]) == {36: 2, 37: 0}
+
+
+def test_encoder_packets_wrap_a_raw_unsigned_count(emulator: OiEmulator) -> None:
+    emulator.latest = BaseSensors(left_encoder=40000, right_encoder=65535)  # "raw 16-bit count, wraps"
+    assert emulator.packet_values((43, 44)) == {43: 40000 - 65536, 44: -1}  # not clamped to 32767
+
+
+def test_feed_runs_the_same_input_handling_in_process(emulator: OiEmulator, client: Client) -> None:
+    assert emulator.feed(oi.start() + oi.query_list([35, 43])[:-1]) == b""  # the last id still to come
+    assert emulator.pending_input == 3
+    assert emulator.feed(bytes([43])) == bytes([OiMode.PASSIVE, 0, 0])
+    assert emulator.feed(oi.reset()) == RESET_BANNER
+    emulator.step()
+    assert client.receive() == b""  # feed's replies went back to the caller, not to the pty
