@@ -20,6 +20,7 @@ import csv
 import io
 import math
 import re
+import unicodedata
 from collections.abc import Iterable, Iterator
 from dataclasses import dataclass, field, replace
 
@@ -37,6 +38,15 @@ NONE_TOKEN = "none"
 MAC_PATTERN = re.compile(r"^[0-9a-f]{2}(:[0-9a-f]{2}){5}$")
 TRUE_WORDS = frozenset({"yes", "y", "true", "1"})
 FALSE_WORDS = frozenset({"no", "n", "false", "0", ""})
+#: A number cell: plain decimal, ASCII digits, optional exponent. Python's ``float`` also takes
+#: ``1_000``, ``١٢``, ``nan`` and ``infinity``, none of which a map file means as a number.
+NUMBER_PATTERN = re.compile(r"[+-]?(?:[0-9]+(?:\.[0-9]*)?|\.[0-9]+)(?:[eE][+-]?[0-9]+)?", re.ASCII)
+#: Largest distance from the origin, and largest length or width, in metres: 10,000 km, room for
+#: UTM coordinates. Past it a value is a typo, and differences of such values overflow.
+MAX_METRES = 1e7
+#: Largest bearing magnitude, degrees: past a turn either way a bearing is a typo (and past about
+#: 1e16 adding a side's 90° to it changes nothing, so every side would point the same way).
+MAX_BEARING_DEG = 360.0
 
 
 @dataclass(frozen=True, slots=True)
@@ -70,7 +80,8 @@ def decode(data: bytes | str, file: str, header_test: Iterable[str] = ()) -> Row
         try:
             text = data.decode("utf-8")
         except UnicodeDecodeError as exc:
-            problems.append(_problem(file, None, "encoding", f"not UTF-8 text (byte {exc.start})"))
+            line = _line_of(data, exc.start)
+            problems.append(_problem(file, line, "encoding", f"not UTF-8 text (byte {exc.start})"))
             text = data.decode("utf-8", errors="replace")
     else:
         text = data
@@ -85,14 +96,22 @@ def decode(data: bytes | str, file: str, header_test: Iterable[str] = ()) -> Row
         for cells in reader:
             line = start
             start = reader.line_num + 1
-            if cells and any(c.strip() for c in cells):
-                rows.append((line, [c.strip() for c in cells]))
+            stripped = [c.strip() for c in cells]
+            if any(stripped):
+                rows.append((line, stripped))
     except csv.Error as exc:
         problems.append(_problem(file, reader.line_num, "csv", f"unreadable CSV: {exc}"))
     first = rows[0][1][0].casefold() if rows and rows[0][1] else ""
     header = first in {h.casefold() for h in header_test}
     dialect = Dialect(bom=bom, newline=newline, final_newline=text.endswith(("\n", "\r")), header=header)
     return Rows(file, dialect, rows, problems)
+
+
+def _line_of(data: bytes, offset: int) -> int:
+    """The physical line holding byte ``offset``, counting lines as the CSV reader does (a line
+    ends at CR LF, CR or LF)."""
+    head = data[:offset]
+    return head.count(b"\n") + head.count(b"\r") - head.count(b"\r\n") + 1
 
 
 def encode(rows: Iterable[Iterable[str]], dialect: Dialect) -> bytes:
@@ -109,15 +128,28 @@ def format_number(value: float) -> str:
     return str(int(value)) if value.is_integer() and abs(value) < 1e15 else repr(value)
 
 
-def parse_number(text: str, file: str, line: int, what: str, problems: list[Problem]) -> float | None:
+def parse_number(
+    text: str, file: str, line: int, what: str, problems: list[Problem], *, limit: float = MAX_METRES
+) -> float | None:
+    """A number cell: None when blank; None and a problem when it is not a plain decimal number
+    (:data:`NUMBER_PATTERN`), not finite, or larger in magnitude than ``limit``."""
     if text == "":
         return None
-    try:
-        value = float(text)
-    except ValueError:
-        value = math.nan
+    value = float(text) if NUMBER_PATTERN.fullmatch(text) else math.nan
     if not math.isfinite(value):
         problems.append(_problem(file, line, "bad-number", f"bad number {text!r} for {what}", what))
+        return None
+    if abs(value) > limit:
+        problems.append(
+            _problem(
+                file,
+                line,
+                "bad-number",
+                f"{what} {text} is out of range: it must lie between -{format_number(limit)} "
+                f"and {format_number(limit)}",
+                what,
+            )
+        )
         return None
     return value
 
@@ -125,7 +157,56 @@ def parse_number(text: str, file: str, line: int, what: str, problems: list[Prob
 def normalise_mac(text: str) -> str | None:
     """Lower-case ``aa:bb:…`` form of a MAC address, or None when it is not one."""
     mac = text.strip().lower().replace("-", ":")
-    return mac if MAC_PATTERN.match(mac) else None
+    return mac if MAC_PATTERN.fullmatch(mac) else None
+
+
+def id_key(text: str) -> str:
+    """What two ids must differ in to be told apart by a person: not case, not spacing, not
+    Unicode compatibility forms (``Ａ`` is ``A``). Junction lookups by name fold case too."""
+    return " ".join(unicodedata.normalize("NFKC", text).split()).casefold()
+
+
+def _control_character(file: str, line: int, cells: list[str]) -> Problem | None:
+    """A cell holding a control character would reach a terminal raw (show, validate, route)."""
+    unprintable = next((c for c in cells if not c.isprintable()), None)
+    if unprintable is None:
+        return None
+    return _problem(
+        file, line, "control-character", f"a cell holds a control character: {unprintable!r}", str(line)
+    )
+
+
+def _id_problem(
+    file: str, line: int, kind: str, ident: str, seen: dict[str, tuple[str, int]], *, first_on: str
+) -> Problem | None:
+    """An id that no side could name (the empty-cell token), or that repeats an earlier one."""
+    if ident.casefold() == NONE_TOKEN:
+        return _problem(
+            file,
+            line,
+            "reserved-id",
+            f"{kind} id {ident!r} reads as an empty cell, so no side could name it",
+            ident,
+        )
+    earlier = seen.get(id_key(ident))
+    if earlier is None:
+        return None
+    other, other_line = earlier
+    if other == ident:
+        return _problem(
+            file,
+            line,
+            f"duplicate-{kind}",
+            f"duplicate {kind} id {ident!r} ({first_on} {other_line})",
+            ident,
+        )
+    return _problem(
+        file,
+        line,
+        f"duplicate-{kind}",
+        f"{kind} id {ident!r} differs from {other!r} (line {other_line}) only in case or spacing",
+        ident,
+    )
 
 
 # --------------------------------------------------------------------------- junctions
@@ -157,7 +238,7 @@ def read_junctions(data: bytes | str, file: str) -> JunctionFile:
     extras = columns[len(LINEAGE_COLUMNS) :]
     blank_cells = none_cells = 0
     junctions: dict[str, Junction] = {}
-    first_line: dict[str, int] = {}
+    seen: dict[str, tuple[str, int]] = {}  # id_key → (id, line)
     for line, cells in rows:
         if len(cells) != len(columns):
             hint = " (extra columns need a header naming them)" if not decoded.dialect.header else ""
@@ -175,37 +256,18 @@ def read_junctions(data: bytes | str, file: str) -> JunctionFile:
         if not junction_id:
             problems.append(_problem(file, line, "empty-id", "empty junction id", str(line)))
             continue
-        unprintable = next((c for c in cells if not c.isprintable()), None)
-        if unprintable is not None:
-            # A control character in a cell would reach a terminal raw (show, validate, route).
-            problems.append(
-                _problem(
-                    file,
-                    line,
-                    "control-character",
-                    f"a cell holds a control character: {unprintable!r}",
-                    str(line),
-                )
-            )
-            continue
-        if junction_id in junctions:
-            problems.append(
-                _problem(
-                    file,
-                    line,
-                    "duplicate-junction",
-                    f"duplicate junction id {junction_id!r} "
-                    f"(first defined on line {first_line[junction_id]})",
-                    junction_id,
-                )
-            )
+        bad = _control_character(file, line, cells) or _id_problem(
+            file, line, "junction", junction_id, seen, first_on="first defined on line"
+        )
+        if bad is not None:
+            problems.append(bad)
             continue
         lineage = cells[1 : len(LINEAGE_COLUMNS)]
         blank_cells += sum(1 for c in lineage if c == "")
         none_cells += sum(1 for c in lineage if c.casefold() == NONE_TOKEN)
         e = [Exit(_cell(lineage[2 * i]), _cell(lineage[2 * i + 1])) for i in range(4)]
         values = dict(zip(extras, cells[len(LINEAGE_COLUMNS) :], strict=True))
-        first_line[junction_id] = line
+        seen[id_key(junction_id)] = (junction_id, line)
         junctions[junction_id] = _junction_extras(
             Junction(junction_id, exits=(e[0], e[1], e[2], e[3]), line=line), values, file, line, problems
         )
@@ -258,7 +320,7 @@ def _junction_extras(
         )
     x = parse_number(x_text, file, line, "X", problems)
     y = parse_number(y_text, file, line, "Y", problems)
-    bearing = parse_number(values.get("Bearing", ""), file, line, "Bearing", problems)
+    bearing = parse_number(values.get("Bearing", ""), file, line, "Bearing", problems, limit=MAX_BEARING_DEG)
     flags = {}
     for name in ("Station", "Dock"):
         word = values.get(name, "").casefold()
@@ -324,6 +386,7 @@ class BeaconFile:
     beacons: dict[str, str]
     dialect: Dialect
     problems: list[Problem]
+    lines: dict[str, int] = field(default_factory=dict)  # beacon id → its line, for messages
 
 
 def read_beacons(data: bytes | str, file: str) -> BeaconFile:
@@ -343,6 +406,7 @@ def read_beacons(data: bytes | str, file: str) -> BeaconFile:
             rows = rows[1:]
     beacons: dict[str, str] = {}
     id_line: dict[str, int] = {}
+    seen: dict[str, tuple[str, int]] = {}  # id_key → (id, line)
     mac_line: dict[str, tuple[int, str]] = {}
     for line, cells in rows:
         if len(cells) != 2:
@@ -355,6 +419,10 @@ def read_beacons(data: bytes | str, file: str) -> BeaconFile:
         if not beacon_id:
             problems.append(_problem(file, line, "empty-id", "empty beacon id", str(line)))
             continue
+        control = _control_character(file, line, cells)
+        if control is not None:
+            problems.append(control)
+            continue
         if mac is None:
             problems.append(
                 _problem(
@@ -362,16 +430,9 @@ def read_beacons(data: bytes | str, file: str) -> BeaconFile:
                 )
             )
             continue
-        if beacon_id in beacons:
-            problems.append(
-                _problem(
-                    file,
-                    line,
-                    "duplicate-beacon",
-                    f"duplicate beacon id {beacon_id!r} (first on line {id_line[beacon_id]})",
-                    beacon_id,
-                )
-            )
+        bad = _id_problem(file, line, "beacon", beacon_id, seen, first_on="first on line")
+        if bad is not None:
+            problems.append(bad)
             continue
         if mac in mac_line:
             first, owner = mac_line[mac]
@@ -387,6 +448,7 @@ def read_beacons(data: bytes | str, file: str) -> BeaconFile:
             continue
         beacons[beacon_id] = mac
         id_line[beacon_id] = line
+        seen[id_key(beacon_id)] = (beacon_id, line)
         mac_line[mac] = (line, beacon_id)
     dialect = Dialect(
         bom=decoded.dialect.bom,
@@ -395,7 +457,7 @@ def read_beacons(data: bytes | str, file: str) -> BeaconFile:
         header=header,
         mac_first=mac_first,
     )
-    return BeaconFile(beacons, dialect, problems)
+    return BeaconFile(beacons, dialect, problems, id_line)
 
 
 def write_beacons(beacons: dict[str, str], dialect: Dialect) -> bytes:
@@ -435,6 +497,10 @@ def read_hallways(data: bytes | str, file: str) -> HallwayFile:
                     file, line, "columns", f"expected {len(HALLWAY_COLUMNS)} columns, found {len(cells)}"
                 )
             )
+            continue
+        control = _control_character(file, line, cells)
+        if control is not None:
+            problems.append(control)
             continue
         a, b = cells[0], cells[1]
         length = parse_number(cells[2], file, line, "Length", problems)

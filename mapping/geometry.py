@@ -117,12 +117,15 @@ def build_geometry(tmap: TunnelMap, default_width_m: float = DEFAULT_WIDTH_M) ->
         key = (a, b)
         centrelines[key] = LineString([pa, pb])
         widths[key] = data["width_m"] if data["width_m"] is not None else default_width_m
+    widest: dict[str, float] = {}  # each junction's widest hallway, in one pass over them
+    for (a, b), width in widths.items():
+        for end in (a, b):
+            widest[end] = max(widest[end], width) if end in widest else width
     areas: dict[str, Polygon] = {}
     for junction in tmap.junctions.values():
         if junction.position is None:
             continue
-        incident = [w for (a, b), w in widths.items() if junction.id in (a, b)]
-        size = max(incident, default=default_width_m)
+        size = widest.get(junction.id, default_width_m)
         square = shapely.box(-size / 2, -size / 2, size / 2, size / 2)
         # shapely rotates counter-clockwise; a bearing turns clockwise from +y.
         turned = affinity.rotate(square, -junction.bearing_deg, origin=(0, 0))

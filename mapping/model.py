@@ -143,6 +143,7 @@ class TunnelMap:
     hallways: dict[frozenset[str], Hallway] = field(default_factory=dict)
     beacons: dict[str, str] = field(default_factory=dict)
     _graph: nx.Graph | None = field(default=None, repr=False, compare=False)
+    _marks: dict[str, str] | None = field(default=None, repr=False, compare=False)
 
     # ----------------------------------------------------------------- queries
 
@@ -178,14 +179,21 @@ class TunnelMap:
                     yield junction.id, side, other_id, back
 
     def junction_beacon(self, junction_id: str) -> str | None:
-        """The beacon that marks a junction: the one its neighbours' sides name on the way in."""
-        seen = Counter(
-            exit_.beacon
-            for j in self.junctions.values()
-            for exit_ in j.exits
-            if exit_.neighbour == junction_id and exit_.beacon is not None
-        )
-        return seen.most_common(1)[0][0] if seen else None
+        """The beacon that marks a junction: the one its neighbours' sides name on the way in
+        (the most named; of those equally named, the first met in file order)."""
+        return self._junction_marks().get(junction_id)
+
+    def _junction_marks(self) -> dict[str, str]:
+        """Junction id (or side target) → its beacon, for every one at once: built in one pass
+        over the sides and kept until the map changes, as :attr:`graph` is."""
+        if self._marks is None:
+            named: dict[str, Counter[str]] = {}
+            for junction in self.junctions.values():
+                for exit_ in junction.exits:
+                    if exit_.neighbour is not None and exit_.beacon is not None:
+                        named.setdefault(exit_.neighbour, Counter())[exit_.beacon] += 1
+            self._marks = {target: seen.most_common(1)[0][0] for target, seen in named.items()}
+        return self._marks
 
     def beacon_junctions(self) -> dict[str, str]:
         """Beacon id → the junction it marks (:meth:`junction_beacon`, inverted)."""
@@ -231,6 +239,7 @@ class TunnelMap:
 
     def _changed(self) -> None:
         self._graph = None
+        self._marks = None
 
     def add_junction(self, junction: Junction) -> None:
         if junction.id in self.junctions:

@@ -7,6 +7,12 @@ a graph and labelled *schematic*, because distances and directions in it mean no
 The figure is built on :class:`matplotlib.figure.Figure` without pyplot, so rendering touches no
 global figure state, and with a fixed hash salt and no dates, so one map always gives the same
 bytes: a rendered map can be committed and diffed, and tests can compare renders.
+
+A map of more than :data:`BULK_JUNCTIONS` junctions is drawn in bulk: its walls, hallways, sides
+leaving the map and markers of each kind as one artist each (matplotlib spends about a
+millisecond on every artist it draws, and as much laying out each text), and only the labels
+that can be read: a text whose junction lies within :data:`THIN_PT` of one already labelled is
+left out (never a route's), and the title says how many are shown.
 """
 
 from __future__ import annotations
@@ -21,6 +27,7 @@ from typing import Any
 import matplotlib
 import networkx as nx
 from matplotlib.axes import Axes
+from matplotlib.collections import LineCollection
 from matplotlib.figure import Figure
 from matplotlib.lines import Line2D
 from matplotlib.patches import PathPatch
@@ -39,6 +46,10 @@ from mapping.planner import Route
 FORMATS: dict[str, str] = {".svg": "svg", ".png": "png"}
 FIGSIZE_IN: tuple[float, float] = (10.0, 7.5)
 DPI = 120
+#: Past this many junctions a map is drawn in bulk (see the module docstring).
+BULK_JUNCTIONS = 200
+#: In bulk, a text is shown only when its junction is this far (points) from every labelled one.
+THIN_PT = 36.0
 
 _METADATA: dict[str, dict[str, str | None]] = {"svg": {"Date": None}, "png": {}}
 
@@ -124,10 +135,11 @@ def _figure(tmap: TunnelMap, route: Route | None, title: str | None) -> Figure:
     junctions = list(tmap.junctions.values())
     placed = [j for j in junctions if j.position is not None]
     to_scale = bool(junctions) and len(placed) == len(junctions)
+    bulk = len(junctions) > BULK_JUNCTIONS
     if to_scale:
         positions = {j.id: _xy(j) for j in junctions}
         stubs = _scaled_stubs(tmap, positions)
-        walls = _draw_geometry(ax, tmap)
+        walls = _draw_geometry(ax, tmap, bulk)
         ax.set_xlabel("x (m)")
         ax.set_ylabel("y (m)")
         ax.grid(True, color="#eeeeee", linewidth=0.6, zorder=-1)
@@ -142,15 +154,23 @@ def _figure(tmap: TunnelMap, route: Route | None, title: str | None) -> Figure:
     if not junctions:
         ax.text(0.5, 0.5, "no junctions", transform=ax.transAxes, ha="center", va="center", color=_EDGE)
     size = 9.0 if len(junctions) <= 20 else 7.0 if len(junctions) <= 50 else 5.5
-    fixed = _draw_stubs(ax, stubs, positions, size)
+    fixed = _draw_stubs(ax, stubs, positions, size, bulk)
     if route is not None:
         _draw_route(ax, route, positions)
-    texts, markers = _draw_junctions(ax, tmap, positions, route, size)
-    figure.suptitle(_title(tmap, route, title, to_scale, len(junctions) - len(placed)))
+    texts, markers = _draw_junctions(ax, tmap, positions, route, size, bulk=bulk)
+    head = _title(tmap, route, title, to_scale, len(junctions) - len(placed))
+    figure.suptitle(head)
     figure.legend(handles=_legend(tmap, route, stubs), loc="outside lower center", ncols=4, frameon=False)
     segments = [[positions[a], positions[b]] for a, b in tmap.graph.edges]
     segments += [[positions[stub.junction], stub.end] for stub in stubs] + walls
-    place_labels(figure, ax, texts, segments, markers=markers, fixed=fixed)
+    shown = place_labels(
+        figure, ax, texts, segments, markers=markers, fixed=fixed, thin_pt=THIN_PT if bulk else None
+    )
+    if shown < len(texts):
+        # The layout is frozen by now: the note lengthens the title's first line, adds none.
+        first, _, rest = head.partition("\n")
+        note = f" ({shown} of {len(texts)} labels shown: the rest would cover each other)"
+        figure.suptitle(first + note + ("\n" + rest if rest else ""))
     return figure
 
 
@@ -182,19 +202,35 @@ def _label(tmap: TunnelMap, jid: str) -> str:
 # ------------------------------------------------------------------- to scale
 
 
-def _draw_geometry(ax: Axes, tmap: TunnelMap) -> list[list[tuple[float, float]]]:
-    """Free space, walls and centrelines; returns the walls, which texts should keep off."""
+def _draw_geometry(ax: Axes, tmap: TunnelMap, bulk: bool = False) -> list[list[tuple[float, float]]]:
+    """Free space, walls and centrelines; returns the walls, which texts should keep off.
+    (``mailbot.plot`` draws its trajectory plots' tunnels with it too.)"""
     geometry = build_geometry(tmap)
     walls = [[(float(x), float(y)) for x, y in wall.coords] for wall in geometry.walls.geoms]
     free = geometry.free_space
     for polygon in [free] if isinstance(free, Polygon) else list(free.geoms):
-        if not polygon.is_empty:
-            ax.add_patch(PathPatch(_polygon_path(polygon), facecolor=_FREE, edgecolor="none", zorder=0))
+        if polygon.is_empty:
+            continue
+        patch = PathPatch(_polygon_path(polygon), facecolor=_FREE, edgecolor="none", zorder=0)
+        if bulk:
+            # add_patch finds the limits by walking every vertex as a Bezier curve; a polygon's
+            # bounds are those limits, and a big map's free space has tens of thousands.
+            ax.add_artist(patch)
+            minx, miny, maxx, maxy = polygon.bounds
+            ax.update_datalim([(minx, miny), (maxx, maxy)])
+        else:
+            ax.add_patch(patch)
+    centrelines = [[(float(x), float(y)) for x, y in line.coords] for line in geometry.centrelines.values()]
+    if bulk:
+        ax.add_collection(LineCollection(walls, colors=_WALL, linewidths=1.1, zorder=1))
+        ax.add_collection(LineCollection(centrelines, colors=_HALL, linewidths=0.6, linestyles=":", zorder=1))
+        return walls
     for wall in walls:
         ax.plot([x for x, _ in wall], [y for _, y in wall], color=_WALL, linewidth=1.1, zorder=1)
-    for line in geometry.centrelines.values():
-        xs, ys = line.xy
-        ax.plot(list(xs), list(ys), color=_HALL, linewidth=0.6, linestyle=":", zorder=1)
+    for line in centrelines:
+        ax.plot(
+            [x for x, _ in line], [y for _, y in line], color=_HALL, linewidth=0.6, linestyle=":", zorder=1
+        )
     return walls
 
 
@@ -291,13 +327,27 @@ def _draw_schematic_hallways(ax: Axes, tmap: TunnelMap, positions: dict[str, tup
 
 
 def _draw_stubs(
-    ax: Axes, stubs: list[_Stub], positions: dict[str, tuple[float, float]], size: float
+    ax: Axes, stubs: list[_Stub], positions: dict[str, tuple[float, float]], size: float, bulk: bool
 ) -> list[Annotation]:
     artists = []
+    if bulk and stubs:
+        lines = [[positions[stub.junction], stub.end] for stub in stubs]
+        ax.add_collection(LineCollection(lines, colors=_EDGE, linewidths=1.2, linestyles="--", zorder=1))
+        ends = [stub.end for stub in stubs]
+        ax.plot(
+            [x for x, _ in ends],
+            [y for _, y in ends],
+            marker="x",
+            color=_EDGE,
+            markersize=5,
+            linestyle="none",
+            zorder=2,
+        )
     for stub in stubs:
         (x0, y0), (x1, y1) = positions[stub.junction], stub.end
-        ax.plot([x0, x1], [y0, y1], color=_EDGE, linewidth=1.2, linestyle="--", zorder=1)
-        ax.plot([x1], [y1], marker="x", color=_EDGE, markersize=5, zorder=2)
+        if not bulk:
+            ax.plot([x0, x1], [y0, y1], color=_EDGE, linewidth=1.2, linestyle="--", zorder=1)
+            ax.plot([x1], [y1], marker="x", color=_EDGE, markersize=5, zorder=2)
         artists.append(
             ax.annotate(
                 stub.neighbour,
@@ -332,37 +382,66 @@ def _draw_route(ax: Axes, route: Route, positions: dict[str, tuple[float, float]
 
 
 def _draw_junctions(
-    ax: Axes, tmap: TunnelMap, positions: dict[str, tuple[float, float]], route: Route | None, size: float
+    ax: Axes,
+    tmap: TunnelMap,
+    positions: dict[str, tuple[float, float]],
+    route: Route | None,
+    size: float,
+    *,
+    bulk: bool,
 ) -> tuple[list[Label], list[tuple[float, float, float]]]:
-    """Markers now; the texts to place (label, route action, beacon id) and the markers' sizes."""
+    """Markers now; the texts to place (label, route action, beacon id) and the markers' sizes.
+    In bulk, the markers of a kind (and the beacon rings round them) are one artist."""
     actions = {step.junction: str(step.action) for step in route.steps} if route is not None else {}
     if route is not None and route.depart is not None:
         actions.setdefault(route.origin, f"leave {route.depart.value}")
+    on_route = set(route.path) if route is not None else set()
     texts: list[Label] = []
     markers: list[tuple[float, float, float]] = []
+    rings: dict[float, list[tuple[float, float]]] = {}
+    kinds: dict[tuple[bool, bool], list[tuple[float, float]]] = {}
     for junction in tmap.junctions.values():
         x, y = positions[junction.id]
-        marker, colour, msize, _ = _KINDS[(junction.station, junction.dock)]
+        kind = (junction.station, junction.dock)
+        msize = _KINDS[kind][2]
         beacon = tmap.junction_beacon(junction.id)
         if beacon is not None:
-            ax.plot([x], [y], markersize=msize + 7, zorder=4, **_BEACON_RING)
+            if bulk:
+                rings.setdefault(msize + 7, []).append((x, y))
+            else:
+                ax.plot([x], [y], markersize=msize + 7, zorder=4, **_BEACON_RING)
             texts.append(Label((x, y), beacon, 2, size - 1, _BEACON, "normal"))
-        ax.plot(
-            [x],
-            [y],
-            marker=marker,
-            markersize=msize,
-            color=colour,
-            markeredgecolor="white",
-            markeredgewidth=0.8,
-            linestyle="none",
-            zorder=5,
-        )
+        if bulk:
+            kinds.setdefault(kind, []).append((x, y))
+        else:
+            _plot_markers(ax, [(x, y)], kind)
         markers.append((x, y, msize + 7 if beacon is not None else msize))
-        texts.append(Label((x, y), junction.label, 0, size, "#111111", "bold"))
+        keep = junction.id in on_route
+        texts.append(Label((x, y), junction.label, 0, size, "#111111", "bold", keep=keep))
         if junction.id in actions:
-            texts.append(Label((x, y), actions[junction.id], 1, size, _ROUTE, "bold", box=True))
+            texts.append(Label((x, y), actions[junction.id], 1, size, _ROUTE, "bold", box=True, keep=True))
+    for ring_size, points in rings.items():
+        ax.plot(
+            [x for x, _ in points], [y for _, y in points], markersize=ring_size, zorder=4, **_BEACON_RING
+        )
+    for kind, points in kinds.items():
+        _plot_markers(ax, points, kind)
     return texts, markers
+
+
+def _plot_markers(ax: Axes, points: list[tuple[float, float]], kind: tuple[bool, bool]) -> None:
+    marker, colour, msize, _ = _KINDS[kind]
+    ax.plot(
+        [x for x, _ in points],
+        [y for _, y in points],
+        marker=marker,
+        markersize=msize,
+        color=colour,
+        markeredgecolor="white",
+        markeredgewidth=0.8,
+        linestyle="none",
+        zorder=5,
+    )
 
 
 def _legend(tmap: TunnelMap, route: Route | None, stubs: list[_Stub]) -> list[Line2D]:

@@ -199,10 +199,12 @@ def parse(source: MapSource, data: dict[Path, bytes]) -> LoadedMap:
     source.junction_dialect = junction_file.dialect
     source.extended = junction_file.extended
     tmap = TunnelMap(junctions=junction_file.junctions)
+    beacon_lines: dict[str, int] = {}
     if source.beacons is not None and source.beacons in data:
         beacon_file = read_beacons(data[source.beacons], source.display(source.beacons))
         problems += beacon_file.problems
         tmap.beacons = beacon_file.beacons
+        beacon_lines = beacon_file.lines
         source.beacon_dialect = beacon_file.dialect
         source.has_beacon_file = True
     if source.hallways is not None and source.hallways in data:
@@ -212,7 +214,7 @@ def parse(source: MapSource, data: dict[Path, bytes]) -> LoadedMap:
         source.hallway_dialect = hallway_file.dialect
         source.has_hallway_file = True
         source.extended = True
-    problems += validate(tmap, source.files)
+    problems += validate(tmap, source.files, beacon_lines)
     return LoadedMap(tmap, source, problems)
 
 

@@ -23,13 +23,19 @@ _KEY_ALPHABET = string.ascii_uppercase + string.ascii_lowercase + string.digits
 
 
 def junction_keys(tmap: TunnelMap) -> dict[str, str]:
-    """One-character keys (A-Z, a-z, 0-9) in file order; two characters each past 62 junctions."""
+    """One-character keys (A-Z, a-z, 0-9) in file order; past 62 junctions, keys of as many
+    capitals as it takes to give each its own (two up to 676 junctions, three up to 17,576)."""
     ids = list(tmap.junctions)
     if len(ids) <= len(_KEY_ALPHABET):
         return {jid: _KEY_ALPHABET[i] for i, jid in enumerate(ids)}
-    n = len(string.ascii_uppercase)
+    letters = string.ascii_uppercase
+    n = len(letters)
+    size = 2
+    while n**size < len(ids):
+        size += 1
     return {
-        jid: string.ascii_uppercase[i // n % n] + string.ascii_uppercase[i % n] for i, jid in enumerate(ids)
+        jid: "".join(letters[i // n**place % n] for place in range(size - 1, -1, -1))
+        for i, jid in enumerate(ids)
     }
 
 
@@ -108,8 +114,9 @@ def _cells(tmap: TunnelMap, cols: int, rows: int) -> dict[str, tuple[int, int]]:
     scale = min(scales) if min(scales) < math.inf else 0.0
     cells: dict[str, tuple[int, int]] = {}
     taken: set[tuple[int, int]] = set()
+    min_x, max_y = min(xs), max(ys)  # once: recomputed per junction they made the layout quadratic
     for jid, (x, y) in points.items():
-        col, row = round((x - min(xs)) * scale), round((max(ys) - y) * scale / 2)
+        col, row = round((x - min_x) * scale), round((max_y - y) * scale / 2)
         near = sorted(
             (
                 (c, r)
@@ -277,7 +284,14 @@ def _fit(line: str, width: int) -> str:
     return line if len(line) <= width else line[: width - 1] + "…"
 
 
+#: What textwrap turns into spaces (or tab stops) before wrapping; a line without them that fits
+#: comes out of textwrap as it went in, less trailing spaces, which :func:`_fit` drops anyway.
+_REWRITTEN_WHITESPACE = frozenset("\t\n\x0b\x0c\r")
+
+
 def _wrap(text: str, width: int, indent: str) -> list[str]:
     """Wrap at spaces only, keeping ``N→x`` pairs and names whole where they fit."""
+    if len(text) <= width and _REWRITTEN_WHITESPACE.isdisjoint(text):
+        return [_fit(text, width)]  # most lines fit; textwrap costs most of a big map's listing
     wrapped = textwrap.wrap(text, width, subsequent_indent=indent, break_on_hyphens=False) or [""]
     return [_fit(line, width) for line in wrapped]

@@ -9,6 +9,7 @@ convention.
 from __future__ import annotations
 
 import math
+from collections.abc import Mapping
 from dataclasses import dataclass
 
 import networkx as nx
@@ -42,14 +43,49 @@ class _Report:
         self.problems.append(Problem(Severity.WARNING, file, line, code, message, subject))
 
 
-def validate(tmap: TunnelMap, files: MapFiles) -> list[Problem]:
-    """Every problem of the map beyond those its files' parsers already reported."""
+def validate(
+    tmap: TunnelMap, files: MapFiles, beacon_lines: Mapping[str, int] | None = None
+) -> list[Problem]:
+    """Every problem of the map beyond those its files' parsers already reported.
+
+    ``beacon_lines`` (beacon id → line in the beacon list) locates the problems of listed beacons.
+    """
     report = _Report()
     for junction in tmap.junctions.values():
         _check_sides(tmap, junction, files, report)
+        _check_dock(junction, files, report)
     _check_hallways(tmap, files, report)
+    _check_beacons(tmap, files, beacon_lines or {}, report)
     _check_reachable(tmap, files, report)
     return report.problems
+
+
+def _check_dock(junction: Junction, files: MapFiles, report: _Report) -> None:
+    if junction.dock and all(exit_.neighbour is not None for exit_ in junction.exits):
+        report.warning(
+            files.junctions,
+            junction.line,
+            "dock-side",
+            f"junction {junction.id!r} is a dock, but every side leads somewhere: "
+            "a dock stands against a side that leads nowhere",
+            junction.id,
+        )
+
+
+def _check_beacons(tmap: TunnelMap, files: MapFiles, lines: Mapping[str, int], report: _Report) -> None:
+    """A listed beacon that no side names marks no junction: the robot hears it and learns nothing."""
+    if files.beacons is None:
+        return
+    named = {exit_.beacon for junction in tmap.junctions.values() for exit_ in junction.exits}
+    for beacon in tmap.beacons:
+        if beacon not in named:
+            report.warning(
+                files.beacons,
+                lines.get(beacon),
+                "unused-beacon",
+                f"beacon {beacon!r} is named by no side of {files.junctions}, so it marks no junction",
+                beacon,
+            )
 
 
 def _check_sides(tmap: TunnelMap, junction: Junction, files: MapFiles, report: _Report) -> None:

@@ -282,3 +282,44 @@ def test_a_control_character_in_a_cell_is_an_error_never_printed_raw(
     code, out, _ = run(capsys, "validate", str(path))
     assert code == 1 and "\x1b" not in out
     assert f"{path}:1: error: a cell holds a control character: 'A\\x1b[2J'" in out
+
+
+def _two_junction_map(directory: Path, y: str, hallways: str | None = None) -> Path:
+    directory.mkdir()
+    (directory / "junctions.csv").write_text(
+        HEADER + ",Name,X,Y,Bearing,Station,Dock\n"
+        f"A,none,B,none,none,none,none,none,none,,0,-{y},,no,no\n"
+        f"B,none,C,none,none,none,A,none,none,,0,{y},,no,no\n"
+        f"C,none,none,none,none,none,B,none,none,,0,{y}0,,no,no\n"
+    )
+    if hallways is not None:
+        (directory / "hallways.csv").write_text(hallways)
+    return directory
+
+
+def test_coordinates_too_large_to_subtract_are_errors_not_an_internal_error(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """Y = ±1e308 validated; `show` then failed with 'internal error: ValueError' (exit 3)."""
+    directory = _two_junction_map(tmp_path / "m", "1e308")
+    code, out, err = run(capsys, "show", str(directory))
+    assert code == 1 and out == ""
+    lines = err.splitlines()
+    assert len(lines) == 3 and not any("internal error" in line for line in lines)
+    assert lines[0].endswith(
+        "junctions.csv:2: error: Y -1e308 is out of range: it must lie between -10000000 and 10000000"
+    )
+
+
+def test_hallways_too_long_to_add_are_errors_not_a_missing_route(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """Two hallways of 1e308 m validated, and `route` said there was no route from A to C (their
+    sum overflowed to infinity): a wrong answer about a map that looked valid."""
+    directory = _two_junction_map(tmp_path / "m", "1", "A,B,Length,Width\nA,B,1e308,2\nB,C,1e308,2\n")
+    code, out, err = run(capsys, "route", str(directory), "A", "C")
+    assert code == 1 and out == ""
+    assert [line.split("hallways.csv", 1)[1] for line in err.splitlines()] == [
+        ":2: error: Length 1e308 is out of range: it must lie between -10000000 and 10000000",
+        ":3: error: Length 1e308 is out of range: it must lie between -10000000 and 10000000",
+    ]

@@ -2,11 +2,7 @@
 
 from __future__ import annotations
 
-import string
-
 import pytest
-from hypothesis import given, settings
-from hypothesis import strategies as st
 
 from mapping.formats import (
     Dialect,
@@ -204,80 +200,101 @@ def test_lineage_2023_named_beacons() -> None:
     assert write_beacons(parsed.beacons, parsed.dialect) == path.read_bytes()
 
 
-# ---------------------------------------------------------------- generated round trips
-
-_ids = (
-    st.text(alphabet=string.ascii_letters + string.digits + "/ -_", min_size=1, max_size=8)
-    .map(str.strip)
-    .filter(lambda s: bool(s) and s.casefold() != "none" and s.casefold() != "junction id")
-)
-_coords = st.floats(min_value=-1e4, max_value=1e4, allow_nan=False).map(lambda v: round(v, 3))
+# ---------------------------------------------------------------- found by tests/fuzz
 
 
-@st.composite
-def junction_lists(draw: st.DrawFn) -> list[Junction]:
-    ids = draw(st.lists(_ids, min_size=1, max_size=12, unique=True))
-    extended = draw(st.booleans())
-    junctions = []
-    for jid in ids:
-        exits = tuple(
-            Exit(draw(st.one_of(st.none(), _ids)), draw(st.one_of(st.none(), st.sampled_from(ids), _ids)))
-            for _ in range(4)
-        )
-        extras: dict[str, object] = {}
-        if extended:
-            extras = {
-                "name": draw(
-                    st.one_of(st.none(), st.text(alphabet=string.ascii_letters + " ,'\"", min_size=1))
-                ),
-                "position": draw(st.one_of(st.none(), st.tuples(_coords, _coords))),
-                "bearing_deg": draw(st.sampled_from([0.0, 90.0, -45.5, 180.0])),
-                "station": draw(st.booleans()),
-                "dock": draw(st.booleans()),
-            }
-            if isinstance(extras["name"], str) and not extras["name"].strip():
-                extras["name"] = None
-            elif isinstance(extras["name"], str):
-                extras["name"] = extras["name"].strip() or None
-        junctions.append(Junction(jid, exits=exits, **extras))  # type: ignore[arg-type]
-    return junctions
+EXTRA = ",Name,X,Y,Bearing,Station,Dock"
 
 
-@pytest.mark.slow
-@settings(max_examples=150, deadline=None)
-@given(
-    junctions=junction_lists(),
-    dialect=st.builds(
-        Dialect,
-        bom=st.booleans(),
-        newline=st.sampled_from(["\n", "\r\n"]),
-        final_newline=st.booleans(),
-        header=st.booleans(),
-        empty=st.sampled_from(["none", ""]),
-    ),
-)
-def test_junction_files_round_trip(junctions: list[Junction], dialect: Dialect) -> None:
-    data = write_junctions(junctions, dialect, extended=False)
-    parsed = read_junctions(data, "m.csv")
+def _one_junction(x: str = "0", y: str = "0", bearing: str = "") -> str:
+    return HEADER + EXTRA + f"\nA,none,none,none,none,none,none,none,none,,{x},{y},{bearing},no,no\n"
+
+
+@pytest.mark.parametrize("text", ["1_000", "١٢", "0x10", "nan", "Infinity", "1e400", "1,5", "+-1"])
+def test_a_number_python_reads_but_a_map_file_does_not_mean_is_an_error(text: str) -> None:
+    """float() took '1_000' as 1000 and '١٢' as 12: a typo for 1.000 became a kilometre."""
+    problems = read_junctions(_one_junction(y=f'"{text}"'), "m.csv").problems
+    assert [str(p) for p in problems] == [f"m.csv:2: error: bad number {text!r} for Y"]
+
+
+@pytest.mark.parametrize("text", ["0", "-0", "+2.5", ".5", "5.", "1e3", "-1E-3", "10000000", "5e-324"])
+def test_plain_decimal_numbers_still_read(text: str) -> None:
+    parsed = read_junctions(_one_junction(x=text), "m.csv")
     assert parsed.problems == []
-    assert list(parsed.junctions.values()) == junctions
-    assert write_junctions(parsed.junctions.values(), parsed.dialect, parsed.extended) == data
+    assert parsed.junctions["A"].position == (float(text), 0.0)
 
 
-_macs = st.lists(st.integers(0, 255), min_size=6, max_size=6).map(lambda b: ":".join(f"{x:02x}" for x in b))
+def test_numbers_out_of_range_are_errors_naming_file_and_line() -> None:
+    """X = ±1e308 validated, then `show` failed with an internal error (the span overflowed to
+    inf, inf × 0 is nan); a bearing of 1e308 made every side point the same way."""
+    assert [str(p) for p in read_junctions(_one_junction(x="1e308", bearing="361"), "m.csv").problems] == [
+        "m.csv:2: error: X 1e308 is out of range: it must lie between -10000000 and 10000000",
+        "m.csv:2: error: Bearing 361 is out of range: it must lie between -360 and 360",
+    ]
+    problems = read_hallways("A,B,Length,Width\nA,B,1e308,-2e7\n", "h.csv").problems
+    assert [str(p) for p in problems] == [
+        "h.csv:2: error: Length 1e308 is out of range: it must lie between -10000000 and 10000000",
+        "h.csv:2: error: Width -2e7 is out of range: it must lie between -10000000 and 10000000",
+    ]
 
 
-@pytest.mark.slow
-@settings(max_examples=150, deadline=None)
-@given(
-    beacons=st.dictionaries(_ids, _macs, max_size=10).filter(lambda d: len(set(d.values())) == len(d)),
-    mac_first=st.booleans(),
-    newline=st.sampled_from(["\n", "\r\n"]),
-)
-def test_beacon_lists_round_trip(beacons: dict[str, str], mac_first: bool, newline: str) -> None:
-    dialect = Dialect(header=False, mac_first=mac_first, newline=newline)
-    data = write_beacons(beacons, dialect)
-    parsed = read_beacons(data, "b.csv")
-    assert parsed.problems == []
-    assert parsed.beacons == beacons
-    assert write_beacons(parsed.beacons, parsed.dialect) == data
+@pytest.mark.parametrize(("first", "second"), [("A", "a"), ("Azrieli Tory", "azrieli  tory"), ("A", "Ａ")])
+def test_junction_ids_differing_only_in_case_or_spacing_are_an_error(first: str, second: str) -> None:
+    """They read as two junctions, which a person (and a lookup by name) takes for one."""
+    text = (
+        f"{first},none,none,none,none,none,none,none,none\n{second},none,none,none,none,none,none,none,none\n"
+    )
+    parsed = read_junctions(text, "m.csv")
+    assert list(parsed.junctions) == [first]
+    assert [str(p) for p in parsed.problems] == [
+        f"m.csv:2: error: junction id {second!r} differs from {first!r} (line 1) only in case or spacing"
+    ]
+
+
+def test_beacon_ids_differing_only_in_case_are_an_error() -> None:
+    parsed = read_beacons("UC,d0:6a:d2:02:42:eb\nuc,ee:16:86:9a:c2:a8\n", "b.csv")
+    assert parsed.beacons == {"UC": "d0:6a:d2:02:42:eb"}
+    assert [str(p) for p in parsed.problems] == [
+        "b.csv:2: error: beacon id 'uc' differs from 'UC' (line 1) only in case or spacing"
+    ]
+
+
+def test_the_empty_cell_token_is_not_an_id() -> None:
+    """A junction called 'none' was accepted, though every side naming it reads as empty."""
+    parsed = read_junctions("None,none,none,none,none,none,none,none,none\n", "m.csv")
+    assert parsed.junctions == {}
+    assert [str(p) for p in parsed.problems] == [
+        "m.csv:1: error: junction id 'None' reads as an empty cell, so no side could name it"
+    ]
+    problems = read_beacons("none,d0:6a:d2:02:42:eb\n", "b.csv").problems
+    assert [p.code for p in problems] == ["reserved-id"]
+
+
+def test_control_characters_in_hallway_and_beacon_cells_are_errors_never_printed_raw() -> None:
+    """The hallway messages printed ids unquoted: a quoted newline split a message in two and an
+    escape sequence reached the terminal; the beacon list took such ids silently."""
+    hallways = read_hallways('A,B,Length,Width\n"A\x1b[2J",B,-1,2\n"A\nB",C,1,1\n', "h.csv")
+    assert hallways.hallways == {}
+    assert [str(p) for p in hallways.problems] == [
+        "h.csv:2: error: a cell holds a control character: 'A\\x1b[2J'",
+        "h.csv:3: error: a cell holds a control character: 'A\\nB'",
+    ]
+    beacons = read_beacons('"x\x07",d0:6a:d2:02:42:eb\n', "b.csv")
+    assert beacons.beacons == {}
+    assert [str(p) for p in beacons.problems] == [
+        "b.csv:1: error: a cell holds a control character: 'x\\x07'"
+    ]
+
+
+def test_a_non_utf8_byte_is_located_by_line() -> None:
+    data = b"1,none,none,none,none,none,none,none,none\r\n2,none,none,none,none,none,none,none,none\r3,\xff\n"
+    (problem, *_) = read_junctions(data, "m.csv").problems
+    assert str(problem) == "m.csv:3: error: not UTF-8 text (byte 87)"
+
+
+def test_a_duplicate_mac_does_not_break_the_rows_after_it() -> None:
+    """The duplicate-MAC branch once reused the name of the id index, and the next row crashed."""
+    text = "A,d0:6a:d2:02:42:eb\nB,d0:6a:d2:02:42:eb\nC,ee:16:86:9a:c2:a8\n"
+    parsed = read_beacons(text, "b.csv")
+    assert parsed.beacons == {"A": "d0:6a:d2:02:42:eb", "C": "ee:16:86:9a:c2:a8"}
+    assert [p.code for p in parsed.problems] == ["duplicate-mac"]

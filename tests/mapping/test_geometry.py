@@ -66,3 +66,16 @@ def test_junctions_without_positions_are_left_out() -> None:
     geometry = build_geometry(tmap)
     assert set(geometry.junction_areas) == {"A", "B"}
     assert list(geometry.centrelines) == [("A", "B")]
+
+
+@pytest.mark.parametrize(
+    ("width_ab", "expected_b"), [(3.5, 3.5), (1.0, DEFAULT_WIDTH_M), (None, DEFAULT_WIDTH_M)]
+)
+def test_each_junction_square_is_as_wide_as_its_widest_hallway(
+    width_ab: float | None, expected_b: float
+) -> None:
+    """B meets A–B (``width_ab``) and B–C (the default width); A and C meet one hallway each."""
+    geometry = build_geometry(l_shaped(width_ab=width_ab))
+    assert geometry.square_m("B") == pytest.approx(expected_b)
+    assert geometry.square_m("A") == pytest.approx(width_ab or DEFAULT_WIDTH_M)
+    assert geometry.square_m("C") == pytest.approx(DEFAULT_WIDTH_M)

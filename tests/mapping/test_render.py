@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import re
 import struct
 import xml.etree.ElementTree as ET
 from pathlib import Path
@@ -13,9 +14,9 @@ import pytest
 
 from mapping import store
 from mapping.errors import MapError
-from mapping.model import Junction, TunnelMap
+from mapping.model import Junction, Side, TunnelMap
 from mapping.planner import plan
-from mapping.render import DPI, FIGSIZE_IN, render_map
+from mapping.render import BULK_JUNCTIONS, DPI, FIGSIZE_IN, render_map
 from tests.conftest import lineage_file
 from tests.mapping.sample_maps import placed_map, unplaced_map
 
@@ -187,3 +188,47 @@ def test_lineage_files_render(tmp_path: Path, name: str) -> None:
     texts = svg_texts(out)
     assert any("schematic (no positions)" in t for t in texts)
     assert set(tmap.junctions) <= set(texts)
+
+
+def _grid(side: int) -> TunnelMap:
+    """side × side junctions 10 m apart, each with a beacon, every neighbour linked."""
+    tmap = TunnelMap()
+    for r in range(side):
+        for c in range(side):
+            tmap.add_junction(Junction(f"r{r}c{c}", position=(10.0 * c, 10.0 * r), station=(r + c) % 5 == 0))
+    for r in range(side):
+        for c in range(side):
+            if c + 1 < side:
+                tmap.link(
+                    f"r{r}c{c}", Side.E, f"r{r}c{c + 1}", beacon=f"b{r}.{c + 1}", back_beacon=f"b{r}.{c}"
+                )
+            if r + 1 < side:
+                tmap.link(
+                    f"r{r}c{c}", Side.N, f"r{r + 1}c{c}", beacon=f"b{r + 1}.{c}", back_beacon=f"b{r}.{c}"
+                )
+    return tmap
+
+
+def test_a_map_past_the_bulk_size_shows_the_labels_that_can_be_read_and_every_route_text(
+    tmp_path: Path,
+) -> None:
+    """Past BULK_JUNCTIONS junctions, labels whose junctions crowd one already labelled are left
+    out, so a big map renders in seconds (each text costs matplotlib milliseconds to lay out and
+    draw) and stays legible; a route's actions and its ends are always shown."""
+    side = 15
+    assert side * side > BULK_JUNCTIONS
+    tmap = _grid(side)
+    route = plan(tmap, "r0c0", "r7c9")
+    out = tmp_path / "big.svg"
+    render_map(tmap, out, route=route, title="grid")
+    texts = svg_texts(out)
+    names = [t for t in texts if re.fullmatch(r"r\d+c\d+", t)]
+    assert 10 < len(names) < side * side
+    assert {"r0c0", "r7c9"} <= set(names)
+    actions = [t for t in texts if t in {"straight", "left", "right", "arrive"} or t.startswith("leave ")]
+    assert len(actions) == len(route.steps) + 1  # every step and the departure
+    (head,) = [t for t in texts if t.startswith("grid")]
+    counts = re.search(r"\((\d+) of (\d+) labels shown", head)
+    assert counts is not None, head
+    shown = int(counts.group(1))
+    assert shown == len(names) + len(actions) + sum(1 for t in texts if re.fullmatch(r"b\d+\.\d+", t))

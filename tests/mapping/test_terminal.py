@@ -211,3 +211,15 @@ def test_describe_route_to_where_the_robot_is() -> None:
 def test_empty_map() -> None:
     assert draw(TunnelMap()) == "(no junctions)"
     assert describe(TunnelMap()) == "0 junctions, 0 hallways, 0 beacons listed"
+
+
+def test_keys_stay_unique_past_two_characters() -> None:
+    """Two capitals give 676 keys; the 677th junction reused 'AA', so a big map's legend was
+    ambiguous. Past 676 junctions every key has three."""
+    tmap = TunnelMap()
+    for i in range(700):
+        tmap.add_junction(Junction(f"j{i}", position=(float(i), 0.0)))
+    keys = junction_keys(tmap)
+    assert len(set(keys.values())) == 700
+    assert {len(k) for k in keys.values()} == {3}
+    assert list(keys.values())[:2] == ["AAA", "AAB"]

@@ -160,3 +160,35 @@ def test_problems_of_the_lineage_2021_map(tmp_path: Path) -> None:
     assert loaded.errors == []
     undefined = sorted({p.subject[1] for p in loaded.warnings if p.code == "undefined"}, key=int)
     assert undefined == ["21", "22", "23", "24", "25", "26", "27"]
+
+
+def test_a_listed_beacon_no_side_names_is_a_warning_at_its_line(tmp_path: Path) -> None:
+    """A beacon in the list that no side names marks no junction: the robot hears it and learns
+    nothing. It validated silently."""
+    text = (
+        HEADER + EXTRA + "\n"
+        "A,B,B,none,none,none,none,none,none,,0,0,,no,no\n"
+        "B,none,none,none,none,none,A,none,none,,0,10,,no,no\n"
+    )
+    problems = load_dir(tmp_path, text, "B,d0:6a:d2:02:42:eb\nLibary,ee:16:86:9a:c2:a8\n")
+    assert [p.split(".csv:", 1)[1] for p in problems] == [
+        f"2: warning: beacon 'Libary' is named by no side of {_rel(tmp_path / 'junctions.csv')}, "
+        "so it marks no junction"
+    ]
+
+
+def test_a_dock_with_every_side_taken_is_a_warning(tmp_path: Path) -> None:
+    """A dock stands against a side that leads nowhere; with none, it is never placed (the
+    simulator and the docking tree find no dock there), which validated silently."""
+    rows = [
+        "C,none,N,none,E,none,S,none,W,,0,0,,no,yes",
+        "N,none,none,none,none,none,C,none,none,,0,10,,no,no",
+        "E,none,none,none,none,none,none,none,C,,10,0,,no,no",
+        "S,none,C,none,none,none,none,none,none,,0,-10,,no,no",
+        "W,none,none,none,C,none,none,none,none,,-10,0,,no,no",
+    ]
+    problems = load_dir(tmp_path, HEADER + EXTRA + "\n" + "\n".join(rows) + "\n")
+    assert [p.split(".csv:", 1)[1] for p in problems] == [
+        "2: warning: junction 'C' is a dock, but every side leads somewhere: "
+        "a dock stands against a side that leads nowhere"
+    ]
