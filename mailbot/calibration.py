@@ -17,6 +17,7 @@ import datetime as dt
 import io
 import itertools
 import math
+import re
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -400,12 +401,16 @@ def decode_text(data: bytes, path: str) -> str:
         raise MailbotError(f"{path}:{line}: not UTF-8 text") from None
 
 
+#: A number as people write one: ASCII decimal, an optional exponent (not ``1_000``, not ``١٢``,
+#: which Python's float() also reads), as the map files take them.
+DECIMAL = re.compile(r"[+-]?(?:\d+\.?\d*|\.\d+)(?:[eE][+-]?\d+)?", re.ASCII)
+
+
 def parse_number(cell: str) -> float | None:
     """The cell as a finite number, or None."""
-    try:
-        value = float(cell)
-    except ValueError:
+    if not DECIMAL.fullmatch(cell):
         return None
+    value = float(cell)
     return value if math.isfinite(value) else None
 
 

@@ -131,6 +131,8 @@ def test_read_csv_without_header(tmp_path: Path) -> None:
         ("1,-60\n1,-62\n\n", 2, "at least 2 distinct distances"),
         ("1,-60\n2,65\n", 2, "did you mean -65"),
         ("1,-60\n2,nan\n", 2, "not a number"),
+        ("1,-60\n1_000,-70\n", 2, "distance '1_000' is not a number"),  # float() read it as 1000
+        ("1,-60\n\u0662,-70\n", 2, "distance '\u0662' is not a number"),  # an Arabic-Indic 2
         ("1,-60\n2,-300\n", 2, "below -127 dBm"),
         ("distance_m,rssi\n\n", 1, "no readings"),
         ("", 1, "no readings"),
