@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import json
 import logging
+import shutil
+import tempfile
 import time
 from collections import Counter
 from pathlib import Path
@@ -49,7 +51,11 @@ def test_every_command_of_a_burst_gets_exactly_one_answer(
     sim = robot_at_station(tmap, "CTTC", seed=4, clock=clock, noise=SensorNoise.NOMINAL)
     link = MqttLink(ROBOT, BrokerAccess(broker.host, broker.port))
     link.start()
-    jobs = JobStore.open(tmp_path / "jobs.sqlite")
+    # The job file on tmpfs where there is one: each accepted delivery is an fsync, and on a loaded
+    # disk a hundred of them took most of the time limit. What is tested here is the broker's path.
+    shm = Path("/dev/shm")
+    jobs_dir = Path(tempfile.mkdtemp(dir=shm)) if shm.is_dir() else tmp_path
+    jobs = JobStore.open(jobs_dir / "jobs.sqlite")
     watcher = Watcher(broker, [TOPICS.events])
     try:
         wait_until(lambda: link.online, 5, "the link online")
@@ -59,18 +65,27 @@ def test_every_command_of_a_burst_gets_exactly_one_answer(
             sender.client.publish(TOPICS.command, payload(i), qos=1)
 
         def answers() -> list[dict[str, object]]:
-            service.step()
             found = [m.json() for m in watcher.on(TOPICS.events)]
             return [e for e in found if e["kind"] in ("accepted", "rejected")]
 
-        wait_until(lambda: len(answers()) >= BURST, 120, f"{BURST} answers")
-        time.sleep(0.5)  # and no more than one each
+        def answered() -> bool:
+            for _ in range(20):  # the control loop runs on; the answers are counted now and then
+                service.step()
+            kinds = (b'"kind":"accepted"', b'"kind":"rejected"')
+            return sum(any(k in m.payload for k in kinds) for m in watcher.on(TOPICS.events)) >= BURST
+
+        wait_until(answered, 300, f"{BURST} answers")
+        for _ in range(30):  # and no more than one each
+            service.step()
+            time.sleep(0.01)
         got = answers()
         sender.close()
     finally:
         watcher.close()
         link.close()
         jobs.close()
+        if jobs_dir != tmp_path:
+            shutil.rmtree(jobs_dir)
     assert len(got) == BURST
     ids = Counter(e["detail"].get("id") for e in got)  # type: ignore[union-attr]
     assert ids.pop(None) == BURST // 4  # the bytes that were not JSON
