@@ -17,7 +17,6 @@ import datetime as dt
 import io
 import itertools
 import math
-import re
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -27,6 +26,7 @@ import numpy as np
 import numpy.typing as npt
 
 from mailbot.errors import MailbotError
+from mapping.cells import NUMBER_PATTERN
 from mapping.commit import write_atomically
 
 #: The 2023 report's range: the beacons averaged above −90 dBm within 14.2 m (seed §3.3).
@@ -401,14 +401,9 @@ def decode_text(data: bytes, path: str) -> str:
         raise MailbotError(f"{path}:{line}: not UTF-8 text") from None
 
 
-#: A number as people write one: ASCII decimal, an optional exponent (not ``1_000``, not ``١٢``,
-#: which Python's float() also reads), as the map files take them.
-DECIMAL = re.compile(r"[+-]?(?:\d+\.?\d*|\.\d+)(?:[eE][+-]?\d+)?", re.ASCII)
-
-
 def parse_number(cell: str) -> float | None:
     """The cell as a finite number, or None."""
-    if not DECIMAL.fullmatch(cell):
+    if not NUMBER_PATTERN.fullmatch(cell):  # as the map files take them: not 1_000, not ١٢
         return None
     value = float(cell)
     return value if math.isfinite(value) else None

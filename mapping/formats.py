@@ -24,6 +24,7 @@ import unicodedata
 from collections.abc import Iterable, Iterator
 from dataclasses import dataclass, field, replace
 
+from mapping.cells import NUMBER_PATTERN
 from mapping.errors import Problem, Severity
 from mapping.model import SIDES, Exit, Hallway, Junction, hallway_key
 
@@ -38,9 +39,6 @@ NONE_TOKEN = "none"
 MAC_PATTERN = re.compile(r"^[0-9a-f]{2}(:[0-9a-f]{2}){5}$")
 TRUE_WORDS = frozenset({"yes", "y", "true", "1"})
 FALSE_WORDS = frozenset({"no", "n", "false", "0", ""})
-#: A number cell: plain decimal, ASCII digits, optional exponent. Python's ``float`` also takes
-#: ``1_000``, ``١٢``, ``nan`` and ``infinity``, none of which a map file means as a number.
-NUMBER_PATTERN = re.compile(r"[+-]?(?:[0-9]+(?:\.[0-9]*)?|\.[0-9]+)(?:[eE][+-]?[0-9]+)?", re.ASCII)
 #: Largest distance from the origin, and largest length or width, in metres: 10,000 km, room for
 #: UTM coordinates. Past it a value is a typo, and differences of such values overflow.
 MAX_METRES = 1e7

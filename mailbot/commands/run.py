@@ -93,10 +93,10 @@ def jobs_path(args: argparse.Namespace, cfg: Config) -> Path:
 
 def broker_access(args: argparse.Namespace, cfg: Config, default_username: str) -> BrokerAccess:
     """The config's ``[broker]``, at ``--broker`` where given, its files read and checked."""
-    from mailbot.service.credentials import broker_access
+    from mailbot.service import credentials
 
     host, port = (None, None) if args.broker is None else parse_broker(args.broker, cfg.broker.port)
-    return broker_access(cfg.broker, default_username, host, port)
+    return credentials.broker_access(cfg.broker, default_username, host, port)
 
 
 def parse_broker(text: str, default_port: int) -> tuple[str, int]:

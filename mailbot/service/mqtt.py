@@ -58,9 +58,10 @@ RETRY_DELAY_S = (1, 10)
 REFUSED_RETRY_DELAY_S = (30, 60)
 #: CONNACK reasons that mean the broker will not have us as we are (MQTT 5 §3.2.2.2).
 #: (Mosquitto answers "Not authorized" to a wrong password as well as to an unknown account.)
+_CHECK_ACCOUNT = "check [broker] username and password_file against the broker's accounts"
 REFUSALS = {
-    "Not authorized": "check [broker] username and password_file against the broker's accounts",
-    "Bad user name or password": "check [broker] username and password_file against the broker's accounts",
+    "Not authorized": _CHECK_ACCOUNT,
+    "Bad user name or password": _CHECK_ACCOUNT,
     "Client identifier not valid": "the broker refused the client id",
     "Banned": "the broker has banned this client",
 }

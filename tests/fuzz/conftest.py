@@ -30,6 +30,12 @@ FUZZ = settings(
 )
 
 
+def fewer(divisor: int) -> settings:
+    """``FUZZ`` with ``EXAMPLES // divisor`` examples (at least 10), for a property whose every
+    example is costly (a file written, whole frames built)."""
+    return settings(FUZZ, max_examples=max(EXAMPLES // divisor, 10))
+
+
 def pytest_collection_modifyitems(items: list[pytest.Item]) -> None:
     here = Path(__file__).parent
     for item in items:

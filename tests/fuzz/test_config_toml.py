@@ -17,7 +17,7 @@ from hypothesis import strategies as st
 from mailbot import config
 from mailbot.config import Config
 from mailbot.errors import MailbotError
-from tests.fuzz.conftest import EXAMPLES, FUZZ
+from tests.fuzz.conftest import FUZZ, fewer
 from tests.fuzz.strategies import NEWLINES, ODD, encoded, token_text
 
 SOURCE = "/etc/mailbot/mailbot.toml"
@@ -98,7 +98,7 @@ def scratch() -> Iterator[Path]:
         yield Path(directory) / "mailbot.toml"
 
 
-@FUZZ.__class__(FUZZ, max_examples=max(EXAMPLES // 10, 10))  # tomlkit writes a file each time: 20 ms
+@fewer(10)  # tomlkit writes a file each time: 20 ms
 @given(st.sampled_from(["", "# the robot\n[service]\nrobot_id = 'r2'  # keep\n", "[ble]\n"]), SECTION_VALUES)
 def test_an_update_writes_only_what_loads_back(
     scratch: Path, before: str, change: tuple[str, dict[str, object]]

@@ -15,7 +15,7 @@ from mailbot.service.schema import (
     command_identity,
     parse_command,
 )
-from tests.fuzz.conftest import EXAMPLES, FUZZ
+from tests.fuzz.conftest import FUZZ, fewer
 from tests.fuzz.strategies import ODD, encoded, token_text
 
 FIELDS = ("id", "to", "from", "sender", "recipient", "job", "engaged", "station", "other")
@@ -60,7 +60,7 @@ def test_command_shaped_text_is_a_command_or_one_line(payload: bytes) -> None:
     parsed_or_refused(payload)
 
 
-@FUZZ.__class__(FUZZ, max_examples=max(EXAMPLES // 2, 10))
+@fewer(2)
 @given(
     st.sampled_from(sorted(COMMAND_KEYS)),
     st.dictionaries(

@@ -10,7 +10,7 @@ from hypothesis import strategies as st
 
 from mailbot.robot import oi, packets
 from mailbot.robot.stream import HEADER, StreamParser
-from tests.fuzz.conftest import EXAMPLES, FUZZ
+from tests.fuzz.conftest import FUZZ, fewer
 from tests.robot.test_stream import ID_LISTS, accounted, frame_from_data, is_subsequence, parse_all
 
 
@@ -82,7 +82,7 @@ def corrupted_streams(
     return ids, [v for _, v in frames], intact, chunks
 
 
-@FUZZ.__class__(FUZZ, max_examples=max(EXAMPLES // 10, 10))  # 25 ms each: whole frames and their faults
+@fewer(10)  # 25 ms each: whole frames and their faults
 @given(corrupted_streams(), st.booleans())
 def test_corruption_never_yields_a_frame_that_was_not_sent(
     case: tuple[tuple[int, ...], list[dict[int, int]], list[bool], list[bytes]], quiet_between_chunks: bool

@@ -127,6 +127,13 @@ def robot_link(
     return link
 
 
+def online_robot_link(secure: Mosquitto, pki: Pki, clients: list[Any]) -> MqttLink:
+    """robot-1's link with its own account, once it is online."""
+    link = robot_link(secure, pki, clients)
+    wait_until(lambda: link.online, 5, "robot-1 online")
+    return link
+
+
 def client(secure: Mosquitto, pki: Pki, clients: list[Any], user: str | None, **kwargs: Any) -> Client:
     made = Client(secure, access(secure, pki, user, kwargs.pop("password", None)), **kwargs)
     clients.append(made)
@@ -136,8 +143,7 @@ def client(secure: Mosquitto, pki: Pki, clients: list[Any], user: str | None, **
 def test_a_robot_and_an_operator_with_their_accounts_talk_over_tls(
     secure: Mosquitto, pki: Pki, clients: list[Any]
 ) -> None:
-    link = robot_link(secure, pki, clients)
-    wait_until(lambda: link.online, 5, "robot-1 online")
+    link = online_robot_link(secure, pki, clients)
     operator = client(secure, pki, clients, "operator")
     assert not operator.connack.is_failure
     operator.subscribe(R1.connection)
@@ -170,8 +176,7 @@ def test_a_wrong_password_is_refused_and_the_link_says_what_to_fix(
 def test_a_robot_cannot_command_or_read_another_robot(
     secure: Mosquitto, pki: Pki, clients: list[Any]
 ) -> None:
-    link = robot_link(secure, pki, clients)
-    wait_until(lambda: link.online, 5, "robot-1 online")
+    link = online_robot_link(secure, pki, clients)
     operator = client(secure, pki, clients, "operator")
     operator.subscribe("mailbot/v1/+/state")
     robot2 = client(secure, pki, clients, "robot-2")
@@ -208,8 +213,7 @@ def test_an_operator_cannot_pass_itself_off_as_a_robot(
 def test_no_other_account_can_take_over_a_robots_session(
     secure: Mosquitto, pki: Pki, clients: list[Any], user: str, client_id: str
 ) -> None:
-    link = robot_link(secure, pki, clients)
-    wait_until(lambda: link.online, 5, "robot-1 online")
+    link = online_robot_link(secure, pki, clients)
     intruder = client(secure, pki, clients, user, client_id=client_id)
     assert not intruder.connack.is_failure  # it connects, as itself
     operator = client(secure, pki, clients, "operator", client_id="dash")
