@@ -200,7 +200,7 @@ class ServiceConfig:
     #: The station the robot waits at (and docks at) between jobs; empty means where it starts.
     home: str = ""
     max_speed_mps: float = 0.4
-    telemetry_hz: float = 2.0
+    telemetry_hz: float = 4.0
 
     def __post_init__(self) -> None:
         problem = robot_id_problem(self.robot_id)

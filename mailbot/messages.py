@@ -225,3 +225,5 @@ class PerceptionState:
     wall: WallEstimate
     beacons: tuple[BeaconTrack, ...] = ()
     events: tuple[BeaconEvent, ...] = field(default=())
+    #: The latest range of each IR sensor (front, rear), metres; None out of range or not yet read.
+    ir_m: tuple[float | None, float | None] = (None, None)

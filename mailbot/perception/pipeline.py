@@ -35,6 +35,7 @@ class Perception:
         self.beacons = BeaconTracker(macs, tracker)
         self._fuse_light_bumper = fuse_light_bumper
         self.last_motion = (0.0, 0.0)  # distance and turn of the latest frame, for the localiser
+        self._ir_m: list[float | None] = [None, None]  # the latest range per sensor
 
     def update(self, frame: SensorFrame) -> PerceptionState:
         ds, dtheta = self.odometry.update(frame.base.left_encoder, frame.base.right_encoder)
@@ -42,6 +43,8 @@ class Perception:
         self.wall.predict(ds, dtheta)
         for sample in frame.ir:
             self.wall.update(sample)
+            if 0 <= sample.sensor < len(self._ir_m):
+                self._ir_m[sample.sensor] = sample.distance_m
         if self._fuse_light_bumper:
             self.wall.update_light_bumper(frame.base.light_bumper[5])
         events: list[BeaconEvent] = self.beacons.update(frame.beacons, frame.t)
@@ -51,4 +54,5 @@ class Perception:
             self.wall.estimate(frame.t),
             self.beacons.tracks(),
             tuple(events),
+            (self._ir_m[0], self._ir_m[1]),
         )

@@ -117,6 +117,7 @@ class MqttLink:
         self._commands: queue.Queue[Command] = queue.Queue(MAX_PENDING_COMMANDS)
         self._seen_ids: collections.deque[str] = collections.deque(maxlen=SEEN_REQUEST_IDS)
         self._last_state: bytes | None = None
+        self._last_tree: bytes | None = None
         self._queue_full_logged = False
         self._held: collections.deque[mqtt.MQTTMessageInfo] = collections.deque()  # ours, QoS 1, unacked
         self._held_acks: collections.deque[int] = collections.deque()  # commands whose PUBACK waits
@@ -206,6 +207,19 @@ class MqttLink:
         """QoS 1, not retained; paho holds up to MAX_QUEUED_MESSAGES while offline (none after close)."""
         if not self._closing:
             self._publish(self.topics.events, payload, qos=1, retain=False)
+
+    def publish_tree(self, payload: bytes) -> None:
+        """Retained, QoS 1, like state: the latest is kept and published again on reconnect."""
+        with self._lock:
+            self._last_tree = payload
+            online = bool(self._online) and not self._closing
+        if online:
+            self._publish(self.topics.tree, payload, qos=1, retain=True)
+
+    def publish_tree_status(self, payload: bytes) -> None:
+        """QoS 0, not retained; dropped while offline."""
+        if self.online and not self._closing:
+            self._publish(self.topics.tree_status, payload, qos=0, retain=False)
 
     def close(self) -> None:
         """Say offline (retained), wait up to CLOSE_WAIT_S for it, disconnect, stop paho's thread.
@@ -354,9 +368,11 @@ class MqttLink:
             client.subscribe(self.topics.command, options=options)
             client.publish(self.topics.connection, self._connection(True), qos=1, retain=True)
             with self._lock:
-                state = self._last_state
+                state, tree = self._last_state, self._last_tree
             if state is not None:
                 client.publish(self.topics.state, state, qos=1, retain=True)
+            if tree is not None:
+                client.publish(self.topics.tree, tree, qos=1, retain=True)
             log.debug("session present: %s", flags.session_present)
             self._set_online(True)
         except Exception:

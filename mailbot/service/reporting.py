@@ -13,6 +13,8 @@ from mailbot.service import schema
 
 #: State is published on every change and at least this often.
 STATE_EVERY_S = 5.0
+#: The tree's statuses change nearly every tick; they are published on change, at most this often.
+TREE_STATUS_EVERY_S = 0.2
 
 
 class Link(Protocol):
@@ -28,6 +30,10 @@ class Link(Protocol):
     def publish_telemetry(self, payload: bytes) -> None: ...
 
     def publish_event(self, payload: bytes) -> None: ...
+
+    def publish_tree(self, payload: bytes) -> None: ...
+
+    def publish_tree_status(self, payload: bytes) -> None: ...
 
 
 class Reporter:
@@ -51,6 +57,8 @@ class Reporter:
         self._last_state: dict[str, Any] | None = None
         self._next_state_t = -math.inf
         self._next_telemetry_t = -math.inf
+        self._last_tree_status: str | None = None
+        self._next_tree_status_t = -math.inf
 
     def state(self, now: float, state: dict[str, Any]) -> None:
         """``state`` as ``Service.state()`` gives it; published when it changed or is due."""
@@ -64,9 +72,11 @@ class Reporter:
                 activity=state["activity"],
                 mode=state["mode"],
                 battery_fraction=state["battery_fraction"],
+                charging=state["charging"],
                 docked=state["docked"],
                 job=state["job"],
                 queued=state["queued"],
+                faults=state["faults"],
             )
         )
         self._last_state = state
@@ -75,33 +85,31 @@ class Reporter:
     def telemetry_due(self, now: float) -> bool:
         return self.link is not None and now >= self._next_telemetry_t
 
-    def telemetry(
-        self,
-        now: float,
-        *,
-        pose: tuple[float, float, float],
-        speed_mps: float,
-        wall_m: float | None,
-        hallway: Sequence[str] | None,
-        leg: int | None,
-    ) -> None:
+    def telemetry(self, now: float, fields: Mapping[str, Any]) -> None:
+        """``fields``: the keyword arguments of ``schema.telemetry_payload`` but the times."""
         if self.link is None:
             return
         self._next_telemetry_t = now + self.telemetry_period_s
-        x, y, heading = pose
         self.link.publish_telemetry(
-            schema.telemetry_payload(
-                t=self._wall(),
-                sim_t=self._sim_t(now),
-                x_m=x,
-                y_m=y,
-                heading_rad=heading,
-                speed_mps=speed_mps,
-                wall_m=wall_m,
-                hallway=hallway,
-                leg=leg,
-            )
+            schema.telemetry_payload(t=self._wall(), sim_t=self._sim_t(now), **fields)
         )
+
+    def tree(self, now: float, nodes: Sequence[Sequence[object]]) -> None:
+        """A new tree's shape (retained); its statuses start afresh."""
+        if self.link is None:
+            return
+        self.link.publish_tree(schema.tree_payload(self._wall(), nodes, self._sim_t(now)))
+        self._last_tree_status = None
+        self._next_tree_status_t = -math.inf
+
+    def tree_status(self, now: float, status: str, tip: str | None) -> None:
+        """Published when it changed, at most every TREE_STATUS_EVERY_S: a change inside that time
+        goes out when it has passed, so the last status of a burst is never lost."""
+        if self.link is None or status == self._last_tree_status or now < self._next_tree_status_t:
+            return
+        self.link.publish_tree_status(schema.tree_status_payload(self._wall(), status, tip, self._sim_t(now)))
+        self._last_tree_status = status
+        self._next_tree_status_t = now + TREE_STATUS_EVERY_S
 
     def event(self, now: float, kind: str, detail: Mapping[str, Any]) -> None:
         if self.link is not None:

@@ -85,6 +85,14 @@ class Topics:
     def events(self) -> str:
         return self._topic("events")
 
+    @property
+    def tree(self) -> str:
+        return self._topic("tree")
+
+    @property
+    def tree_status(self) -> str:
+        return self._topic("tree_status")
+
 
 # -- commands ---------------------------------------------------------------------------------------
 
@@ -320,6 +328,8 @@ def state_payload(
     docked: bool,
     job: Mapping[str, Any] | None,
     queued: int,
+    charging: str = "unknown",
+    faults: Sequence[Mapping[str, str]] = (),
     sim_t: float | None = None,
 ) -> bytes:
     """``state`` (retained): what the robot is doing, published on every change."""
@@ -332,9 +342,11 @@ def state_payload(
             "activity": activity,
             "mode": mode,
             "battery_fraction": _num(battery_fraction, 3),
+            "charging": charging,
             "docked": bool(docked),
             "job": None if job is None else _clean(job),
             "queued": int(queued),
+            "faults": [_clean(f) for f in faults],
         }
     )
 
@@ -349,9 +361,14 @@ def telemetry_payload(
     wall_m: float | None,
     hallway: Sequence[str] | None,
     leg: int | None,
+    wall_angle_rad: float | None = None,
+    ir_m: Sequence[float | None] = (None, None),
+    beacons: Mapping[str, float] | None = None,
+    battery_v: float | None = None,
+    battery_a: float | None = None,
     sim_t: float | None = None,
 ) -> bytes:
-    """``telemetry`` (QoS 0, a few times a second): the pose and what the runner is following."""
+    """``telemetry`` (QoS 0, a few times a second): the pose, what perception sees, the battery."""
     return _dump(
         {
             **_stamp(t, sim_t),
@@ -360,10 +377,27 @@ def telemetry_payload(
             "heading_rad": _num(heading_rad, 4),
             "speed_mps": _num(speed_mps, 3),
             "wall_m": _num(wall_m, 3),
+            "wall_angle_rad": _num(wall_angle_rad, 4),
+            "ir_m": [_num(r, 3) for r in ir_m],
+            "beacons": {str(b): _num(rssi, 1) for b, rssi in sorted((beacons or {}).items())},
+            "battery_v": _num(battery_v, 2),
+            "battery_a": _num(battery_a, 3),
             "hallway": None if hallway is None else [str(j) for j in hallway],
             "leg": None if leg is None else int(leg),
         }
     )
+
+
+def tree_payload(t: float, nodes: Sequence[Sequence[object]], sim_t: float | None = None) -> bytes:
+    """``tree`` (retained): the behaviour tree's shape, ``[[depth, kind, name], …]`` depth first
+    (``trees.snapshot.shape``); published when a tree is built."""
+    return _dump({**_stamp(t, sim_t), "nodes": [[int(str(d)), str(k), str(n)] for d, k, n in nodes]})
+
+
+def tree_status_payload(t: float, status: str, tip: str | None, sim_t: float | None = None) -> bytes:
+    """``tree_status`` (QoS 0): one letter per node of ``tree`` (``trees.snapshot.statuses``) and
+    the tip's name; on change, at most a few times a second."""
+    return _dump({**_stamp(t, sim_t), "status": status, "tip": tip})
 
 
 def event_payload(t: float, kind: str, detail: Mapping[str, Any], sim_t: float | None = None) -> bytes:

@@ -20,9 +20,10 @@ from mailbot.clock import Clock, SimClock
 from mailbot.config import Config
 from mailbot.errors import MailbotError
 from mailbot.ir import IrProfile
-from mailbot.messages import STOP, OiMode, SensorFrame
+from mailbot.messages import STOP, OiMode, PerceptionState, SensorFrame
 from mailbot.runner import PERIOD_S, Robot
 from mailbot.service import schema
+from mailbot.service.faults import FaultWatch
 from mailbot.service.jobs import Job, JobState, JobStore, station_id
 from mailbot.service.memory import Place, remember_estop, remember_place, remembered_estop
 from mailbot.service.reporting import Link, Reporter
@@ -32,6 +33,7 @@ from mapping.errors import UserError
 from mapping.geometry import dock_start
 from mapping.model import TunnelMap
 from mapping.planner import Route, plan, plan_from_hallway
+from trees import snapshot
 
 log = logging.getLogger("mailbot.service")
 
@@ -80,6 +82,8 @@ class Service:
         self.estop = remembered_estop(jobs)
         self.runner.estop = self.estop
         self.frame: SensorFrame | None = None
+        self.sensed: PerceptionState | None = None
+        self.faults = FaultWatch()
         self._idle_mode: OiMode | None = None
         self._next_job_poll_t = -math.inf
         self.reporter = Reporter(
@@ -90,6 +94,7 @@ class Service:
         )
         self._pose_known = False
         self._recover()
+        self._tree_shown: object = None
 
     # ------------------------------------------------------------------ the tick
 
@@ -99,17 +104,28 @@ class Service:
         run = self.run
         if run is not None and not self.paused and not self.estop:
             self.frame = self.runner.tick()
+            self.sensed = self.runner.perception_state
             self._follow(run)
         else:
             self.frame = self.robot.read()
-            self.perception.update(self.frame)
+            self.sensed = self.perception.update(self.frame)
             if run is not None:
                 self.robot.drive(STOP)  # paused or e-stopped mid-run: hold still, in Full
             elif self._idle_mode is not OiMode.PASSIVE:
                 self.robot.set_mode(OiMode.PASSIVE)
                 self._idle_mode = OiMode.PASSIVE
             self.clock.sleep_until(self.frame.t + PERIOD_S)
+        self._watch(self.frame)
         self._publish(self.clock.now())
+
+    def _watch(self, frame: SensorFrame) -> None:
+        began, ended = self.faults.update(frame)
+        for fault in began:
+            log.warning("fault %s: %s; %s", fault.code, fault.what, fault.do)
+            self._event("fault", {**fault.as_dict(), "active": True})
+        for fault in ended:
+            log.info("fault %s cleared", fault.code)
+            self._event("fault", {**fault.as_dict(), "active": False})
 
     # ------------------------------------------------------------------ commands and jobs
 
@@ -275,6 +291,7 @@ class Service:
         self.runner.estop = self.estop
         deadline = self.clock.now() + time_limit_s(route, self.stack.ctx.geometry)  # as simulate() allows
         self.run = _Run(route, job, deadline)
+        self.faults.run_started()
         self._idle_mode = None
 
     def _place_pose(self, route: Route) -> None:
@@ -340,6 +357,7 @@ class Service:
     def _finish(self, job: Job, *, delivered: bool, reason: str) -> None:
         state = JobState.DELIVERED if delivered else JobState.FAILED
         job = self.jobs.transition(job.id, state, reason=reason)
+        self.faults.job_ended(job.id, delivered, reason)
         (log.info if delivered else log.warning)("job %d %s: %s", job.id, state, reason)
         self._event("job", {"job": job.as_dict()})
 
@@ -397,25 +415,42 @@ class Service:
             "activity": str(self._activity(current)),
             "mode": base.mode.name.lower() if base is not None else "unknown",
             "battery_fraction": round(base.battery_fraction, 2) if base is not None else None,
+            "charging": base.charging_state.name.lower() if base is not None else "unknown",
             "docked": bool(base is not None and base.home_base),
             "job": current.as_dict() if current is not None else None,
             "queued": len(self.jobs.jobs([JobState.QUEUED])),
+            "faults": [f.as_dict() for f in self.faults.active.values()],
         }
 
     def _publish(self, now: float) -> None:
         self.reporter.state(now, self.state())
+        root = self.runner.tree.root
+        if root is not self._tree_shown:  # each run has a tree of its own
+            self._tree_shown = root
+            self.reporter.tree(now, snapshot.shape(root))
+        self.reporter.tree_status(now, snapshot.statuses(root), snapshot.tip_name(root))
         if not self.reporter.telemetry_due(now):
             return
         pose = self.localiser.pose
-        sensed = self.runner.perception_state if self.run is not None else None
+        sensed = self.sensed
         wall = sensed.wall if sensed is not None and sensed.wall.visible else None
+        base = self.frame.base if self.frame is not None else None
         self.reporter.telemetry(
             now,
-            pose=(pose.x, pose.y, pose.heading),
-            speed_mps=self.perception.last_motion[0] / PERIOD_S if self.run is not None else 0.0,
-            wall_m=wall.distance_m if wall is not None else None,
-            hallway=pose.hallway,
-            leg=self.run.leg if self.run is not None else None,
+            {
+                "x_m": pose.x,
+                "y_m": pose.y,
+                "heading_rad": pose.heading,
+                "speed_mps": self.perception.last_motion[0] / PERIOD_S if self.run is not None else 0.0,
+                "wall_m": wall.distance_m if wall is not None else None,
+                "wall_angle_rad": wall.angle_rad if wall is not None else None,
+                "ir_m": sensed.ir_m if sensed is not None else (None, None),
+                "beacons": {b.beacon: b.rssi_dbm for b in sensed.beacons} if sensed is not None else {},
+                "battery_v": base.battery_voltage_v if base is not None else None,
+                "battery_a": base.battery_current_a if base is not None else None,
+                "hallway": pose.hallway,
+                "leg": self.run.leg if self.run is not None else None,
+            },
         )
 
     def _event(self, kind: str, detail: dict[str, Any]) -> None:

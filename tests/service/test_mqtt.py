@@ -33,6 +33,8 @@ from mailbot.service.schema import (
     event_payload,
     state_payload,
     telemetry_payload,
+    tree_payload,
+    tree_status_payload,
 )
 from tests.service.broker import Mosquitto, free_port
 
@@ -216,6 +218,21 @@ def test_state_is_retained(broker: Mosquitto, links: Links, watchers: Watchers) 
     assert message.json()["activity"] == "delivering"
     time.sleep(0.1)
     assert len(late.on(TOPICS.state)) == 1
+
+
+def test_the_tree_is_retained_and_its_statuses_are_not(
+    broker: Mosquitto, links: Links, watchers: Watchers
+) -> None:
+    link = online_link(links, broker)
+    early = watchers(broker, [TOPICS.tree, TOPICS.tree_status])
+    link.publish_tree(tree_payload(1.0, [(0, "selector", "Root"), (1, "behaviour", "Idle")]))
+    link.publish_tree_status(tree_status_payload(1.1, "RR", "Idle"))
+    assert early.wait_for(TOPICS.tree_status).json()["status"] == "RR"
+    late = watchers(broker, [TOPICS.tree, TOPICS.tree_status])
+    message = late.wait_for(TOPICS.tree)
+    assert message.retain and message.json()["nodes"][1] == [1, "behaviour", "Idle"]
+    time.sleep(0.1)
+    assert late.on(TOPICS.tree_status) == []  # not retained
 
 
 def test_telemetry_and_events_are_published(broker: Mosquitto, links: Links, watchers: Watchers) -> None:

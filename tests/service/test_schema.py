@@ -23,6 +23,8 @@ from mailbot.service.schema import (
     parse_command,
     state_payload,
     telemetry_payload,
+    tree_payload,
+    tree_status_payload,
 )
 
 
@@ -154,9 +156,11 @@ def test_state_payload() -> None:
         "activity": "delivering",
         "mode": "robot",
         "battery_fraction": 0.812,
+        "charging": "unknown",
         "docked": False,
         "job": {"id": 3, "to": "ML", "eta_s": None, "path": ["UC", "ML"]},
         "queued": 2,
+        "faults": [],
     }
     idle = json.loads(
         state_payload(
@@ -208,6 +212,11 @@ def test_telemetry_payload() -> None:
         "heading_rad": 3.1416,
         "speed_mps": 0.4,
         "wall_m": None,
+        "wall_angle_rad": None,
+        "ir_m": [None, None],
+        "beacons": {},
+        "battery_v": None,
+        "battery_a": None,
         "hallway": ["UC", "ML"],
         "leg": 1,
     }
@@ -219,6 +228,61 @@ def test_telemetry_payload() -> None:
     assert data["x_m"] is None
     assert data["hallway"] is None
     assert data["leg"] is None
+
+
+def test_telemetry_carries_what_perception_sees() -> None:
+    data = json.loads(
+        telemetry_payload(
+            t=1,
+            x_m=0,
+            y_m=0,
+            heading_rad=0,
+            speed_mps=0,
+            wall_m=0.15049,
+            wall_angle_rad=-0.031234,
+            ir_m=(0.1512, None),
+            beacons={"B2": -71.26, "B1": -80.04},
+            battery_v=15.234,
+            battery_a=-0.8126,
+            hallway=None,
+            leg=None,
+        )
+    )
+    assert data["wall_m"] == 0.15
+    assert data["wall_angle_rad"] == -0.0312
+    assert data["ir_m"] == [0.151, None]
+    assert list(data["beacons"].items()) == [("B1", -80.0), ("B2", -71.3)]  # sorted, 0.1 dB
+    assert (data["battery_v"], data["battery_a"]) == (15.23, -0.813)
+
+
+def test_state_carries_charging_and_the_active_faults() -> None:
+    fault = {"fault": "cliff", "what": "a cliff sensor sees a drop", "do": "move it back"}
+    data = json.loads(
+        state_payload(
+            robot="mb",
+            t=1,
+            activity="idle",
+            mode="passive",
+            battery_fraction=0.5,
+            charging="trickle_charging",
+            docked=True,
+            job=None,
+            queued=0,
+            faults=[fault],
+        )
+    )
+    assert data["charging"] == "trickle_charging"
+    assert data["faults"] == [fault]
+
+
+def test_tree_payloads() -> None:
+    nodes = [(0, "selector", "Root"), (1, "behaviour", "A"), (1, "behaviour", "B")]
+    assert json.loads(tree_payload(2.0, nodes, sim_t=1.5)) == {
+        "t": 2.0,
+        "sim_t": 1.5,
+        "nodes": [[0, "selector", "Root"], [1, "behaviour", "A"], [1, "behaviour", "B"]],
+    }
+    assert json.loads(tree_status_payload(2.0, "RFR", "B")) == {"t": 2.0, "status": "RFR", "tip": "B"}
 
 
 @pytest.mark.parametrize("kind", ["accepted", "rejected", "job", "junction", "fault"])

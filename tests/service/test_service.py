@@ -36,6 +36,8 @@ class RecordingLink:
         self.states: list[dict[str, object]] = []
         self.telemetry: list[dict[str, object]] = []
         self.events: list[dict[str, object]] = []
+        self.trees: list[dict[str, object]] = []
+        self.tree_statuses: list[dict[str, object]] = []
 
     def commands(self) -> list[schema.Command]:
         taken, self.queued = self.queued, []
@@ -49,6 +51,12 @@ class RecordingLink:
 
     def publish_event(self, payload: bytes) -> None:
         self.events.append(json.loads(payload))
+
+    def publish_tree(self, payload: bytes) -> None:
+        self.trees.append(json.loads(payload))
+
+    def publish_tree_status(self, payload: bytes) -> None:
+        self.tree_statuses.append(json.loads(payload))
 
 
 @pytest.fixture(scope="module")
@@ -361,15 +369,30 @@ def test_the_wire_matches_the_documented_examples(tmap: TunnelMap, jobs: JobStor
     documented_state = next(e for e in examples if "activity" in e)
     documented_telemetry = next(e for e in examples if "x_m" in e)
     documented_event = next(e for e in examples if e.get("kind") == "accepted")
-    service, _, link, clock = make_service(tmap, jobs)
+    documented_fault = next(e for e in examples if e.get("kind") == "fault")["detail"]
+    documented_tree = next(e for e in examples if "nodes" in e)
+    documented_status = next(e for e in examples if "status" in e)
+    service, sim, link, clock = make_service(tmap, jobs)
     link.queued = [schema.Deliver(to="Robertson", request_id="w1"), schema.Pause(request_id="w2")]
     before = time.time()
     run_until(service, lambda: clock.now() > 2.0, 3)
-    assert link.states and link.telemetry and link.events
+    link.queued = [schema.Resume(request_id="w3")]
+    run_until(service, lambda: clock.now() > 4.0, 5)
+    sim.set_hazard(cliff=True)  # lifted over a drop: a fault, in the state and as an event
+    run_until(service, lambda: clock.now() > 4.5, 5)
+    assert link.states and link.telemetry and link.events and link.trees and link.tree_statuses
+    faults = [e["detail"] for e in link.events if e["kind"] == "fault"]
+    assert [f["fault"] for f in faults] == ["cliff"] and set(faults[0]) == set(documented_fault)
+    assert link.states[-1]["faults"] == [{k: v for k, v in faults[0].items() if k != "active"}]
+    shape = link.trees[-1]["nodes"]
+    assert all(len(s["status"]) == len(shape) for s in link.tree_statuses)
+    assert {s["tip"] for s in link.tree_statuses} >= {"FollowWall"}
     for published, documented in (
         *((s, documented_state) for s in link.states),
         *((t, documented_telemetry) for t in link.telemetry),
         *((e, documented_event) for e in link.events),
+        *((t, documented_tree) for t in link.trees),
+        *((s, documented_status) for s in link.tree_statuses),
     ):
         assert set(published) == set(documented) | {"sim_t"}
         assert before - 1 <= published["t"] <= time.time() + 1  # Unix seconds
