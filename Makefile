@@ -13,10 +13,12 @@ $(STAMP): pyproject.toml
 	$(BIN)/python -m pip install --quiet --disable-pip-version-check -e '.[dev]'
 	@touch $(STAMP)
 
-# One simulated delivery on the bundled carleton map, drawn to $(OUT)/sim.png.
+# One simulated delivery on the bundled carleton map, drawn to $(OUT)/sim.png: Steacie → Library,
+# 269 m through two junctions, a left at UC and a right at Azrieli/Tory (about 640 s simulated,
+# a minute of wall time).
 sim: $(STAMP)
 	@mkdir -p $(OUT)
-	$(BIN)/mailbot sim --map carleton --from UC --to Canal --seed 1 --plot $(OUT)/sim.png
+	$(BIN)/mailbot sim --map carleton --from Steacie --to Library --seed 1 --plot $(OUT)/sim.png
 
 # pytest exits 5 when it collects nothing; that must fail loudly, not look like a pass.
 test: $(STAMP)

@@ -24,7 +24,7 @@ from mailbot.perception.localiser import Localiser
 from mailbot.perception.pipeline import Perception
 from mapping.model import TunnelMap
 from mapping.planner import Leg, Route
-from trees import keys
+from trees import keys, snapshot
 
 PERIOD_S = 0.015
 #: The keys the runner writes every tick (the sensed inputs, and the stop a tick starts from),
@@ -65,34 +65,76 @@ class SafetyFilter:
 
 
 class Recorder:
-    """Each tick as one JSON line: time, blackboard values, tree statuses, the command sent."""
+    """Each tick as one JSON line: time, blackboard values, tree statuses, the command sent.
 
-    def __init__(self, stream: IO[str]) -> None:
+    With ``every`` N, only every N-th tick is written (``mailbot sim --record-every``): the first,
+    the (N+1)-th and so on, and the run's last tick too, so that a replay ends where the run ended.
+    A tick not written costs next to nothing: it is only held, the latest one, until the next tick
+    or :meth:`close`, which writes it. Close straight after the last tick, then: the held tick's line
+    is made from the tree and blackboard as they are when it is written.
+    """
+
+    def __init__(self, stream: IO[str], every: int = 1) -> None:
         self._stream = stream
+        self._every = _every(every)
+        self._ticks = 0  # ticks seen, written or not
+        self._held: tuple[float, py_trees.trees.BehaviourTree, DriveCommand] | None = None
+        self._shape_of: object = None  # the root whose shape was written last
 
     @classmethod
-    def to_file(cls, path: Path) -> Recorder:
+    def to_file(cls, path: Path, every: int = 1) -> Recorder:
+        every = _every(every)  # before the file is opened: a bad value must not leave it open
         try:
-            return cls(path.open("w", encoding="utf-8"))
+            return cls(path.open("w", encoding="utf-8"), every)
         except OSError as exc:
             raise MailbotError(f"{path}: cannot write the record: {exc.strerror or exc}") from None
 
     def write(self, t: float, tree: py_trees.trees.BehaviourTree, command: DriveCommand) -> None:
-        statuses = {
-            node.name: node.status.value for node in tree.root.iterate() if node.status.value != "INVALID"
-        }
-        board = {
+        """Record one tick: written now if it is an ``every``-th one, else held (see the class)."""
+        due = self._ticks % self._every == 0
+        self._ticks += 1
+        if due:
+            self._held = None
+            self._line(t, tree, command)
+        else:
+            self._held = (t, tree, command)
+
+    def _line(self, t: float, tree: py_trees.trees.BehaviourTree, command: DriveCommand) -> None:
+        """Write one tick's line: every key a line has is made here. The tree's shape
+        (``trees.snapshot``) is in the first line and whenever the tree is a new one; its statuses,
+        one letter per node, in every line."""
+        line: dict[str, Any] = {"t": round(t, 3), "command": asdict(command)}
+        if tree.root is not self._shape_of:
+            self._shape_of = tree.root
+            line["tree"] = snapshot.shape(tree.root)
+        line["tree_status"] = snapshot.statuses(tree.root)
+        frame = py_trees.blackboard.Blackboard.storage.get(keys.FRAME.path)
+        if isinstance(frame, SensorFrame):
+            base = frame.base
+            line["battery"] = {
+                "fraction": round(base.battery_fraction, 3),
+                "charging": base.charging_state.name.lower(),
+                "docked": base.home_base,
+            }
+        line["blackboard"] = {
             key.path: _jsonable(py_trees.blackboard.Blackboard.storage.get(key.path))
             for key in keys.ALL
             if key.path in py_trees.blackboard.Blackboard.storage and key not in (keys.FRAME,)
         }
-        self._stream.write(
-            json.dumps({"t": round(t, 3), "command": asdict(command), "tree": statuses, "blackboard": board})
-            + "\n"
-        )
+        self._stream.write(json.dumps(line) + "\n")
 
     def close(self) -> None:
+        """Write the held tick, if any (the run's last, when thinned), and close the file."""
+        if self._held is not None:
+            held, self._held = self._held, None
+            self._line(*held)
         self._stream.close()
+
+
+def _every(every: int) -> int:
+    if every < 1:
+        raise ValueError(f"Recorder every must be 1 or more (every tick), not {every}")
+    return every
 
 
 def _jsonable(value: Any) -> Any:

@@ -104,6 +104,7 @@ def simulate(
     max_speed: float = 0.45,
     config: Config | None = None,
     record: Path | None = None,
+    record_every: int = 1,
     progress: Callable[[float, float], None] | None = None,
     trace: Trace | None = None,
     max_sim_s: float | None = None,
@@ -114,6 +115,7 @@ def simulate(
 ) -> RunSummary:
     """``start`` and ``route`` override the station start and the shortest route (benchmarks
     start mid-hallway and drive routes no planner would choose, such as a u-turn and back).
+    ``record_every`` N writes only every N-th tick to ``record`` (and the last: ``Recorder``).
 
     Without ``start``, a robot leaving a dock station starts on the dock's contacts, else in the
     first hallway's lane by the origin. ``charge_fraction`` is the battery's charge at the start;
@@ -147,7 +149,7 @@ def simulate(
         params=params,
         charge_fraction=charge_fraction,
     )
-    recorder = Recorder.to_file(record) if record else None
+    recorder = Recorder.to_file(record, every=record_every) if record else None
     stack = build_stack(robot, clock, ctx, config, ir_profile=robot.ir_profile, recorder=recorder)
     stack.place(placement)
     runner = stack.runner

@@ -4,6 +4,11 @@ Everything here returns uncoloured text with no line longer than the width asked
 the same over SSH to the robot, in a log, or in a test; a caller may add colour. A map whose
 junctions all have positions is drawn on a character grid; any other map has no geometry worth
 drawing, so its sides are listed instead.
+
+A drawing may show the robot, as ``@``, at a position in map metres: the frame of
+:attr:`Junction.position`, which is also the frame of :mod:`mapping.geometry` (its hallway
+centrelines run between the junction positions and each junction's square is centred on its
+position), so a simulated or localised pose goes in as it is.
 """
 
 from __future__ import annotations
@@ -11,7 +16,8 @@ from __future__ import annotations
 import math
 import string
 import textwrap
-from collections.abc import Iterable
+from collections.abc import Collection, Iterable
+from dataclasses import dataclass
 
 from mapping.formats import format_number
 from mapping.model import SIDES, Junction, Side, TunnelMap
@@ -19,6 +25,7 @@ from mapping.planner import Route
 
 ROUTE_CHAR = "#"
 EDGE_CHAR = "."
+ROBOT_CHAR = "@"
 _KEY_ALPHABET = string.ascii_uppercase + string.ascii_lowercase + string.digits
 
 
@@ -39,13 +46,31 @@ def junction_keys(tmap: TunnelMap) -> dict[str, str]:
     }
 
 
-def draw(tmap: TunnelMap, route: Route | None = None, width: int = 78, height: int = 22) -> str:
+def draw(
+    tmap: TunnelMap,
+    route: Route | None = None,
+    width: int = 78,
+    height: int = 22,
+    *,
+    robot: tuple[float, float] | None = None,
+    grid_only: bool = False,
+) -> str:
     """The map on a ``width`` by ``height`` character grid, then a legend; a listing without positions.
 
     Characters are about twice as tall as wide, so a metre takes twice as many columns as rows.
     Route hallways are drawn last, in ``#``, so they stay visible where hallways cross. Below 10
-    columns nothing is legible, so narrower widths are treated as 10.
+    columns nothing is legible, so narrower widths are treated as 10. A route may be a single
+    junction (the robot is at its destination): no hallway is marked.
+
+    ``robot`` is the robot's position in map metres (the frame of :attr:`Junction.position`),
+    drawn as ``@`` on top of hallways and routes but never over a junction's key: see
+    :func:`_robot_cell` for where it goes then, and for a position outside the map. It must be
+    finite (ValueError otherwise); a map drawn as a listing has nowhere to show it, so there it
+    is left out. ``grid_only`` gives the drawing alone (or the listing that stands in for it),
+    without the legend and the route sentence; :func:`legend` gives the legend.
     """
+    if robot is not None and not all(math.isfinite(v) for v in robot):
+        raise ValueError(f"robot position {robot} is not finite")
     width = max(width, 10)
     junctions = list(tmap.junctions.values())
     if not junctions:
@@ -60,22 +85,42 @@ def draw(tmap: TunnelMap, route: Route | None = None, width: int = 78, height: i
         lines = [_fit(f"{head}: adjacency instead of a drawing", width), *_adjacency(tmap, width)]
     else:
         keys = junction_keys(tmap)
-        lines = [*_grid(tmap, keys, route, width, max(height, 3)), "", *_legend(tmap, keys, width)]
-    if route is not None:
+        lines = _grid(tmap, keys, route, width, max(height, 3), robot=robot)
+        if not grid_only:
+            lines += ["", *_legend(tmap, keys, width)]
+    if route is not None and not grid_only:
         lines += _wrap(f"route {' → '.join(route.path)}, {_length(route)}", width, "  ")
     return "\n".join(lines)
+
+
+def legend(tmap: TunnelMap, width: int = 78) -> list[str]:
+    """The lines :func:`draw` prints under the grid: each junction's key, id, name, flags and
+    beacon, in file order, none longer than ``width`` (treated as 10 when narrower, as there)."""
+    if not tmap.junctions:
+        return []
+    return _legend(tmap, junction_keys(tmap), max(width, 10))
 
 
 # ------------------------------------------------------------------- grid
 
 
-def _grid(tmap: TunnelMap, keys: dict[str, str], route: Route | None, width: int, height: int) -> list[str]:
+def _grid(
+    tmap: TunnelMap,
+    keys: dict[str, str],
+    route: Route | None,
+    width: int,
+    height: int,
+    *,
+    robot: tuple[float, float] | None = None,
+) -> list[str]:
     keylen = max(len(k) for k in keys.values())
     # Leave room round the edge for the dots of sides that leave the mapped area.
     stubs = any(other not in tmap.junctions for j in tmap.junctions.values() for _, other in j.neighbours())
     pad_c, pad_r = (3, 1) if stubs and width >= 30 and height >= 8 else (0, 0)
-    inner = _cells(tmap, width - keylen + 1 - 2 * pad_c, height - 2 * pad_r)
-    cells = {jid: (col + pad_c, row + pad_r) for jid, (col, row) in inner.items()}
+    points = {jid: j.position for jid, j in tmap.junctions.items() if j.position is not None}
+    cols, rows = width - keylen + 1 - 2 * pad_c, height - 2 * pad_r
+    projection = _Projection.fit(points.values(), cols, rows, pad_c, pad_r)
+    cells = _cells(points, projection, cols, rows)
     grid = [[" "] * width for _ in range(height)]
     on_route: set[frozenset[str]] = set()
     if route is not None:
@@ -89,10 +134,15 @@ def _grid(tmap: TunnelMap, keys: dict[str, str], route: Route | None, width: int
         char = ROUTE_CHAR if frozenset((a, b)) in on_route else None
         for col, row, slope in _line(cells[a], cells[b]):
             grid[row][col] = char or slope
+    key_cells: dict[tuple[int, int], tuple[float, float]] = {}  # each key's cells: its junction's position
     for jid, (col, row) in cells.items():
         for i, ch in enumerate(keys[jid]):
             if col + i < width:
                 grid[row][col + i] = ch
+                key_cells[col + i, row] = points[jid]
+    if robot is not None:
+        col, row = _robot_cell(projection, robot, key_cells, width, height)
+        grid[row][col] = ROBOT_CHAR
     lines = ["".join(row).rstrip() for row in grid]
     while lines and not lines[-1]:
         lines.pop()
@@ -101,27 +151,61 @@ def _grid(tmap: TunnelMap, keys: dict[str, str], route: Route | None, width: int
     return lines
 
 
-def _cells(tmap: TunnelMap, cols: int, rows: int) -> dict[str, tuple[int, int]]:
-    """Grid cells for the junctions, nudged apart where two would share a cell."""
-    points = {jid: j.position for jid, j in tmap.junctions.items() if j.position is not None}
-    xs = [p[0] for p in points.values()]
-    ys = [p[1] for p in points.values()]
-    span_x, span_y = max(xs) - min(xs), max(ys) - min(ys)
-    scales = [
-        (cols - 1) / span_x if span_x > 0 else math.inf,
-        2 * (rows - 1) / span_y if span_y > 0 else math.inf,
-    ]
-    scale = min(scales) if min(scales) < math.inf else 0.0
+@dataclass(frozen=True, slots=True)
+class _Projection:
+    """Map metres to grid cells: ``scale`` columns (and half as many rows) a metre, the map's
+    top-left corner (least x, greatest y) on cell ``(col0, row0)``; y grows up, rows down."""
+
+    min_x: float
+    max_y: float
+    scale: float
+    col0: int = 0
+    row0: int = 0
+
+    @classmethod
+    def fit(
+        cls, points: Collection[tuple[float, float]], cols: int, rows: int, col0: int = 0, row0: int = 0
+    ) -> _Projection:
+        """The largest scale that puts every point in ``cols`` by ``rows`` cells from the corner."""
+        xs = [p[0] for p in points]
+        ys = [p[1] for p in points]
+        span_x, span_y = max(xs) - min(xs), max(ys) - min(ys)
+        scales = [
+            (cols - 1) / span_x if span_x > 0 else math.inf,
+            2 * (rows - 1) / span_y if span_y > 0 else math.inf,
+        ]
+        scale = min(scales) if min(scales) < math.inf else 0.0
+        # Once per drawing: the bounds recomputed per junction made the layout quadratic.
+        return cls(min(xs), max(ys), scale, col0, row0)
+
+    def offset(self, x: float, y: float) -> tuple[float, float]:
+        """Columns right of and rows below the corner, unrounded (``col0``/``row0`` not added)."""
+        return (x - self.min_x) * self.scale, (self.max_y - y) * self.scale / 2
+
+    def cell(self, x: float, y: float) -> tuple[int, int]:
+        """The grid cell (column, row) of a point; off the grid for a point outside the box fitted."""
+        # Rounded before the corner is added, so a cell never depends on the padding's parity.
+        col = round((x - self.min_x) * self.scale)
+        row = round((self.max_y - y) * self.scale / 2)
+        return col + self.col0, row + self.row0
+
+
+def _cells(
+    points: dict[str, tuple[float, float]], projection: _Projection, cols: int, rows: int
+) -> dict[str, tuple[int, int]]:
+    """Grid cells for the junctions, nudged apart (within ``cols`` by ``rows`` from the corner)
+    where two would share a cell."""
     cells: dict[str, tuple[int, int]] = {}
     taken: set[tuple[int, int]] = set()
-    min_x, max_y = min(xs), max(ys)  # once: recomputed per junction they made the layout quadratic
+    left, top = projection.col0, projection.row0
+    right, bottom = left + cols, top + rows
     for jid, (x, y) in points.items():
-        col, row = round((x - min_x) * scale), round((max_y - y) * scale / 2)
+        col, row = projection.cell(x, y)
         near = sorted(
             (
                 (c, r)
-                for c in range(max(0, col - 2), min(cols, col + 3))
-                for r in range(max(0, row - 1), min(rows, row + 2))
+                for c in range(max(left, col - 2), min(right, col + 3))
+                for r in range(max(top, row - 1), min(bottom, row + 2))
             ),
             key=lambda cell: (abs(cell[0] - col) + 2 * abs(cell[1] - row), cell),
         )
@@ -129,6 +213,81 @@ def _cells(tmap: TunnelMap, cols: int, rows: int) -> dict[str, tuple[int, int]]:
         cells[jid] = cell
         taken.add(cell)
     return cells
+
+
+def _robot_cell(
+    projection: _Projection,
+    robot: tuple[float, float],
+    keys: dict[tuple[int, int], tuple[float, float]],
+    width: int,
+    height: int,
+) -> tuple[int, int]:
+    """Where ``@`` goes for the robot at ``robot`` (map metres), given the cells holding keys
+    (each with the position of the junction whose key it is).
+
+    The cell the position maps to, by the junctions' own scale, clamped into the grid (so a
+    position outside the map's bounding box, past any padding, sits on the grid's edge). When a
+    junction's key holds that cell, the first free cell past the key in the direction the robot is
+    from that junction (one of eight, seen with rows twice as tall as columns; to the right when
+    the robot is on the junction's very position), which is the hallway the robot is on when it
+    has just left or nearly reached the junction; when that runs into another key or off the grid,
+    the free cell nearest the position. Only on a grid that is all keys does ``@`` cover one.
+    """
+    fc, fr = projection.offset(*robot)
+    col = min(max(round(fc) + projection.col0, 0), width - 1)
+    row = min(max(round(fr) + projection.row0, 0), height - 1)
+    junction = keys.get((col, row))
+    if junction is None:
+        return col, row
+    jc, jr = projection.offset(*junction)
+    across, down = fc - jc, 2 * (fr - jr)
+    if across == down == 0:
+        across = 1.0
+    angle = math.degrees(math.atan2(abs(down), abs(across)))
+    sc = (1 if across > 0 else -1) if angle < 67.5 else 0
+    sr = (1 if down > 0 else -1) if angle > 22.5 else 0
+    keylen = max(_run(keys, col, row, 1) + _run(keys, col, row, -1) - 1, 1)
+    for step in range(1, keylen + 1):
+        c, r = col + step * sc, row + step * sr
+        if not (0 <= c < width and 0 <= r < height):
+            break
+        if (c, r) not in keys:
+            return c, r
+    point = (min(max(fc + projection.col0, 0), width - 1), min(max(fr + projection.row0, 0), height - 1))
+    return _nearest_free(keys, (col, row), point, width, height)
+
+
+def _run(keys: Collection[tuple[int, int]], col: int, row: int, step: int) -> int:
+    """How many key cells in a row from ``(col, row)`` (included) going ``step`` along the row."""
+    n = 0
+    while (col + n * step, row) in keys:
+        n += 1
+    return n
+
+
+def _nearest_free(
+    keys: Collection[tuple[int, int]],
+    centre: tuple[int, int],
+    point: tuple[float, float],
+    width: int,
+    height: int,
+) -> tuple[int, int]:
+    """The grid cell without a key nearest ``point`` (rows count double; ties to the upper, then
+    the left one), searched in rings round ``centre``, the cell within half a cell of ``point``;
+    ``centre`` itself when every cell has a key."""
+    col, row = centre
+    best: tuple[float, int, int] | None = None
+    for radius in range(1, max(width, height) + 1):
+        if best is not None and radius - 0.5 > best[0]:
+            break  # every cell of this ring and beyond is at least radius - 0.5 from the point
+        for c in range(max(col - radius, 0), min(col + radius, width - 1) + 1):
+            edge = abs(c - col) == radius
+            for r in range(row - radius, row + radius + 1) if edge else (row - radius, row + radius):
+                if 0 <= r < height and (c, r) not in keys:
+                    candidate = (math.hypot(c - point[0], 2 * (r - point[1])), r, c)
+                    if best is None or candidate < best:
+                        best = candidate
+    return (best[2], best[1]) if best is not None else centre
 
 
 def _line(start: tuple[int, int], end: tuple[int, int]) -> Iterable[tuple[int, int, str]]:

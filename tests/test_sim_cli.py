@@ -124,6 +124,84 @@ def test_sim_record_where_nothing_can_be_written_is_one_line(capsys: pytest.Capt
     assert err == "/proc/run.jsonl: cannot write the record: No such file or directory\n"
 
 
+#: Two stations 12 m apart: a delivery of ~2000 ticks (30 s simulated) for the record tests.
+TINY_JUNCTIONS = (
+    "Junction ID,North Beacon ID,North Junction ID,East Beacon ID,East Junction ID,South Beacon ID,"
+    "South Junction ID,West Beacon ID,West Junction ID,Name,X,Y,Bearing,Station,Dock\n"
+    "A,none,none,none,B,none,none,none,none,,0,0,,yes,no\n"
+    "B,none,none,none,none,none,none,none,A,,12,0,,yes,no\n"
+)
+
+
+@pytest.mark.slow
+def test_sim_record_every_thins_the_record(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    tiny = tmp_path / "tiny"
+    tiny.mkdir()
+    (tiny / "junctions.csv").write_text(TINY_JUNCTIONS, encoding="utf-8")
+    (tiny / "hallways.csv").write_text("A,B,Length,Width\nA,B,12,2.5\n", encoding="utf-8")
+    records = {}
+    for every in (1, 10):
+        path = tmp_path / f"every{every}.jsonl"
+        code, _, err = run(
+            capsys, "sim", "--map", str(tiny), "--json", "--record", str(path), "--record-every", str(every)
+        )
+        assert code == 0, err
+        records[every] = [json.loads(line) for line in path.read_text(encoding="utf-8").splitlines()]
+    full, thinned = records[1], records[10]
+    assert len(full) > 1000
+    assert 0.09 < len(thinned) / len(full) < 0.11
+    # The first tick and the last: a replay starts and ends where the run did.
+    assert thinned[0]["t"] == full[0]["t"] == 0.0
+    assert thinned[-1]["t"] == full[-1]["t"]
+    assert thinned[-1] == full[-1] and thinned[-1]["blackboard"]["/mission/outcome"]["delivered"]
+    # Between them, every tenth tick, each line as the unthinned record has it.
+    assert thinned[: len(full[::10])] == full[::10]
+    assert len(thinned) == len(full[::10]) + (len(full) % 10 != 1)
+
+
+@pytest.mark.parametrize(
+    "argv",
+    [
+        ["--record", "run.jsonl", "--record-every", "0"],
+        ["--record", "run.jsonl", "--record-every", "10001"],
+        ["--record", "run.jsonl", "--record-every", "ten"],
+        ["--record-every", "10"],
+        ["--record-every", "1"],  # even the default, said out loud, needs a record to apply to
+    ],
+)
+def test_sim_record_every_usage_errors_exit_2(
+    argv: list[str], tmp_path: Path, capsys: pytest.CaptureFixture[str], monkeypatch: pytest.MonkeyPatch
+) -> None:
+    monkeypatch.chdir(tmp_path)
+    with pytest.raises(SystemExit) as exited:
+        main(["sim", "--from", "UC", "--to", "Canal", *argv])
+    assert exited.value.code == 2
+    out, err = capsys.readouterr()
+    assert out == ""
+    # argparse's usage synopsis, then the one line that says what is wrong.
+    [error] = [line for line in err.splitlines() if "error" in line]
+    assert error.startswith("mailbot sim: error: argument --record-every: ") and err.endswith(error + "\n")
+    assert "Traceback" not in err
+    assert list(tmp_path.iterdir()) == []  # nothing ran, nothing was written
+
+
+@pytest.mark.slow
+def test_sim_record_every_without_record_prints_no_traceback(tmp_path: Path) -> None:
+    without_debug = {k: v for k, v in os.environ.items() if k != "MAILBOT_DEBUG"}
+    result = subprocess.run(
+        [sys.executable, "-m", "mailbot.cli", "sim", "--from", "UC", "--to", "Canal", "--record-every", "10"],
+        capture_output=True,
+        text=True,
+        env={**without_debug, config.CONFIG_ENV: str(tmp_path / "absent.toml")},
+        timeout=60,
+    )
+    assert result.returncode == 2 and result.stdout == ""
+    assert "Traceback" not in result.stderr
+    assert (
+        result.stderr.splitlines()[-1] == "mailbot sim: error: argument --record-every: needs --record FILE"
+    )
+
+
 def test_sim_unknown_junction_is_one_line(capsys: pytest.CaptureFixture[str]) -> None:
     code, out, err = run(capsys, "sim", "--from", "Nowhere", "--to", "Canal", "--json")
     assert code == 1 and out == ""

@@ -120,7 +120,7 @@ def parse_broker(text: str, default_port: int) -> tuple[str, int]:
     return host, int(port)
 
 
-def _station(tmap: TunnelMap, name: str | None, cfg: Config) -> str:
+def station_of(tmap: TunnelMap, name: str | None, cfg: Config) -> str:
     name = name or cfg.service.home or None
     if name is None:
         first = next((j.id for j in tmap.junctions.values() if j.station), None)
@@ -158,7 +158,7 @@ def _run(args: argparse.Namespace) -> int:
     # Checked before anything opens: a bad password file must stop the service with nothing started.
     access = None if args.offline else broker_access(args, cfg, cfg.service.robot_id)
     tmap = store.load(cfg.service.map).require_valid()
-    home = _station(tmap, args.at, cfg)
+    home = station_of(tmap, args.at, cfg)
     jobs = JobStore.open(jobs_path(args, cfg))
     # Where the robot is: --at when given, else where it was when the service last stopped.
     remembered = None if args.at else remembered_place(jobs, tmap)

@@ -35,6 +35,8 @@ if TYPE_CHECKING:
 
 #: The ``progress`` callback of ``simulate()``: (distance driven, route length), metres.
 Progress = Callable[[float, float], None]
+#: ``--record-every``'s most: a line every 150 s of simulated time, sparser than any replay wants.
+MAX_RECORD_EVERY = 10_000
 
 
 def register(verbs: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
@@ -53,8 +55,14 @@ def register(verbs: argparse._SubParsersAction[argparse.ArgumentParser]) -> None
     sim.add_argument("--max-speed", type=speed, default=0.45, metavar="V", help="m/s (default 0.45)")
     sim.add_argument("--json", action="store_true", help="print the summary as one JSON object")
     sim.add_argument("--plot", metavar="FILE", help="draw the run to FILE.png or FILE.svg")
-    sim.add_argument("--record", metavar="FILE", help="write every tick to FILE.jsonl")
-    sim.set_defaults(handler=_sim)
+    sim.add_argument("--record", metavar="FILE", help="write each tick to FILE.jsonl (see --record-every)")
+    sim.add_argument(
+        "--record-every",
+        type=count(1, MAX_RECORD_EVERY),
+        metavar="N",
+        help="with --record, write every N-th tick only, and the last (default 1: every tick)",
+    )
+    sim.set_defaults(handler=_sim, usage_error=sim.error)
 
 
 def endpoints(tmap: TunnelMap, origin: str | None, destination: str | None) -> tuple[str, str]:
@@ -101,6 +109,8 @@ def _sim(args: argparse.Namespace) -> int:
     from mapping.geometry import build_geometry
     from mapping.planner import plan
 
+    if args.record_every is not None and args.record is None:
+        args.usage_error("argument --record-every: needs --record FILE")  # exits 2
     plot_path = Path(args.plot) if args.plot else None
     if plot_path is not None:
         from mailbot.plot import check_plot_path
@@ -126,6 +136,7 @@ def _sim(args: argparse.Namespace) -> int:
             max_speed=args.max_speed,
             config=config,
             record=record,
+            record_every=args.record_every or 1,
             progress=progress,
             trace=trace,
         )

@@ -2,13 +2,16 @@
 
 from __future__ import annotations
 
+import math
 from dataclasses import replace
+from functools import cache
 
 import pytest
 
+from mapping import store
 from mapping.model import Exit, Junction, Side, TunnelMap
 from mapping.planner import plan
-from mapping.terminal import ROUTE_CHAR, describe, describe_route, draw, junction_keys
+from mapping.terminal import ROBOT_CHAR, ROUTE_CHAR, describe, describe_route, draw, junction_keys, legend
 from tests.mapping import sample_maps
 
 
@@ -223,3 +226,235 @@ def test_keys_stay_unique_past_two_characters() -> None:
     assert len(set(keys.values())) == 700
     assert {len(k) for k in keys.values()} == {3}
     assert list(keys.values())[:2] == ["AAA", "AAB"]
+
+
+# ------------------------------------------------------------------ the robot, the panel
+
+
+@cache
+def carleton() -> TunnelMap:
+    return store.load("carleton").map
+
+
+def position(tmap: TunnelMap, jid: str) -> tuple[float, float]:
+    pos = tmap.junctions[jid].position
+    assert pos is not None
+    return pos
+
+
+def robot_at(grid: list[str]) -> tuple[int, int]:
+    """(column, row) of the one ``@``."""
+    assert sum(line.count(ROBOT_CHAR) for line in grid) == 1, grid
+    return find(grid, ROBOT_CHAR)
+
+
+#: ``draw(carleton())`` as it was before the robot, ``grid_only`` and :func:`legend` were added.
+CARLETON_78X22 = r"""
+  O\\
+     \N\
+        \\\
+           \J\\
+           /   \\\\
+          /        \\I\
+        //             \\\\
+       /                   \H\
+      K                    /  \\\
+    //                    /      \\\
+   L                     /          \F\
+  /            D--------E           /  \\G
+ /                \C--             /
+M                  |              /
+                   |             /
+                    |          //
+                    |         /
+                    B        /
+                     \      /
+                      \\   /
+                        \ /
+                         A
+
+A  Loeb             Loeb Building           [station]
+B  Southam          Southam Hall            [station]
+C  TunnelJunction   Tunnel junction         [station]
+D  Library          MacOdrum Library        [station]
+E  Azrieli/Tory     Azrieli Theatre / Tory  [station]
+F  Steacie          Steacie                 [station]
+G  Richcraft        Richcraft Hall          [station]
+H  UC               University Centre       [station] [dock]  beacon UC
+I  Canal            Canal Building          [station] [dock]  beacon Canal
+J  Nicol            Nicol Building          [station]         beacon Nicol
+K  Mackenzie/Minto  Mackenzie / Minto CASE  [station] [dock]  beacon Mackenzi…
+L  Frontenac        Frontenac House         [station]         beacon Frontenac
+M  ResComms         Residence Commons       [station] [dock]  beacon ResComms
+N  CTTC             CTTC                    [station]         beacon CTTC
+O  Robertson        Robertson Hall          [station]         beacon Robertson
+"""[1:-1]
+
+
+def test_drawing_without_a_robot_is_unchanged() -> None:
+    assert draw(carleton()) == CARLETON_78X22
+    assert draw(carleton(), robot=None, grid_only=False) == CARLETON_78X22
+
+
+@pytest.mark.parametrize(("width", "height"), [(40, 12), (78, 22)])
+@pytest.mark.parametrize(
+    ("ends", "middle"), [("AB", (15.0, 0.0)), ("BC", (30.0, 10.0)), ("CE", (45.0, 20.0))]
+)
+def test_robot_midway_is_between_the_two_junctions(
+    width: int, height: int, ends: str, middle: tuple[float, float]
+) -> None:
+    grid = draw(placed_map(), width=width, height=height, robot=middle, grid_only=True).splitlines()
+    (c0, r0), (c1, r1) = find(grid, ends[0]), find(grid, ends[1])
+    col, row = robot_at(grid)
+    assert min(c0, c1) <= col <= max(c0, c1) and min(r0, r1) <= row <= max(r0, r1)
+    assert (col, row) not in {(c0, r0), (c1, r1)}
+    assert abs(col - (c0 + c1) / 2) <= 0.5 and abs(row - (r0 + r1) / 2) <= 0.5
+    for key in "ABCDE":
+        find(grid, key)  # no key covered
+
+
+@pytest.mark.parametrize(("width", "height"), [(40, 12), (78, 22)])
+@pytest.mark.parametrize("metres", [0.1, 3.0])  # within B's cell, then a cell or more away
+@pytest.mark.parametrize(("dx", "dy"), [(-1, 0), (1, 0), (0, 1), (0, -1)])
+def test_robot_is_on_the_side_of_the_junction_it_is_on(
+    width: int, height: int, metres: float, dx: int, dy: int
+) -> None:
+    bx, by = position(placed_map(), "j2")  # B, where four ways meet (south is open floor)
+    grid = draw(
+        placed_map(), width=width, height=height, robot=(bx + dx * metres, by + dy * metres), grid_only=True
+    ).splitlines()
+    (kc, kr), (col, row) = find(grid, "B"), robot_at(grid)
+    assert (col > kc, col < kc, row < kr, row > kr) == (dx > 0, dx < 0, dy > 0, dy < 0)  # rows grow down
+
+
+def test_robot_on_a_junction_goes_just_right_of_its_key() -> None:
+    tmap = placed_map()
+    for key, jid in zip("ABCDE", tmap.junctions, strict=True):
+        grid = draw(tmap, robot=position(tmap, jid), grid_only=True).splitlines()
+        col, row = find(grid, key)
+        assert robot_at(grid) == (col + 1, row)
+
+
+def test_robot_beside_a_key_of_two_characters_is_past_both() -> None:
+    tmap = TunnelMap()
+    for i in range(70):
+        tmap.add_junction(Junction(f"j{i}", position=(float(i % 10) * 10, float(i // 10) * 10)))
+    key = junction_keys(tmap)["j32"]
+    for dx, past in [(0.0, 2), (0.4, 2), (-0.4, -1)]:
+        grid = draw(tmap, width=40, height=12, robot=(20.0 + dx, 30.0), grid_only=True).splitlines()
+        hits = [(line.index(key), row) for row, line in enumerate(grid) if key in line]
+        assert len(hits) == 1
+        col, row = hits[0]
+        assert robot_at(grid) == (col + past, row)
+
+
+def test_robot_is_drawn_over_hallways_but_never_over_a_key() -> None:
+    """At every junction and along every hallway of carleton, the drawing with the robot is the
+    drawing without it but for one cell, which is not a key's and now holds ``@``."""
+    tmap = carleton()
+    plain = draw(tmap, grid_only=True).splitlines()
+    width = max(len(line) for line in plain) + 2
+    padded = [line.ljust(width) for line in plain]
+    keys = set(junction_keys(tmap).values())
+    points = [position(tmap, jid) for jid in tmap.junctions]
+    for a, b in tmap.graph.edges:
+        (xa, ya), (xb, yb) = position(tmap, a), position(tmap, b)
+        points += [(xa + (xb - xa) * t, ya + (yb - ya) * t) for t in (0.02, 0.25, 0.5, 0.75, 0.98)]
+    for point in points:
+        grid = [line.ljust(width) for line in draw(tmap, robot=point, grid_only=True).splitlines()]
+        assert len(grid) == len(padded)
+        changed = [
+            (col, row)
+            for row, (old, new) in enumerate(zip(padded, grid, strict=True))
+            for col, (was, now) in enumerate(zip(old, new, strict=True))
+            if was != now
+        ]
+        assert len(changed) == 1, point
+        col, row = changed[0]
+        assert grid[row][col] == ROBOT_CHAR and padded[row][col] not in keys
+
+
+def test_robot_is_drawn_over_the_route() -> None:
+    tmap = placed_map()
+    route = plan(tmap, "mail", "lib")
+    grid = draw(tmap, route, robot=(15.0, 0.0), grid_only=True).splitlines()
+    col, row = robot_at(grid)
+    assert grid[row][col - 1] == grid[row][col + 1] == ROUTE_CHAR
+
+
+@pytest.mark.parametrize(("width", "height"), [(40, 12), (78, 22)])
+def test_robot_outside_the_map_is_clamped_to_the_edge(width: int, height: int) -> None:
+    far = 1e6
+    for tmap in (placed_map(), carleton()):
+        for (x, y), (at_col, at_row) in [
+            ((-far, -far), ("left", "bottom")),
+            ((far, far), ("right", "top")),
+            ((-far, far), ("left", "top")),
+            ((far, -far), ("right", "bottom")),
+        ]:
+            text = draw(tmap, width=width, height=height, robot=(x, y), grid_only=True)
+            grid = text.splitlines()
+            col, row = robot_at(grid)
+            assert col == (0 if at_col == "left" else width - 1)
+            assert row == (0 if at_row == "top" else len(grid) - 1)
+            assert len(grid) <= height and max(len(line) for line in grid) <= width
+    # Out along one axis only: on the edge, level with where it is along the other.
+    grid = draw(placed_map(), robot=(-far, 0.0), grid_only=True).splitlines()
+    assert robot_at(grid) == (0, find(grid, "A")[1])
+
+
+@pytest.mark.parametrize(("width", "height"), [(40, 12), (78, 22)])
+def test_lines_fit_with_robot_route_and_panel(width: int, height: int) -> None:
+    tmap = carleton()
+    ids = list(tmap.junctions)
+    route = plan(tmap, ids[0], ids[-1])
+    xs = [position(tmap, jid)[0] for jid in ids]
+    ys = [position(tmap, jid)[1] for jid in ids]
+    robots = [None, position(tmap, ids[3]), (min(xs) - 500, max(ys) + 500), (max(xs) + 1, min(ys) - 1)]
+    for robot in robots:
+        full = draw(tmap, route, width=width, height=height, robot=robot)
+        panel = draw(tmap, route, width=width, height=height, robot=robot, grid_only=True)
+        assert max(len(line) for line in full.splitlines()) <= width
+        assert max(len(line) for line in panel.splitlines()) <= width
+        assert len(panel.splitlines()) <= height
+        assert all(len(line) <= width for line in legend(tmap, width))
+
+
+def test_grid_only_is_the_drawing_without_legend_or_route() -> None:
+    tmap = placed_map()
+    route = plan(tmap, "mail", "lib")
+    full = draw(tmap, route, robot=(15.0, 0.0))
+    panel = draw(tmap, route, robot=(15.0, 0.0), grid_only=True)
+    grid, below = grid_and_legend(full)
+    assert panel.splitlines() == grid
+    assert below == [*legend(tmap), "route mail → j2 → j4 → lib, 80 m"]
+    assert "" not in panel.splitlines() and "route" not in panel
+    assert not any(name in panel for name in ("Mail room", "Tory", "Library"))
+    assert legend(tmap, 30) == grid_and_legend(draw(tmap, width=30))[1]
+    assert legend(TunnelMap()) == []
+
+
+def test_grid_only_of_a_map_without_positions_is_its_listing() -> None:
+    tmap = unplaced_map()
+    route = plan(tmap, "1", "4")
+    assert draw(tmap, route, grid_only=True) == draw(tmap)
+    assert draw(tmap, robot=(0.0, 0.0)) == draw(tmap)  # nowhere to show the robot
+
+
+def test_route_of_one_junction_robot_at_its_destination() -> None:
+    tmap = placed_map()
+    route = plan(tmap, "j4", "j4")
+    assert route.path == ("j4",)
+    text = draw(tmap, route, robot=position(tmap, "j4"))
+    grid, below = grid_and_legend(text)
+    assert ROUTE_CHAR not in text
+    assert below[-1] == "route j4, 0 m"
+    dc, dr = find(grid, "D")
+    assert robot_at(grid) == (dc + 1, dr)
+    assert draw(tmap, route, grid_only=True) == draw(tmap, grid_only=True)
+
+
+@pytest.mark.parametrize("bad", [(math.nan, 0.0), (0.0, math.inf), (-math.inf, math.nan)])
+def test_robot_position_must_be_finite(bad: tuple[float, float]) -> None:
+    with pytest.raises(ValueError, match="not finite"):
+        draw(placed_map(), robot=bad)

@@ -1,0 +1,270 @@
+"""``mailbot dash``: the operator's dashboard (Textual), one app whatever the source.
+
+The source's threads fill an ``Inbox``; the first message into an empty inbox posts ``Arrived``,
+and its handler files everything waiting into the ``Fleet`` and redraws the panels of the robot
+shown. No handler waits on I/O: a command is handed to the source, and the robot's answer
+(``accepted`` or ``rejected``) comes back as an event, shown in the log and as a notification.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import contextlib
+import signal
+import time
+from pathlib import Path
+from typing import IO, Any, ClassVar
+
+from textual.app import App, ComposeResult
+from textual.binding import Binding, BindingType
+from textual.containers import Horizontal, Vertical
+from textual.message import Message
+from textual.widgets import Footer
+
+from mapping.model import TunnelMap
+from tui.model import Fleet, LogLine, RobotView
+from tui.panels import Banner, EventLog, JobsPanel, MapPanel, RobotBar, SensorsPanel, TreePanel
+from tui.replay import ReplaySource
+from tui.screens import ConfirmScreen, DeliverScreen
+from tui.sources import Inbox, Source
+
+#: The commands a replay cannot send.
+COMMANDS = frozenset({"deliver", "cancel", "pause", "resume", "dock", "estop", "release"})
+#: What only a replay does.
+PLAYER = frozenset({"play", "step", "seek", "faster"})
+
+
+class Arrived(Message):
+    """Messages wait in the inbox."""
+
+
+class DashApp(App[None]):
+    TITLE = "mailbot dash"
+    ENABLE_COMMAND_PALETTE = False  # its key would take footer room from the robot's controls
+    CSS = """
+    Screen { layout: vertical; }
+    RobotBar { height: 1; background: $panel; }
+    Banner { height: auto; max-height: 4; }
+    #main { height: 1fr; }
+    #left { width: 3fr; }
+    #right { width: 2fr; min-width: 30; }
+    MapPanel { height: 3fr; min-height: 6; border: round $primary; border-title-align: left; }
+    EventLog { height: 2fr; min-height: 4; border: round $primary; }
+    TreePanel { height: 2fr; min-height: 5; border: round $primary; }
+    SensorsPanel { border: round $primary; }
+    JobsPanel { height: 1fr; min-height: 4; border: round $primary; }
+    """
+    BINDINGS: ClassVar[list[BindingType]] = [
+        Binding("e", "estop", "STOP", priority=True),
+        Binding("E", "release", "release"),
+        Binding("d", "deliver", "deliver"),
+        Binding("c", "cancel", "cancel"),
+        Binding("p", "pause", "pause"),
+        Binding("r", "resume", "resume"),
+        Binding("k", "dock", "dock"),
+        Binding("tab", "next_robot", "next"),
+        Binding("space", "play", "play/pause"),
+        Binding("full_stop", "step", "step"),
+        Binding("left", "seek(-10)", "-10s"),
+        Binding("right", "seek(10)", "+10s"),
+        Binding("plus", "faster(1)", "faster"),
+        Binding("minus", "faster(-1)", "slower"),
+        Binding("q", "quit", "quit"),
+    ]
+
+    def __init__(
+        self, source: Source, tmap: TunnelMap, *, robot: str | None = None, trace: IO[str] | None = None
+    ) -> None:
+        super().__init__()
+        self.source = source
+        self.tmap = tmap
+        self.fleet = Fleet()
+        self.selected: str | None = robot
+        self.inbox = Inbox(self._wake)
+        self.pending: dict[str, str] = {}  # request id → what was asked, until answered
+        self.answers: list[str] = []  # every answer shown, in order (tests and the trace read it)
+        self._trace = trace
+        self._stations = sorted(
+            (
+                (j.id, j.name if j.name and j.name != j.id else j.id)
+                for j in tmap.junctions.values()
+                if j.station
+            ),
+            key=lambda s: s[1].lower(),
+        )
+
+    # ------------------------------------------------------------------ layout
+
+    def compose(self) -> ComposeResult:
+        yield RobotBar(id="robots")
+        yield Banner(id="banner")
+        with Horizontal(id="main"):
+            with Vertical(id="left"):
+                yield MapPanel(self.tmap, id="map")
+                yield EventLog(id="log")
+            with Vertical(id="right"):
+                yield TreePanel(id="tree")
+                yield SensorsPanel(id="sensors")
+                yield JobsPanel(id="jobs")
+        yield Footer()
+
+    def on_mount(self) -> None:
+        self.query_one(MapPanel).border_title = "map"
+        self.query_one(EventLog).border_title = "events"
+        self.query_one(TreePanel).border_title = "tree"
+        self.query_one(SensorsPanel).border_title = "sensors"
+        self.query_one(JobsPanel).border_title = "jobs"
+        with contextlib.suppress(NotImplementedError, RuntimeError):  # the terminal went away: end
+            asyncio.get_running_loop().add_signal_handler(signal.SIGHUP, self.exit)
+        self.set_interval(1.0, self._redraw)  # "offline since", and sizes settling
+        self.source.start(self.inbox)
+        self._redraw()
+
+    def on_unmount(self) -> None:
+        self.source.close()
+
+    def on_resize(self) -> None:
+        self.call_after_refresh(self._redraw)
+
+    # ------------------------------------------------------------------ messages in
+
+    def _wake(self) -> None:
+        self.post_message(Arrived())
+
+    def on_arrived(self, message: Arrived) -> None:
+        self.take(self.inbox.drain())
+
+    def take(self, messages: list[Any]) -> None:
+        """File ``messages`` (``Incoming``) and redraw what they changed."""
+        shown_changed = False
+        states: list[float] = []
+        for incoming in messages:
+            view = self.fleet.apply(incoming)
+            if view is None:
+                shown_changed = True  # the link's news: the banner
+                continue
+            if self.selected is None:
+                self.selected = view.robot
+            if view.robot == self.selected:
+                shown_changed = True
+                if incoming.topic == "state" and isinstance(incoming.payload.get("t"), int | float):
+                    states.append(float(incoming.payload["t"]))
+            self._answered(view)
+        self.query_one(RobotBar).show(self.fleet, self.selected, self.source.description)
+        if shown_changed:
+            self._redraw()
+        if states and self._trace is not None:
+            received = time.time()
+            self.call_after_refresh(self._painted, states, received)
+
+    def _painted(self, published: list[float], received: float) -> None:
+        """The trace (``--trace FILE``): when each state shown was published, taken and on screen."""
+        assert self._trace is not None
+        painted = time.time()
+        for t in published:
+            self._trace.write(f"{t:.3f} {received:.3f} {painted:.3f}\n")
+        self._trace.flush()
+
+    def _answered(self, view: RobotView) -> None:
+        for request in [r for r in self.pending if r in view.answers]:
+            asked = self.pending.pop(request)
+            line = view.answers[request]
+            self.answers.append(f"{asked}: {line.text}")
+            self.notify(
+                line.text, title=view.robot, severity="error" if line.level == "error" else "information"
+            )
+
+    def _redraw(self) -> None:
+        view = self.fleet.robots.get(self.selected) if self.selected else None
+        self.query_one(RobotBar).show(self.fleet, self.selected, self.source.description)
+        self.query_one(Banner).show(self.fleet, view)
+        self.query_one(MapPanel).show(view)
+        tree = self.query_one(TreePanel)
+        tree.show(view)
+        tree.border_title = f"tree · {tree.tip}" if tree.tip else "tree"
+        self.query_one(SensorsPanel).show(view)
+        self.query_one(JobsPanel).show(view)
+        self.query_one(EventLog).show(view)
+
+    # ------------------------------------------------------------------ controls
+
+    def check_action(self, action: str, parameters: tuple[object, ...]) -> bool | None:
+        replay = isinstance(self.source, ReplaySource)
+        if action in COMMANDS and replay:
+            return False  # a replay: nothing to command (and the footer leaves them out)
+        return not (action in PLAYER and not replay)
+
+    # A replay's controls.
+
+    def action_play(self) -> None:
+        assert isinstance(self.source, ReplaySource)
+        self.source.toggle()
+        self._redraw()
+
+    def action_step(self) -> None:
+        assert isinstance(self.source, ReplaySource)
+        self.source.step()
+
+    def action_seek(self, seconds: float) -> None:
+        assert isinstance(self.source, ReplaySource)
+        self.source.seek(seconds)
+
+    def action_faster(self, steps: int) -> None:
+        assert isinstance(self.source, ReplaySource)
+        self.source.faster(steps)
+        self._redraw()
+
+    def _send(self, asked: str, command: dict[str, Any]) -> None:
+        if self.selected is None:
+            self.notify("no robot heard yet", severity="warning")
+            return
+        request = self.source.send(self.selected, command)
+        self.pending[request] = asked
+        self.fleet.view(self.selected).note(LogLine(time.time(), "sent", f"sent {asked}", "info"))
+        self._redraw()
+
+    def action_estop(self) -> None:
+        self._send("e-stop", {"command": "estop", "engaged": True})
+
+    def action_release(self) -> None:
+        robot = self.selected
+
+        def answer(yes: bool | None) -> None:
+            if yes and robot is not None:
+                self._send("release", {"command": "estop", "engaged": False})
+
+        self.push_screen(ConfirmScreen(f"Release the e-stop of {robot}? It may drive off at once."), answer)
+
+    def action_deliver(self) -> None:
+        def chosen(picked: tuple[str | None, str] | None) -> None:
+            if picked is not None:
+                origin, destination = picked
+                command: dict[str, Any] = {"command": "deliver", "to": destination}
+                if origin is not None:
+                    command["from"] = origin
+                self._send(f"deliver to {destination}", command)
+
+        self.push_screen(DeliverScreen(self._stations), chosen)
+
+    def action_cancel(self) -> None:
+        self._send("cancel", {"command": "cancel"})
+
+    def action_pause(self) -> None:
+        self._send("pause", {"command": "pause"})
+
+    def action_resume(self) -> None:
+        self._send("resume", {"command": "resume"})
+
+    def action_dock(self) -> None:
+        self._send("dock", {"command": "dock"})
+
+    def action_next_robot(self) -> None:
+        robots = list(self.fleet.robots)
+        if robots:
+            at = robots.index(self.selected) if self.selected in robots else -1
+            self.selected = robots[(at + 1) % len(robots)]
+            self._redraw()
+
+
+def open_trace(path: str | None) -> IO[str] | None:
+    return Path(path).open("a", encoding="utf-8") if path else None

@@ -1,0 +1,301 @@
+"""The dashboard's panels. Each shows one part of a ``RobotView`` and redraws only when the view's
+``version`` moved on (or its own size changed), so ten robots chattering cost the screen nothing
+while the operator watches one."""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Sequence
+from typing import Any
+
+from rich.text import Text
+from textual.app import ComposeResult
+from textual.containers import Vertical
+from textual.widgets import DataTable, RichLog, Sparkline, Static
+
+from mapping import terminal
+from mapping.model import TunnelMap
+from mapping.planner import Route
+from trees import snapshot
+from tui.model import Fleet, LogLine, RobotView
+
+LEVEL_STYLES = {"info": "", "good": "green", "warning": "yellow", "error": "bold red"}
+ACTIVITY_STYLES = {
+    "delivering": "bold green",
+    "docking": "green",
+    "charging": "cyan",
+    "idle": "",
+    "paused": "bold yellow",
+    "estop": "bold white on red",
+}
+
+
+def clock_text(t: float) -> str:
+    return time.strftime("%H:%M:%S", time.localtime(t)) if math.isfinite(t) else "--:--:--"
+
+
+class RobotBar(Static):
+    """One line: every robot heard, online or not, the one shown in reverse."""
+
+    def show(self, fleet: Fleet, selected: str | None, attached: str) -> None:
+        text = Text()
+        for robot, view in fleet.robots.items():
+            mark, style = ("●", "green") if view.online else ("○", "red")
+            text.append(f" {mark} ", style=style)
+            label = f"{robot} {view.activity}"
+            text.append(label, style="reverse bold" if robot == selected else "")
+        if not fleet.robots:
+            text.append(" no robots heard yet", style="dim")
+        text.append(f"  · {attached}", style="dim")
+        self.update(text)
+
+
+class Banner(Static):
+    """What needs a person now: the link down, the robot offline, a fault, the e-stop."""
+
+    def show(self, fleet: Fleet, view: RobotView | None) -> None:
+        lines: list[tuple[str, str]] = []
+        if fleet.link_online is False:
+            lines.append(
+                (f"OFFLINE — {fleet.link_detail}. What you see is the last news.", "bold white on red")
+            )
+        if view is not None:
+            if view.online is False:
+                lines.append(
+                    (
+                        f"{view.robot} is OFFLINE since {clock_text(view.last_heard)}: its service stopped "
+                        "or its wifi dropped. Check it is powered and in range; commands wait for it.",
+                        "bold white on red",
+                    )
+                )
+            for fault in view.faults:
+                lines.append((f"FAULT {fault.get('what')} — {fault.get('do')}", "bold white on dark_red"))
+            if view.activity == "estop":
+                lines.append(
+                    ("E-STOP engaged: the robot will not move. Shift+E releases it.", "bold white on red")
+                )
+        self.display = bool(lines)
+        self.update(Text("\n").join(Text(line, style=style) for line, style in lines))
+
+
+class MapPanel(Static):
+    """The tunnel map (``mapping.terminal``), the route ahead in ``#``, the robot as ``@``."""
+
+    def __init__(self, tmap: TunnelMap, **kwargs: Any) -> None:
+        super().__init__(**kwargs)
+        self.tmap = tmap
+        self._shown: tuple[Any, ...] | None = None
+
+    def show(self, view: RobotView | None) -> None:
+        width, height = self.content_size.width, self.content_size.height
+        if width < 10 or height < 3:
+            return
+        robot = route = None
+        if view is not None:
+            t = view.telemetry
+            x, y = t.get("x_m"), t.get("y_m")
+            if isinstance(x, int | float) and isinstance(y, int | float) and (x, y) != (0, 0):
+                robot = (float(x), float(y))
+            route = self._ahead(view)
+        key = (width, height, robot and (round(robot[0], 1), round(robot[1], 1)), route and route.path)
+        if key == self._shown:
+            return
+        self._shown = key
+        keys = terminal.junction_keys(self.tmap)
+        legend = [f"{keys[j.id]} {j.id}{' (dock)' if j.dock else ''}" for j in self.tmap.junctions.values()]
+        keys_width = max((len(line) for line in legend), default=0)
+        grid_width = width if width - keys_width < 30 else width - min(keys_width, 24) - 1
+        grid = terminal.draw(self.tmap, route, grid_width, height - 1, robot=robot, grid_only=True).split(
+            "\n"
+        )
+        if grid_width < width:  # the keys beside the drawing
+            side = [line[: width - grid_width - 1] for line in legend]
+            rows = max(len(grid), min(len(side), height - 1))
+            grid += [""] * (rows - len(grid))
+            side += [""] * (rows - len(side))
+            grid = [f"{grid[i]:<{grid_width}} {side[i]}".rstrip() for i in range(rows)]
+        text = Text("\n".join(grid))
+        text.highlight_regex(r"#+", "bold yellow")
+        text.highlight_regex(r"@", "bold white on blue")
+        ahead = " → ".join(route.path) if route is not None else "no route"
+        text.append("\n" + ahead[: width - 1], style="dim")
+        self.update(text)
+
+    def _ahead(self, view: RobotView) -> Route | None:
+        """The job's route from the hallway the robot is in (or its last junction) on."""
+        job = view.job
+        path = [j for j in view.path if j in self.tmap.junctions]
+        if job is None or len(path) < 2:
+            return None
+        hallway = view.telemetry.get("hallway")
+        start = hallway[0] if isinstance(hallway, list) and hallway else job.get("last_junction")
+        ahead = path[path.index(start) :] if start in path else path
+        return Route(ahead[0], ahead[-1], tuple(ahead), (), None, None)
+
+
+class TreePanel(Static):
+    """py_trees' unicode view of the robot's tree, only the branches ticked, running lines lit."""
+
+    def __init__(self, **kwargs: Any) -> None:
+        super().__init__(**kwargs)
+        self._shown: tuple[Any, ...] | None = None
+        self.tip: str | None = None
+
+    def show(self, view: RobotView | None) -> None:
+        key = None if view is None else (id(view.tree_nodes), view.tree_status, self.content_size.height)
+        if key == self._shown:
+            return
+        self._shown = key
+        tree = view.tree() if view is not None else None
+        if tree is None:
+            self.tip = None
+            self.update(Text("no tree yet", style="dim"))
+            return
+        self.tip = (view.tip if view is not None else None) or snapshot.tip_name(tree)
+        lines = [_half_indent(line) for line in Text.from_ansi(snapshot.view(tree)).split()]
+        # Taller than the panel: the part down to the tip, which is what the robot is doing.
+        running = [i for i, line in enumerate(lines) if "[*]" in line.plain]
+        height = max(self.content_size.height, 3)
+        if len(lines) > height and running:
+            start = max(0, min(running[-1] + 2 - height, len(lines) - height)) + 1
+            lines = [Text(f"… {start} lines above", style="dim"), *lines[start : start + height - 1]]
+        text = Text()
+        for line in lines:
+            if "[*]" in line.plain:
+                line.stylize("bold green")
+            elif "[✕]" in line.plain:
+                line.stylize("red")
+            text.append_text(line)
+            text.append("\n")
+        text.rstrip()
+        text.no_wrap = True
+        text.overflow = "ellipsis"
+        self.update(text)
+
+
+def _half_indent(line: Text) -> Text:
+    """py_trees indents four spaces a level; two fit a deep tree in a narrow panel."""
+    indent = len(line.plain) - len(line.plain.lstrip(" "))
+    return line[indent - indent // 2 :]
+
+
+#: How the state's ``charging`` reads in the battery line.
+CHARGING_WORDS = {
+    "not_charging": "",
+    "reconditioning": "reconditioning",
+    "full_charging": "charging",
+    "trickle_charging": "trickle charge",
+    "waiting": "waiting to charge",
+    "fault": "CHARGING FAULT",
+}
+
+
+class SensorsPanel(Vertical):
+    """IR ranges, the wall estimate and the strongest beacons as sparklines; the battery in words."""
+
+    DEFAULT_CSS = """
+    SensorsPanel { height: auto; }
+    SensorsPanel > .row { height: 1; layout: horizontal; }
+    SensorsPanel Static.label { width: 16; }
+    SensorsPanel Sparkline { width: 1fr; height: 1; }
+    """
+
+    BEACONS = 2
+
+    def compose(self) -> ComposeResult:
+        for name in ("ir_front", "ir_rear", "wall", *(f"beacon{i}" for i in range(self.BEACONS))):
+            with Vertical(classes="row"):
+                yield Static("", id=f"{name}_label", classes="label")
+                yield Sparkline([], id=f"{name}_spark")
+        yield Static("", id="battery")
+
+    def show(self, view: RobotView | None) -> None:
+        if view is None:
+            return
+        t = view.telemetry
+        ir = t.get("ir_m") or [None, None]
+        self._row("ir_front", "IR front", ir[0] if ir else None, view.ir_front, "m")
+        self._row("ir_rear", "IR rear", ir[1] if len(ir) > 1 else None, view.ir_rear, "m")
+        self._row("wall", "wall", t.get("wall_m"), view.wall, "m")
+        heard = t.get("beacons") or {}
+        strongest = sorted(heard, key=lambda b: -heard[b])[: self.BEACONS]
+        for i in range(self.BEACONS):
+            name = strongest[i] if i < len(strongest) else None
+            series: Sequence[float] = view.beacons.get(name, []) if name else []
+            self._row(f"beacon{i}", (name or "beacon")[:9], heard.get(name) if name else None, series, "dB")
+        state = view.state
+        fraction = state.get("battery_fraction")
+        charging = CHARGING_WORDS.get(str(state.get("charging")), "")
+        volts = t.get("battery_v")
+        battery = f"battery {fraction:.0%}" if isinstance(fraction, int | float) else "battery ?"
+        if isinstance(volts, int | float):
+            battery += f" {volts:.1f}V"
+        battery += " docked," if state.get("docked") else ""
+        battery += f" {charging}"
+        self.query_one("#battery", Static).update(battery)
+
+    def _row(self, name: str, label: str, value: Any, series: Sequence[float], unit: str) -> None:
+        reading = f"{value:.3f}" if unit == "m" and isinstance(value, int | float) else None
+        if unit == "dB" and isinstance(value, int | float):
+            reading = f"{value:.0f}"
+        self.query_one(f"#{name}_label", Static).update(
+            f"{label:<9}{reading or '–':>6}{unit if reading else ''}"
+        )
+        self.query_one(f"#{name}_spark", Sparkline).data = list(series)[-60:]
+
+
+class JobsPanel(DataTable[str | Text]):
+    """Every job heard of, newest first."""
+
+    def on_mount(self) -> None:
+        self.cursor_type = "none"
+        self.add_columns("job", "to", "state", "why")
+        self._shown: Any = None
+
+    def show(self, view: RobotView | None) -> None:
+        jobs = view.jobs if view is not None else {}
+        key = tuple((i, j.get("state"), j.get("reason")) for i, j in jobs.items())
+        if key == self._shown:
+            return
+        self._shown = key
+        self.clear()
+        for job_id in sorted(jobs, reverse=True)[:50]:
+            job = jobs[job_id]
+            state = str(job.get("state"))
+            style = {"failed": "red", "delivered": "green", "paused": "yellow", "running": "bold"}.get(
+                state, ""
+            )
+            self.add_row(
+                str(job_id),
+                str(job.get("destination")),
+                Text(state, style=style),
+                str(job.get("reason") or ""),
+            )
+
+
+class EventLog(RichLog):
+    """The robot's events and faults in words, as they come."""
+
+    def __init__(self, **kwargs: Any) -> None:
+        super().__init__(max_lines=500, wrap=False, markup=False, **kwargs)
+        self._robot: str | None = None
+        self._count = 0
+
+    def show(self, view: RobotView | None) -> None:
+        if view is None:
+            return
+        if view.robot != self._robot:
+            self.clear()
+            self._robot, self._count = view.robot, 0
+        new = min(view.logged - self._count, len(view.log))
+        if new > 0:
+            for line in list(view.log)[-new:]:
+                self.write(self._text(line))
+        self._count = view.logged
+
+    @staticmethod
+    def _text(line: LogLine) -> Text:
+        text = Text(f"{clock_text(line.t)} ", style="dim")
+        text.append(line.text, style=LEVEL_STYLES.get(line.level, ""))
+        return text
