@@ -5,7 +5,7 @@ BIN    := $(VENV)/bin
 STAMP  := $(VENV)/.installed-stamp
 OUT    := out
 
-.PHONY: sim test test-fast fuzz lint bench clean
+.PHONY: sim dash test test-fast fuzz lint bench clean
 
 $(STAMP): pyproject.toml
 	@$(PYTHON) -c 'import sys; sys.exit(0 if sys.version_info >= (3, 11) else "mailbot needs Python 3.11 or newer; found " + sys.version.split()[0])'
@@ -19,6 +19,10 @@ $(STAMP): pyproject.toml
 sim: $(STAMP)
 	@mkdir -p $(OUT)
 	$(BIN)/mailbot sim --map carleton --from Steacie --to Library --seed 1 --plot $(OUT)/sim.png
+
+# The operator's dashboard on a simulated robot in this process (no broker): d sends a delivery.
+dash: $(STAMP)
+	$(BIN)/mailbot dash --sim
 
 # pytest exits 5 when it collects nothing; that must fail loudly, not look like a pass.
 test: $(STAMP)

@@ -119,14 +119,37 @@ class Fleet:
             self.link_detail = str(message.payload.get("detail", ""))
             return None
         try:
-            view = self.view(message.robot)
-            _APPLY[message.topic](view, message.payload, message.received)
-        except (KeyError, TypeError, ValueError, AttributeError):
+            view = self.view(printable(message.robot)[:64])
+            _APPLY[message.topic](view, printable(message.payload), message.received)
+        except (KeyError, TypeError, ValueError, AttributeError, IndexError, ArithmeticError, RecursionError):
             self.dropped += 1
             return None
         view.last_heard = message.received
         view.version += 1
         return view
+
+
+#: Numbers past this are not a robot's: they become None (as NaN and infinity do), so that every
+#: number a panel formats is a finite float's worth.
+MAX_NUMBER = 1e15
+
+
+def printable(value: Any) -> Any:
+    """``value`` with every string made safe to put on a terminal: a control character (an escape
+    sequence that would move the cursor or retitle the window, a newline that would break a line)
+    becomes U+FFFD; and with every number finite and within MAX_NUMBER, else None. Robots'
+    payloads are hostile until checked, like any input."""
+    if isinstance(value, bool):
+        return value
+    if isinstance(value, int | float):
+        return value if abs(value) <= MAX_NUMBER else None  # NaN compares false: None too
+    if isinstance(value, str):
+        return value if value.isprintable() else "".join(c if c.isprintable() else "\ufffd" for c in value)
+    if isinstance(value, Mapping):
+        return {printable(str(k)): printable(v) for k, v in value.items()}
+    if isinstance(value, list | tuple):
+        return [printable(v) for v in value]
+    return value
 
 
 def _connection(view: RobotView, payload: Mapping[str, Any], received: float) -> None:

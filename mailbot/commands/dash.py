@@ -71,8 +71,6 @@ def _dash(args: argparse.Namespace) -> int:
         raise MailbotError("--speed needs --sim or --replay: live robots run in real time")
     if (args.at or args.seed) and not args.sim:
         raise MailbotError("--at and --seed need --sim")
-    if not (sys.stdin.isatty() and sys.stdout.isatty()):
-        raise MailbotError("mailbot dash needs a terminal: run it in one (over SSH, `ssh -t`)")
     cfg = load_config(args)
     tmap = store.load(args.map or cfg.service.map).require_valid()
     source: Source
@@ -92,7 +90,10 @@ def _dash(args: argparse.Namespace) -> int:
 
         user = getpass.getuser()
         source = MqttSource(broker_access(args, cfg, user), user=user)
-    # Log lines would tear the screen: they go to a file only when asked (MAILBOT_DASH_LOG).
+    # Checked last: a bad file or argument is reported the same way with or without a terminal.
+    if not (sys.stdin.isatty() and sys.stdout.isatty()):
+        raise MailbotError("mailbot dash needs a terminal: run it in one (over SSH, `ssh -t`)")
+    # Log lines would tear the screen: a simulated service's go nowhere.
     logging.getLogger().handlers.clear()
     logging.getLogger().addHandler(logging.NullHandler())
     trace = open_trace(args.trace)
