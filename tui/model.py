@@ -74,8 +74,8 @@ class RobotView:
 
     @property
     def faults(self) -> list[Mapping[str, Any]]:
-        faults = self.state.get("faults") or []
-        return [f for f in faults if isinstance(f, Mapping)]
+        faults = self.state.get("faults")
+        return [f for f in faults if isinstance(f, Mapping)] if isinstance(faults, list) else []
 
     @property
     def job(self) -> Mapping[str, Any] | None:
@@ -118,12 +118,14 @@ class Fleet:
             self.link_online = bool(message.payload.get("online"))
             self.link_detail = str(message.payload.get("detail", ""))
             return None
+        robot = printable(message.robot)[:64]
+        view = self.robots.get(robot) or RobotView(robot)  # filed only once a message of its applies
         try:
-            view = self.view(printable(message.robot)[:64])
             _APPLY[message.topic](view, printable(message.payload), message.received)
         except (KeyError, TypeError, ValueError, AttributeError, IndexError, ArithmeticError, RecursionError):
             self.dropped += 1
             return None
+        self.robots.setdefault(robot, view)
         view.last_heard = message.received
         view.version += 1
         return view
@@ -182,14 +184,17 @@ def _number(value: Any) -> float | None:
 
 
 def _telemetry(view: RobotView, payload: Mapping[str, Any], received: float) -> None:
-    view.telemetry = dict(payload)
+    # Checked whole before anything is kept: a payload is applied entirely or not at all.
     ir = payload.get("ir_m") or [None, None]
+    beacons = payload.get("beacons") or {}
+    if not isinstance(ir, list) or not isinstance(beacons, Mapping):
+        raise TypeError("ir_m must be a list and beacons an object")
+    view.telemetry = dict(payload)
     for series, value in ((view.ir_front, ir[0]), (view.ir_rear, ir[1] if len(ir) > 1 else None)):
         reading = _number(value)
         series.append(reading if reading is not None else 0.0)
     wall = _number(payload.get("wall_m"))
     view.wall.append(wall if wall is not None else 0.0)
-    beacons = payload.get("beacons") or {}
     for name, rssi in beacons.items():
         value = _number(rssi)
         if value is not None:

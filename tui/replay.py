@@ -76,17 +76,26 @@ def _get(mapping: Any, *path: str) -> Any:
     return mapping
 
 
+def _outcome_text(outcome: Any) -> str | None:
+    """A recorded ``keys.Outcome`` (its fields) as the run reports it: ``stuck: 7 collisions``."""
+    if not isinstance(outcome, Mapping):
+        return None
+    reason, detail = outcome.get("reason"), outcome.get("detail")
+    return f"{reason}: {detail}" if reason and detail else (str(reason) if reason else None)
+
+
 class RecordPlayer:
     """The messages of each record, in order, with what changed since the last one."""
 
     def __init__(self, records: list[dict[str, Any]]) -> None:
         self.records = records
-        self._junctions = 0
-        self._outcome: Any = None
+        self.start_over()
 
     def start_over(self) -> None:
         self._junctions = 0
-        self._outcome = None
+        self._outcome: Any = None
+        self._route: Any = None
+        self._run = 0  # a service's record holds one run per job (and drive to a dock)
 
     def messages(self, index: int, received: float) -> list[Incoming]:
         record = self.records[index]
@@ -126,6 +135,9 @@ class RecordPlayer:
                 "leg": board.get("/route/leg"),
             },
         )
+        if "tree" in record and index > 0:  # a new run: its own tree (a service's record)
+            self._junctions = 0
+            self._outcome = None
         junctions = board.get("/route/junctions") or []
         for report in junctions[self._junctions :]:
             if isinstance(report, Mapping):
@@ -133,16 +145,19 @@ class RecordPlayer:
         self._junctions = len(junctions)
         outcome = board.get("/mission/outcome")
         delivered = _get(outcome, "delivered")
+        new_run = index == 0 or "tree" in record
+        self._run += new_run
         job = {
-            "id": 1,
+            "id": self._run,
             "origin": route.get("origin"),
             "destination": route.get("destination"),
             "state": "running" if outcome is None else ("delivered" if delivered else "failed"),
-            "reason": _get(outcome, "text"),
+            "reason": _outcome_text(outcome),
             "leg": board.get("/route/leg"),
             "last_junction": None,
         }
-        if index == 0:
+        if new_run or route.get("path") != self._route:  # a run's start, or a replan
+            self._route = route.get("path")
             put("events", {"kind": "job", "detail": {"job": job, "path": route.get("path") or []}})
         if outcome != self._outcome and outcome is not None:
             put("events", {"kind": "job", "detail": {"job": job}})

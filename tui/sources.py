@@ -22,6 +22,7 @@ from paho.mqtt.enums import CallbackAPIVersion, MQTTProtocolVersion
 from paho.mqtt.properties import Properties
 from paho.mqtt.reasoncodes import ReasonCode
 
+from mailbot.config import robot_id_problem
 from mailbot.service.credentials import BrokerAccess
 from mailbot.service.schema import TOPIC_ROOT
 from tui.model import TOPICS, Incoming
@@ -82,6 +83,8 @@ def decode(topic: str, payload: bytes, received: float) -> Incoming | None:
     """A message on ``mailbot/v1/<robot>/<name>`` as ``Incoming``; None for anything else."""
     parts = topic.split("/")
     if len(parts) != 4 or "/".join(parts[:2]) != TOPIC_ROOT or parts[3] not in TOPICS:
+        return None
+    if robot_id_problem(parts[2]):  # not a name a robot can have (config.ROBOT_ID)
         return None
     if len(payload) > MAX_PAYLOAD_BYTES:
         return None

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import argparse
 from collections.abc import Callable
+from pathlib import Path
 from typing import TYPE_CHECKING
 
 from mailbot.config import RobotGeometry
@@ -97,3 +98,36 @@ def noise_of(args: argparse.Namespace) -> SensorNoise:
     from mailbot.sim.robot import SensorNoise
 
     return SensorNoise(args.noise)
+
+
+#: ``--record-every``'s most: a line every 150 s of simulated time, sparser than any replay wants.
+MAX_RECORD_EVERY = 10_000
+
+
+def add_record_options(parser: argparse.ArgumentParser) -> None:
+    """``--record FILE [--record-every N]``: the runner's ticks as JSON lines, which ``mailbot dash
+    --replay`` plays (``mailbot.runner.Recorder``). Read them with :func:`record_path`."""
+    parser.add_argument("--record", metavar="FILE", help="write each tick to FILE.jsonl (see --record-every)")
+    parser.add_argument(
+        "--record-every",
+        type=count(1, MAX_RECORD_EVERY),
+        metavar="N",
+        help="with --record, write every N-th tick only, and the last (default 1: every tick)",
+    )
+    parser.set_defaults(usage_error=parser.error)
+
+
+def record_path(args: argparse.Namespace) -> Path | None:
+    """``--record``'s file, checked writable; ``--record-every`` without it is a usage error (exit 2)."""
+    from mailbot.errors import MailbotError
+
+    if args.record_every is not None and args.record is None:
+        args.usage_error("argument --record-every: needs --record FILE")  # exits 2
+    if args.record is None:
+        return None
+    path = Path(args.record)
+    if path.is_dir():
+        raise MailbotError(f"{path}: cannot write the record: it is a directory")
+    if not path.parent.is_dir():
+        raise MailbotError(f"{path}: cannot write the record: directory {path.parent} does not exist")
+    return path

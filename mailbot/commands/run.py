@@ -18,7 +18,7 @@ from pathlib import Path
 from types import FrameType
 from typing import TYPE_CHECKING
 
-from mailbot.commands.args import add_noise_option, noise_of, seed
+from mailbot.commands.args import add_noise_option, add_record_options, noise_of, record_path, seed
 from mailbot.errors import MailbotError
 
 if TYPE_CHECKING:
@@ -56,6 +56,7 @@ def register(verbs: argparse._SubParsersAction[argparse.ArgumentParser]) -> None
     run.add_argument(
         "--fast", action="store_true", help="with --sim: simulated time, as fast as the CPU allows"
     )
+    add_record_options(run)
     run.add_argument("-v", "--verbose", action="store_true", help="log debug messages too")
     run.set_defaults(handler=_run)
 
@@ -154,6 +155,7 @@ def _run(args: argparse.Namespace) -> int:
         raise MailbotError("--sensors needs --port (the emulator's device)")
     if args.fast and not args.sim:
         raise MailbotError("--fast needs --sim: a real robot runs in real time")
+    record = record_path(args)
     cfg = load_config(args, named_must_exist=True)
     # Checked before anything opens: a bad password file must stop the service with nothing started.
     access = None if args.offline else broker_access(args, cfg, cfg.service.robot_id)
@@ -193,6 +195,12 @@ def _run(args: argparse.Namespace) -> int:
         link.start()
         closers.append(link.close)
     closers.append(jobs.close)
+    recorder = None
+    if record is not None:
+        from mailbot.runner import Recorder
+
+        recorder = Recorder.to_file(record, args.record_every or 1)
+        closers.append(recorder.close)
     received: list[int] = []  # the signals that asked the loop to end
 
     def stop(signum: int, frame: FrameType | None) -> None:
@@ -202,7 +210,9 @@ def _run(args: argparse.Namespace) -> int:
 
     previous = {sig: signal.signal(sig, stop) for sig in (signal.SIGTERM, signal.SIGINT)}
     try:
-        service = Service(robot, clock, cfg, tmap, jobs, at=place, link=link, ir_profile=ir_profile)
+        service = Service(
+            robot, clock, cfg, tmap, jobs, at=place, link=link, ir_profile=ir_profile, recorder=recorder
+        )
         log.info(
             "robot %s at %s%s; jobs in %s; %s",
             cfg.service.robot_id,

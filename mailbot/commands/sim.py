@@ -19,8 +19,10 @@ from mailbot.commands.args import (
     DEFAULT_MAP,
     MAX_PEDESTRIANS,
     add_noise_option,
+    add_record_options,
     count,
     noise_of,
+    record_path,
     seed,
     speed,
 )
@@ -35,8 +37,6 @@ if TYPE_CHECKING:
 
 #: The ``progress`` callback of ``simulate()``: (distance driven, route length), metres.
 Progress = Callable[[float, float], None]
-#: ``--record-every``'s most: a line every 150 s of simulated time, sparser than any replay wants.
-MAX_RECORD_EVERY = 10_000
 
 
 def register(verbs: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
@@ -55,13 +55,7 @@ def register(verbs: argparse._SubParsersAction[argparse.ArgumentParser]) -> None
     sim.add_argument("--max-speed", type=speed, default=0.45, metavar="V", help="m/s (default 0.45)")
     sim.add_argument("--json", action="store_true", help="print the summary as one JSON object")
     sim.add_argument("--plot", metavar="FILE", help="draw the run to FILE.png or FILE.svg")
-    sim.add_argument("--record", metavar="FILE", help="write each tick to FILE.jsonl (see --record-every)")
-    sim.add_argument(
-        "--record-every",
-        type=count(1, MAX_RECORD_EVERY),
-        metavar="N",
-        help="with --record, write every N-th tick only, and the last (default 1: every tick)",
-    )
+    add_record_options(sim)
     sim.set_defaults(handler=_sim, usage_error=sim.error)
 
 
@@ -91,14 +85,6 @@ def check_simulable(tmap: TunnelMap, path: tuple[str, ...]) -> None:
         )
 
 
-def _writable(path: Path, what: str) -> Path:
-    if path.is_dir():
-        raise MailbotError(f"{path}: cannot write the {what}: it is a directory")
-    if not path.parent.is_dir():
-        raise MailbotError(f"{path}: cannot write the {what}: directory {path.parent} does not exist")
-    return path
-
-
 def _sim(args: argparse.Namespace) -> int:
     from rich.console import Console
 
@@ -109,14 +95,12 @@ def _sim(args: argparse.Namespace) -> int:
     from mapping.geometry import build_geometry
     from mapping.planner import plan
 
-    if args.record_every is not None and args.record is None:
-        args.usage_error("argument --record-every: needs --record FILE")  # exits 2
+    record = record_path(args)
     plot_path = Path(args.plot) if args.plot else None
     if plot_path is not None:
         from mailbot.plot import check_plot_path
 
         check_plot_path(plot_path)
-    record = _writable(Path(args.record), "record") if args.record else None
     config = robot_config.load()  # the robot's own: its IR profile, radio fit and tuned gains
     tmap = store.load(args.map).require_valid()
     origin, destination = endpoints(tmap, args.origin, args.destination)

@@ -21,7 +21,7 @@ from mailbot.config import Config
 from mailbot.errors import MailbotError
 from mailbot.ir import IrProfile
 from mailbot.messages import STOP, OiMode, PerceptionState, SensorFrame
-from mailbot.runner import PERIOD_S, Robot
+from mailbot.runner import PERIOD_S, Recorder, Robot
 from mailbot.service import schema
 from mailbot.service.faults import FaultWatch
 from mailbot.service.jobs import Job, JobState, JobStore, station_id
@@ -63,8 +63,10 @@ class Service:
         at: Place,
         link: Link | None = None,
         ir_profile: IrProfile | None = None,
+        recorder: Recorder | None = None,
     ) -> None:
-        """``ir_profile`` is the sensor model the robot's readings follow (default the config's)."""
+        """``ir_profile`` is the sensor model the robot's readings follow (default the config's);
+        ``recorder`` writes the runs' ticks (``mailbot run --record``, replayed by ``mailbot dash``)."""
         self.robot = robot
         self.clock = clock
         self.config = config
@@ -73,7 +75,9 @@ class Service:
         self.link = link
         self.place = at
         remember_place(jobs, at)
-        self.stack = build_stack(robot, clock, tree_context(tmap, config), config, ir_profile=ir_profile)
+        self.stack = build_stack(
+            robot, clock, tree_context(tmap, config), config, ir_profile=ir_profile, recorder=recorder
+        )
         self.runner = self.stack.runner
         self.perception = self.stack.perception
         self.localiser = self.stack.localiser
@@ -100,7 +104,8 @@ class Service:
 
     def step(self) -> None:
         now = self.clock.now()
-        self._take_commands(now)
+        if self.frame is not None:  # not before the first reading: a job must know if it starts on a dock
+            self._take_commands(now)
         run = self.run
         if run is not None and not self.paused and not self.estop:
             self.frame = self.runner.tick()

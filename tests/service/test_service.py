@@ -4,6 +4,7 @@ real tree and runner. Commands go in through ``execute`` (the broker's path) or 
 from __future__ import annotations
 
 import json
+import math
 import time
 from collections.abc import Iterator
 from pathlib import Path
@@ -22,6 +23,7 @@ from mailbot.service.service import Service
 from mailbot.sim.robot import SensorNoise, SimRobot
 from mailbot.sim.station import robot_at_station
 from mapping import store
+from mapping.geometry import dock_start
 from mapping.model import TunnelMap
 
 
@@ -80,6 +82,24 @@ def make_service(
     return service, sim, link, clock
 
 
+def test_a_job_waiting_at_start_begins_on_the_dock_the_robot_stands_on(
+    tmap: TunnelMap, jobs: JobStore
+) -> None:
+    """A start with a job already queued (a restart, a job added while it was down) places the robot
+    where it is: on the dock's contacts. Taken before the first reading, it was placed in the
+    lane instead, and the robot, lost from its first metre, searched for a wall until it timed out."""
+    service, _, _, _ = make_service(tmap, jobs, at="UC")
+    jobs.add("Canal")
+    for _ in range(3):
+        service.step()
+    assert service.run is not None
+    ctx = service.stack.ctx
+    dock = dock_start(ctx.map, ctx.geometry, "UC")
+    assert dock is not None
+    pose = service.localiser.pose
+    assert math.hypot(pose.x - dock.x, pose.y - dock.y) < 0.05
+
+
 def run_until(service: Service, condition: object, limit_s: float) -> None:
     end = service.clock.now() + limit_s
     while service.clock.now() < end:
@@ -95,8 +115,10 @@ def test_a_queued_job_is_driven_to_its_destination_and_the_robot_left_passive(
 ) -> None:
     service, sim, link, _ = make_service(tmap, jobs)
     job = jobs.add("Robertson")
+    service.step()  # the first tick only reads the robot
+    assert jobs.get(job.id).state is JobState.QUEUED
     service.step()
-    assert jobs.get(job.id).state is JobState.RUNNING  # picked up from the job file on the first tick
+    assert jobs.get(job.id).state is JobState.RUNNING  # picked up from the job file on the second tick
     assert service.activity is Activity.DELIVERING
     run_until(service, lambda: jobs.get(job.id).state is not JobState.RUNNING, 400)
     done = jobs.get(job.id)
