@@ -10,7 +10,10 @@ from __future__ import annotations
 
 import asyncio
 import contextlib
+import math
+import os
 import signal
+import threading
 import time
 from pathlib import Path
 from typing import IO, Any, ClassVar
@@ -32,6 +35,12 @@ from tui.sources import Inbox, Source
 COMMANDS = frozenset({"deliver", "cancel", "pause", "resume", "dock", "estop", "release"})
 #: What only a replay does.
 PLAYER = frozenset({"play", "step", "seek", "faster"})
+
+
+#: The panels are redrawn at most this often (seconds); a quiet robot's news is drawn at once.
+REDRAW_EVERY_S = 0.1
+#: After a hang-up, the process ends within this many seconds whatever Textual is doing.
+HANG_UP_EXIT_S = 5.0
 
 
 class Arrived(Message):
@@ -62,7 +71,7 @@ class DashApp(App[None]):
         Binding("p", "pause", "pause"),
         Binding("r", "resume", "resume"),
         Binding("k", "dock", "dock"),
-        Binding("tab", "next_robot", "next"),
+        Binding("tab", "next_robot", "next", priority=True),  # before the screen's focus_next
         Binding("space", "play", "play/pause"),
         Binding("full_stop", "step", "step"),
         Binding("left", "seek(-10)", "-10s"),
@@ -84,6 +93,9 @@ class DashApp(App[None]):
         self.pending: dict[str, str] = {}  # request id → what was asked, until answered
         self.answers: list[str] = []  # every answer shown, in order (tests and the trace read it)
         self._trace = trace
+        self._traced: list[tuple[float, float]] = []  # states shown: (published, received)
+        self._last_redraw = -math.inf
+        self._redraw_due = False
         self._stations = sorted(
             (
                 (j.id, j.name if j.name and j.name != j.id else j.id)
@@ -114,11 +126,25 @@ class DashApp(App[None]):
         self.query_one(TreePanel).border_title = "tree"
         self.query_one(SensorsPanel).border_title = "sensors"
         self.query_one(JobsPanel).border_title = "jobs"
-        with contextlib.suppress(NotImplementedError, RuntimeError):  # the terminal went away: end
-            asyncio.get_running_loop().add_signal_handler(signal.SIGHUP, self.exit)
+        self._signal_loop = asyncio.get_running_loop()
+        with contextlib.suppress(ValueError):  # not the main thread (a test's app): no handler
+            signal.signal(signal.SIGHUP, self._hang_up)
         self.set_interval(1.0, self._redraw)  # "offline since", and sizes settling
         self.source.start(self.inbox)
         self._redraw()
+
+    def _hang_up(self, signum: int, frame: object) -> None:
+        """The terminal went away (SIGHUP: the SSH session or the tmux pane closed): end, and let
+        the robots carry on. A hang-up brings SIGCONT along, on which Textual's driver would take
+        the terminal back, fail to write to it, and then wait for ever to stop its writer: so it is
+        told not to, first. Should the end still stall, the process leaves after a few seconds."""
+        driver = self._driver
+        if driver is not None and hasattr(driver, "_auto_restart"):
+            driver._auto_restart = False
+        self._signal_loop.call_soon_threadsafe(self.exit)
+        last_resort = threading.Timer(HANG_UP_EXIT_S, os._exit, (0,))
+        last_resort.daemon = True  # it must not itself hold the process up
+        last_resort.start()
 
     def on_unmount(self) -> None:
         self.source.close()
@@ -135,34 +161,37 @@ class DashApp(App[None]):
         self.take(self.inbox.drain())
 
     def take(self, messages: list[Any]) -> None:
-        """File ``messages`` (``Incoming``) and redraw what they changed."""
-        shown_changed = False
-        states: list[float] = []
+        """File ``messages`` (``Incoming``) and redraw what they changed: at once, unless the last
+        redraw was under REDRAW_EVERY_S ago, and then when that has passed (ten robots' telemetry
+        must not cost a redraw each)."""
+        changed = False
+        received = time.time()
         for incoming in messages:
             view = self.fleet.apply(incoming)
+            changed = True  # the robot bar lists every robot; the link's news is the banner's
             if view is None:
-                shown_changed = True  # the link's news: the banner
                 continue
             if self.selected is None:
                 self.selected = view.robot
-            if view.robot == self.selected:
-                shown_changed = True
-                if incoming.topic == "state" and isinstance(incoming.payload.get("t"), int | float):
-                    states.append(float(incoming.payload["t"]))
+            if view.robot == self.selected and incoming.topic == "state" and self._trace is not None:
+                published = incoming.payload.get("t")
+                if isinstance(published, int | float):
+                    self._traced.append((float(published), received))
             self._answered(view)
-        self.query_one(RobotBar).show(self.fleet, self.selected, self.source.description)
-        if shown_changed:
-            self._redraw()
-        if states and self._trace is not None:
-            received = time.time()
-            self.call_after_refresh(self._painted, states, received)
+        if changed and not self._redraw_due:
+            wait = self._last_redraw + REDRAW_EVERY_S - time.monotonic()
+            if wait <= 0:
+                self._redraw()
+            else:
+                self._redraw_due = True
+                self.set_timer(wait, self._redraw)
 
-    def _painted(self, published: list[float], received: float) -> None:
+    def _painted(self, traced: list[tuple[float, float]]) -> None:
         """The trace (``--trace FILE``): when each state shown was published, taken and on screen."""
         assert self._trace is not None
         painted = time.time()
-        for t in published:
-            self._trace.write(f"{t:.3f} {received:.3f} {painted:.3f}\n")
+        for published, received in traced:
+            self._trace.write(f"{published:.3f} {received:.3f} {painted:.3f}\n")
         self._trace.flush()
 
     def _answered(self, view: RobotView) -> None:
@@ -171,10 +200,18 @@ class DashApp(App[None]):
             line = view.answers[request]
             self.answers.append(f"{asked}: {line.text}")
             self.notify(
-                line.text, title=view.robot, severity="error" if line.level == "error" else "information"
+                line.text,
+                title=view.robot,
+                severity="error" if line.level == "error" else "information",
+                markup=False,  # the robot's words: "[/b]" in a reason is text, not markup
             )
 
     def _redraw(self) -> None:
+        self._redraw_due = False
+        self._last_redraw = time.monotonic()
+        if self._traced:
+            self.call_after_refresh(self._painted, self._traced)
+            self._traced = []
         view = self.fleet.robots.get(self.selected) if self.selected else None
         self.query_one(RobotBar).show(self.fleet, self.selected, self.source.description)
         self.query_one(Banner).show(self.fleet, view)
@@ -228,6 +265,9 @@ class DashApp(App[None]):
 
     def action_release(self) -> None:
         robot = self.selected
+        if robot is None:
+            self.notify("no robot heard yet", severity="warning")
+            return
 
         def answer(yes: bool | None) -> None:
             if yes and robot is not None:

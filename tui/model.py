@@ -271,7 +271,8 @@ def _tree_status(view: RobotView, payload: Mapping[str, Any], received: float) -
         raise TypeError("status")
     view.tree_status = status
     tip = payload.get("tip")
-    view.tip = tip if isinstance(tip, str) else None
+    # A status for a tree not received yet is kept (its tree may follow) but not believed.
+    view.tip = tip if isinstance(tip, str) and len(status) == len(view.tree_nodes) else None
 
 
 _APPLY = {

@@ -36,23 +36,44 @@ def clock_text(t: float) -> str:
 
 
 class RobotBar(Static):
-    """One line: every robot heard, online or not, the one shown in reverse."""
+    """One line: the robot shown, with its activity, in reverse; then every other robot heard, by
+    name; ● online, ○ offline; then what the dashboard is attached to, where there is room."""
+
+    def __init__(self, **kwargs: Any) -> None:
+        super().__init__(**kwargs)
+        self._shown: Text | None = None
 
     def show(self, fleet: Fleet, selected: str | None, attached: str) -> None:
-        text = Text()
-        for robot, view in fleet.robots.items():
-            mark, style = ("●", "green") if view.online else ("○", "red")
-            text.append(f" {mark} ", style=style)
-            label = f"{robot} {view.activity}"
-            text.append(label, style="reverse bold" if robot == selected else "")
+        text = Text(no_wrap=True, overflow="ellipsis")
+        view = fleet.robots.get(selected) if selected is not None else None
+        if view is not None:
+            text.append(*_mark(view))
+            text.append(f"{view.robot} {view.activity}", style="reverse bold")
+        others = sorted(r for r in fleet.robots if r != selected)
+        for robot in others:
+            text.append(*_mark(fleet.robots[robot]))
+            text.append(robot)
         if not fleet.robots:
             text.append(" no robots heard yet", style="dim")
+        online = sum(bool(v.online) for v in fleet.robots.values())
+        if len(fleet.robots) > 1:
+            text.append(f"  {online}/{len(fleet.robots)} online", style="dim")
         text.append(f"  · {attached}", style="dim")
-        self.update(text)
+        if text != self._shown:
+            self._shown = text
+            self.update(text, layout=False)
+
+
+def _mark(view: RobotView) -> tuple[str, str]:
+    return (" ● ", "green") if view.online else (" ○ ", "red")
 
 
 class Banner(Static):
     """What needs a person now: the link down, the robot offline, a fault, the e-stop."""
+
+    def __init__(self, **kwargs: Any) -> None:
+        super().__init__(**kwargs)
+        self._shown: list[tuple[str, str]] | None = None
 
     def show(self, fleet: Fleet, view: RobotView | None) -> None:
         lines: list[tuple[str, str]] = []
@@ -75,6 +96,9 @@ class Banner(Static):
                 lines.append(
                     ("E-STOP engaged: the robot will not move. Shift+E releases it.", "bold white on red")
                 )
+        if lines == self._shown:
+            return
+        self._shown = lines
         self.display = bool(lines)
         self.update(Text("\n").join(Text(line, style=style) for line, style in lines))
 
@@ -86,8 +110,13 @@ class MapPanel(Static):
         super().__init__(**kwargs)
         self.tmap = tmap
         self._shown: tuple[Any, ...] | None = None
+        self._view: RobotView | None = None
+
+    def on_resize(self) -> None:
+        self.show(self._view)  # the banner came or went, or the terminal changed: drawn to the new size
 
     def show(self, view: RobotView | None) -> None:
+        self._view = view
         width, height = self.content_size.width, self.content_size.height
         if width < 10 or height < 3:
             return
@@ -120,7 +149,7 @@ class MapPanel(Static):
         text.highlight_regex(r"@", "bold white on blue")
         ahead = " → ".join(route.path) if route is not None else "no route"
         text.append("\n" + ahead[: width - 1], style="dim")
-        self.update(text)
+        self.update(text, layout=False)
 
     def _ahead(self, view: RobotView) -> Route | None:
         """The job's route from the hallway the robot is in (or its last junction) on."""
@@ -137,12 +166,19 @@ class MapPanel(Static):
 class TreePanel(Static):
     """py_trees' unicode view of the robot's tree, only the branches ticked, running lines lit."""
 
+    DEFAULT_CSS = "TreePanel { text-wrap: nowrap; text-overflow: ellipsis; }"
+
     def __init__(self, **kwargs: Any) -> None:
         super().__init__(**kwargs)
-        self._shown: tuple[Any, ...] | None = None
+        self._shown: tuple[Any, ...] | None = ()  # not None: "no robot" is drawn on the first show
         self.tip: str | None = None
+        self._view: RobotView | None = None
+
+    def on_resize(self) -> None:
+        self.show(self._view)
 
     def show(self, view: RobotView | None) -> None:
+        self._view = view
         key = None if view is None else (id(view.tree_nodes), view.tree_status, self.content_size.height)
         if key == self._shown:
             return
@@ -171,7 +207,7 @@ class TreePanel(Static):
         text.rstrip()
         text.no_wrap = True
         text.overflow = "ellipsis"
-        self.update(text)
+        self.update(text, layout=False)
 
 
 def _half_indent(line: Text) -> Text:
@@ -197,11 +233,15 @@ class SensorsPanel(Vertical):
     DEFAULT_CSS = """
     SensorsPanel { height: auto; }
     SensorsPanel > .row { height: 1; layout: horizontal; }
-    SensorsPanel Static.label { width: 16; }
+    SensorsPanel Static.label { width: 17; }
     SensorsPanel Sparkline { width: 1fr; height: 1; }
     """
 
     BEACONS = 2
+
+    def __init__(self, **kwargs: Any) -> None:
+        super().__init__(**kwargs)
+        self._shown: tuple[Any, ...] | None = None
 
     def compose(self) -> ComposeResult:
         for name in ("ir_front", "ir_rear", "wall", *(f"beacon{i}" for i in range(self.BEACONS))):
@@ -211,8 +251,11 @@ class SensorsPanel(Vertical):
         yield Static("", id="battery")
 
     def show(self, view: RobotView | None) -> None:
-        if view is None:
+        # The model replaces telemetry and state whole on each message: same objects, same news.
+        key = None if view is None else (view.robot, id(view.telemetry), id(view.state))
+        if view is None or key == self._shown:
             return
+        self._shown = key
         t = view.telemetry
         ir = t.get("ir_m") or [None, None]
         self._row("ir_front", "IR front", ir[0] if ir else None, view.ir_front, "m")
@@ -223,7 +266,7 @@ class SensorsPanel(Vertical):
         for i in range(self.BEACONS):
             name = strongest[i] if i < len(strongest) else None
             series: Sequence[float] = view.beacons.get(name, []) if name else []
-            self._row(f"beacon{i}", (name or "beacon")[:9], heard.get(name) if name else None, series, "dB")
+            self._row(f"beacon{i}", (name or "beacon")[:8], heard.get(name) if name else None, series, "dB")
         state = view.state
         fraction = state.get("battery_fraction")
         charging = CHARGING_WORDS.get(str(state.get("charging")), "")
@@ -233,14 +276,14 @@ class SensorsPanel(Vertical):
             battery += f" {volts:.1f}V"
         battery += " docked," if state.get("docked") else ""
         battery += f" {charging}"
-        self.query_one("#battery", Static).update(battery)
+        self.query_one("#battery", Static).update(battery, layout=False)
 
     def _row(self, name: str, label: str, value: Any, series: Sequence[float], unit: str) -> None:
         reading = f"{value:.3f}" if unit == "m" and isinstance(value, int | float) else None
         if unit == "dB" and isinstance(value, int | float):
             reading = f"{value:.0f}"
         self.query_one(f"#{name}_label", Static).update(
-            f"{label:<9}{reading or '–':>6}{unit if reading else ''}"
+            f"{label:<9}{reading or '–':>6}{unit if reading else ''}", layout=False
         )
         self.query_one(f"#{name}_spark", Sparkline).data = list(series)[-60:]
 
@@ -266,11 +309,11 @@ class JobsPanel(DataTable[str | Text]):
             style = {"failed": "red", "delivered": "green", "paused": "yellow", "running": "bold"}.get(
                 state, ""
             )
-            self.add_row(
-                str(job_id),
-                str(job.get("destination")),
+            self.add_row(  # Text, not str: a str cell is read as markup, and these are the robot's words
+                Text(str(job_id)),
+                Text(str(job.get("destination"))),
                 Text(state, style=style),
-                str(job.get("reason") or ""),
+                Text(str(job.get("reason") or "")),
             )
 
 

@@ -51,6 +51,19 @@ class _Run:
     leg: int = 0
 
 
+def _from(command: schema.Command) -> str:
+    return f" (id {command.request_id})" if command.request_id else ""
+
+
+def _said(done: dict[str, Any]) -> str:
+    """What a command did, for the log: ``job 3 to Canal``, ``estop True``."""
+    parts = []
+    for key, value in done.items():
+        said = f"{value.get('id')} to {value.get('destination')}" if isinstance(value, dict) else value
+        parts.append(f"{key} {said}")
+    return ", ".join(parts) or "done"
+
+
 class Service:
     def __init__(
         self,
@@ -145,6 +158,7 @@ class Service:
                     log.warning("command %s refused: %s", answer["command"], exc)
                     self._event("rejected", {**answer, "reason": str(exc)})
                 else:
+                    log.info("command %s accepted%s: %s", answer["command"], _from(command), _said(done))
                     self._event("accepted", {**answer, **done})
         if now >= self._next_job_poll_t:
             self._next_job_poll_t = now + JOB_POLL_S
