@@ -16,12 +16,13 @@ import signal
 import threading
 import time
 from pathlib import Path
-from typing import IO, Any, ClassVar
+from typing import IO, Any, ClassVar, TypeVar
 
 from textual.app import App, ComposeResult
 from textual.binding import Binding, BindingType
 from textual.containers import Horizontal, Vertical
 from textual.message import Message
+from textual.widget import Widget
 from textual.widgets import Footer
 
 from mapping.model import TunnelMap
@@ -37,6 +38,7 @@ COMMANDS = frozenset({"deliver", "cancel", "pause", "resume", "dock", "estop", "
 PLAYER = frozenset({"play", "step", "seek", "faster"})
 
 
+PanelT = TypeVar("PanelT", bound=Widget)
 #: The panels are redrawn at most this often (seconds); a quiet robot's news is drawn at once.
 REDRAW_EVERY_S = 0.1
 #: After a hang-up, the process ends within this many seconds whatever Textual is doing.
@@ -96,6 +98,7 @@ class DashApp(App[None]):
         self._traced: list[tuple[float, float]] = []  # states shown: (published, received)
         self._last_redraw = -math.inf
         self._redraw_due = False
+        self._mounted = False
         self._stations = sorted(
             (
                 (j.id, j.name if j.name and j.name != j.id else j.id)
@@ -118,7 +121,7 @@ class DashApp(App[None]):
                 yield TreePanel(id="tree")
                 yield SensorsPanel(id="sensors")
                 yield JobsPanel(id="jobs")
-        yield Footer()
+        yield Footer(compact=True)
 
     def on_mount(self) -> None:
         self.query_one(MapPanel).border_title = "map"
@@ -130,6 +133,7 @@ class DashApp(App[None]):
         with contextlib.suppress(ValueError):  # not the main thread (a test's app): no handler
             signal.signal(signal.SIGHUP, self._hang_up)
         self.set_interval(1.0, self._redraw)  # "offline since", and sizes settling
+        self._mounted = True
         self.source.start(self.inbox)
         self._redraw()
 
@@ -164,20 +168,26 @@ class DashApp(App[None]):
         """File ``messages`` (``Incoming``) and redraw what they changed: at once, unless the last
         redraw was under REDRAW_EVERY_S ago, and then when that has passed (ten robots' telemetry
         must not cost a redraw each)."""
-        changed = False
+        changed = others = False
         received = time.time()
         for incoming in messages:
             view = self.fleet.apply(incoming)
-            changed = True  # the robot bar lists every robot; the link's news is the banner's
             if view is None:
+                changed = True  # the link's news: the banner's
                 continue
             if self.selected is None:
                 self.selected = view.robot
+            if view.robot != self.selected:
+                others = True  # only the robot bar shows them: no redraw of the panels
+            else:
+                changed = True
             if view.robot == self.selected and incoming.topic == "state" and self._trace is not None:
                 published = incoming.payload.get("t")
                 if isinstance(published, int | float):
                     self._traced.append((float(published), received))
             self._answered(view)
+        if others and not changed and self._mounted:
+            self._panel(RobotBar).show(self.fleet, self.selected, self.source.description)
         if changed and not self._redraw_due:
             wait = self._last_redraw + REDRAW_EVERY_S - time.monotonic()
             if wait <= 0:
@@ -206,22 +216,28 @@ class DashApp(App[None]):
                 markup=False,  # the robot's words: "[/b]" in a reason is text, not markup
             )
 
+    def _panel(self, kind: type[PanelT]) -> PanelT:
+        """A panel of the main screen, whichever screen is on top (a dialog may be)."""
+        return self.screen_stack[0].query_one(kind)
+
     def _redraw(self) -> None:
+        if not self._mounted:
+            return  # a message before the panels are there: drawn once they are
         self._redraw_due = False
         self._last_redraw = time.monotonic()
         if self._traced:
             self.call_after_refresh(self._painted, self._traced)
             self._traced = []
         view = self.fleet.robots.get(self.selected) if self.selected else None
-        self.query_one(RobotBar).show(self.fleet, self.selected, self.source.description)
-        self.query_one(Banner).show(self.fleet, view)
-        self.query_one(MapPanel).show(view)
-        tree = self.query_one(TreePanel)
+        self._panel(RobotBar).show(self.fleet, self.selected, self.source.description)
+        self._panel(Banner).show(self.fleet, view)
+        self._panel(MapPanel).show(view)
+        tree = self._panel(TreePanel)
         tree.show(view)
         tree.border_title = f"tree · {tree.tip}" if tree.tip else "tree"
-        self.query_one(SensorsPanel).show(view)
-        self.query_one(JobsPanel).show(view)
-        self.query_one(EventLog).show(view)
+        self._panel(SensorsPanel).show(view)
+        self._panel(JobsPanel).show(view)
+        self._panel(EventLog).show(view)
 
     # ------------------------------------------------------------------ controls
 
@@ -276,6 +292,10 @@ class DashApp(App[None]):
         self.push_screen(ConfirmScreen(f"Release the e-stop of {robot}? It may drive off at once."), answer)
 
     def action_deliver(self) -> None:
+        if self.selected is None:
+            self.notify("no robot heard yet", severity="warning")
+            return
+
         def chosen(picked: tuple[str | None, str] | None) -> None:
             if picked is not None:
                 origin, destination = picked

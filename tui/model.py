@@ -228,13 +228,12 @@ def describe_event(kind: str, detail: Mapping[str, Any], received: float) -> Log
     """One line for the log, in words."""
     command = detail.get("command", "command")
     if kind == "accepted":
-        what = ", ".join(f"{k} {_short(v)}" for k, v in detail.items() if k not in ("id", "command"))
-        return LogLine(received, kind, f"{command} accepted{': ' + what if what else ''}", "good")
+        return LogLine(received, kind, f"{command} accepted{_did(detail)}", "good")
     if kind == "rejected":
         return LogLine(received, kind, f"{command} rejected: {detail.get('reason', '?')}", "error")
     if kind == "fault":
         if detail.get("active"):
-            return LogLine(received, kind, f"FAULT {detail.get('what')}: {detail.get('do')}", "error")
+            return LogLine(received, kind, f"FAULT {detail.get('what')} — {detail.get('do')}", "error")
         return LogLine(received, kind, f"cleared: {detail.get('fault')}", "good")
     if kind == "junction":
         return LogLine(received, kind, f"passed {detail.get('passed')} (leg {detail.get('leg')})")
@@ -247,6 +246,19 @@ def describe_event(kind: str, detail: Mapping[str, Any], received: float) -> Log
             reason = f" ({job.get('reason')})" if job.get("reason") else ""
             return LogLine(received, kind, f"job {job.get('id')} {job.get('state')}{reason}", level)
     return LogLine(received, kind, f"{kind}: {_short(dict(detail))}")
+
+
+def _did(detail: Mapping[str, Any]) -> str:
+    """What an accepted command did, in words: ``: job 3 to Canal``, ``: e-stop engaged``."""
+    if "estop" in detail:
+        return ": e-stop engaged" if detail["estop"] else ": e-stop released"
+    if "dock" in detail:
+        return f": driving to the dock at {detail['dock']}"
+    if "job" in detail:
+        job = detail["job"]
+        return f": job {_short(job)}" if job is not None else ": the drive to the dock stopped"
+    what = ", ".join(f"{k} {_short(v)}" for k, v in detail.items() if k not in ("id", "command"))
+    return f": {what}" if what else ""
 
 
 def _short(value: Any) -> str:

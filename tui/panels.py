@@ -10,9 +10,7 @@ from collections.abc import Sequence
 from typing import Any
 
 from rich.text import Text
-from textual.app import ComposeResult
-from textual.containers import Vertical
-from textual.widgets import DataTable, RichLog, Sparkline, Static
+from textual.widgets import DataTable, RichLog, Static
 
 from mapping import terminal
 from mapping.model import TunnelMap
@@ -65,6 +63,9 @@ class RobotBar(Static):
 
 
 def _mark(view: RobotView) -> tuple[str, str]:
+    """● online, ○ offline, ? not known (heard, but not its connection topic)."""
+    if view.online is None:
+        return (" ? ", "yellow")
     return (" ● ", "green") if view.online else (" ○ ", "red")
 
 
@@ -76,12 +77,15 @@ class Banner(Static):
         self._shown: list[tuple[str, str]] | None = None
 
     def show(self, fleet: Fleet, view: RobotView | None) -> None:
+        # The most urgent first: the banner holds four lines.
         lines: list[tuple[str, str]] = []
-        if fleet.link_online is False:
+        if view is not None and view.activity == "estop":
             lines.append(
-                (f"OFFLINE — {fleet.link_detail}. What you see is the last news.", "bold white on red")
+                ("E-STOP engaged: the robot will not move. Shift+E releases it.", "bold white on red")
             )
         if view is not None:
+            for fault in view.faults:
+                lines.append((f"FAULT {fault.get('what')} — {fault.get('do')}", "bold white on dark_red"))
             if view.online is False:
                 lines.append(
                     (
@@ -90,12 +94,10 @@ class Banner(Static):
                         "bold white on red",
                     )
                 )
-            for fault in view.faults:
-                lines.append((f"FAULT {fault.get('what')} — {fault.get('do')}", "bold white on dark_red"))
-            if view.activity == "estop":
-                lines.append(
-                    ("E-STOP engaged: the robot will not move. Shift+E releases it.", "bold white on red")
-                )
+        if fleet.link_online is False:
+            lines.append(
+                (f"OFFLINE — {fleet.link_detail}. What you see is the last news.", "bold white on red")
+            )
         if lines == self._shown:
             return
         self._shown = lines
@@ -110,6 +112,7 @@ class MapPanel(Static):
         super().__init__(**kwargs)
         self.tmap = tmap
         self._shown: tuple[Any, ...] | None = None
+        self._drawn: str | None = None
         self._view: RobotView | None = None
 
     def on_resize(self) -> None:
@@ -148,8 +151,12 @@ class MapPanel(Static):
         text.highlight_regex(r"#+", "bold yellow")
         text.highlight_regex(r"@", "bold white on blue")
         ahead = " → ".join(route.path) if route is not None else "no route"
+        if len(ahead) > width - 1 and route is not None:  # the destination matters most: kept
+            ahead = f"{ahead[: width - 4 - len(route.path[-1])]}… {route.path[-1]}"
         text.append("\n" + ahead[: width - 1], style="dim")
-        self.update(text, layout=False)
+        if text.plain != self._drawn:  # the robot moved a whole cell, or the route changed
+            self._drawn = text.plain
+            self.update(text, layout=False)
 
     def _ahead(self, view: RobotView) -> Route | None:
         """The job's route from the hallway the robot is in (or its last junction) on."""
@@ -227,46 +234,70 @@ CHARGING_WORDS = {
 }
 
 
-class SensorsPanel(Vertical):
-    """IR ranges, the wall estimate and the strongest beacons as sparklines; the battery in words."""
+#: A sparkline's eight levels, low to high.
+BARS = "▁▂▃▄▅▆▇█"
+#: The samples a sparkline spans (telemetry comes 4 a second: the last 15 s).
+SPARK_SAMPLES = 60
 
-    DEFAULT_CSS = """
-    SensorsPanel { height: auto; }
-    SensorsPanel > .row { height: 1; layout: horizontal; }
-    SensorsPanel Static.label { width: 17; }
-    SensorsPanel Sparkline { width: 1fr; height: 1; }
-    """
 
+def sparkline(series: Sequence[float], width: int) -> str:
+    """The last SPARK_SAMPLES of ``series`` in ``width`` columns, each the mean of its samples,
+    scaled between the lowest and highest shown (Textual's Sparkline, drawn as one line of text)."""
+    values = list(series)[-SPARK_SAMPLES:]
+    if not values or width <= 0:
+        return ""
+    columns = min(width, len(values))
+    means = [
+        sum(chunk) / len(chunk)
+        for i in range(columns)
+        if (chunk := values[i * len(values) // columns : (i + 1) * len(values) // columns])
+    ]
+    low, high = min(means), max(means)
+    if high - low <= 0:
+        return BARS[0] * len(means)
+    return "".join(BARS[min(len(BARS) - 1, int((m - low) / (high - low) * len(BARS)))] for m in means)
+
+
+class SensorsPanel(Static):
+    """IR ranges, the wall estimate and the strongest beacons, each its latest value and a
+    sparkline; the battery in words. One widget, redrawn whole when telemetry or state comes:
+    a row of widgets each was most of the dashboard's drawing time."""
+
+    DEFAULT_CSS = "SensorsPanel { height: 8; text-wrap: nowrap; }"  # six rows and the border
     BEACONS = 2
+    LABEL = 18  # "IR front  0.172m" and a space
 
     def __init__(self, **kwargs: Any) -> None:
         super().__init__(**kwargs)
         self._shown: tuple[Any, ...] | None = None
+        self._view: RobotView | None = None
 
-    def compose(self) -> ComposeResult:
-        for name in ("ir_front", "ir_rear", "wall", *(f"beacon{i}" for i in range(self.BEACONS))):
-            with Vertical(classes="row"):
-                yield Static("", id=f"{name}_label", classes="label")
-                yield Sparkline([], id=f"{name}_spark")
-        yield Static("", id="battery")
+    def on_resize(self) -> None:
+        self._shown = None
+        self.show(self._view)
 
     def show(self, view: RobotView | None) -> None:
         # The model replaces telemetry and state whole on each message: same objects, same news.
-        key = None if view is None else (view.robot, id(view.telemetry), id(view.state))
+        width = self.content_size.width
+        key = None if view is None else (view.robot, id(view.telemetry), id(view.state), width)
         if view is None or key == self._shown:
             return
-        self._shown = key
+        self._shown, self._view = key, view
         t = view.telemetry
         ir = t.get("ir_m") or [None, None]
-        self._row("ir_front", "IR front", ir[0] if ir else None, view.ir_front, "m")
-        self._row("ir_rear", "IR rear", ir[1] if len(ir) > 1 else None, view.ir_rear, "m")
-        self._row("wall", "wall", t.get("wall_m"), view.wall, "m")
+        rows = [
+            self._row("IR front", ir[0] if ir else None, view.ir_front, "m", width),
+            self._row("IR rear", ir[1] if len(ir) > 1 else None, view.ir_rear, "m", width),
+            self._row("wall", t.get("wall_m"), view.wall, "m", width),
+        ]
         heard = t.get("beacons") or {}
         strongest = sorted(heard, key=lambda b: -heard[b])[: self.BEACONS]
         for i in range(self.BEACONS):
             name = strongest[i] if i < len(strongest) else None
             series: Sequence[float] = view.beacons.get(name, []) if name else []
-            self._row(f"beacon{i}", (name or "beacon")[:8], heard.get(name) if name else None, series, "dB")
+            rows.append(
+                self._row((name or "beacon")[:8], heard.get(name) if name else None, series, "dB", width)
+            )
         state = view.state
         fraction = state.get("battery_fraction")
         charging = CHARGING_WORDS.get(str(state.get("charging")), "")
@@ -276,16 +307,20 @@ class SensorsPanel(Vertical):
             battery += f" {volts:.1f}V"
         battery += " docked," if state.get("docked") else ""
         battery += f" {charging}"
-        self.query_one("#battery", Static).update(battery, layout=False)
+        text = Text("\n").join([*rows, Text(battery.rstrip(" ,"))])
+        self.update(text, layout=False)
 
-    def _row(self, name: str, label: str, value: Any, series: Sequence[float], unit: str) -> None:
+    def _row(self, label: str, value: Any, series: Sequence[float], unit: str, width: int) -> Text:
         reading = f"{value:.3f}" if unit == "m" and isinstance(value, int | float) else None
         if unit == "dB" and isinstance(value, int | float):
             reading = f"{value:.0f}"
-        self.query_one(f"#{name}_label", Static).update(
-            f"{label:<9}{reading or '–':>6}{unit if reading else ''}", layout=False
-        )
-        self.query_one(f"#{name}_spark", Sparkline).data = list(series)[-60:]
+        row = Text(f"{label:<9}{reading or '–':>6}{unit if reading else ''}".ljust(self.LABEL))
+        row.append(sparkline(series, width - self.LABEL), style="green")
+        return row
+
+    def lines(self) -> list[str]:
+        """What the panel shows, line by line (the tests read it)."""
+        return str(self.content).split("\n")
 
 
 class JobsPanel(DataTable[str | Text]):

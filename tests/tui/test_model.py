@@ -225,7 +225,7 @@ def test_fault_events_log_active_and_cleared() -> None:
     )
     assert view is not None
     assert [(line.text, line.level) for line in view.log] == [
-        ("FAULT a drop: move it back", "error"),
+        ("FAULT a drop — move it back", "error"),
         ("cleared: cliff", "good"),
     ]
 
