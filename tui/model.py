@@ -61,7 +61,6 @@ class RobotView:
     log: deque[LogLine] = field(default_factory=lambda: deque(maxlen=LOG_LINES))
     answers: dict[str, LogLine] = field(default_factory=dict)  # by request id
     jobs: dict[int, Mapping[str, Any]] = field(default_factory=dict)  # every job heard of, by id
-    version: int = 0  # bumped on every change, so panels redraw only when something changed
     logged: int = 0  # lines ever logged (the log keeps the last LOG_LINES)
 
     def note(self, line: LogLine) -> None:
@@ -127,7 +126,6 @@ class Fleet:
             return None
         self.robots.setdefault(robot, view)
         view.last_heard = message.received
-        view.version += 1
         return view
 
 

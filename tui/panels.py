@@ -1,6 +1,6 @@
-"""The dashboard's panels. Each shows one part of a ``RobotView`` and redraws only when the view's
-``version`` moved on (or its own size changed), so ten robots chattering cost the screen nothing
-while the operator watches one."""
+"""The dashboard's panels. Each shows one part of a ``RobotView`` and redraws only when what it
+shows changed (or its own size did): the model replaces a robot's state and telemetry whole on
+each message, so a panel compares what it drew last with what it would draw now."""
 
 from __future__ import annotations
 
@@ -23,7 +23,7 @@ ACTIVITY_STYLES = {
     "delivering": "bold green",
     "docking": "green",
     "charging": "cyan",
-    "idle": "",
+    "idle": "reverse bold",
     "paused": "bold yellow",
     "estop": "bold white on red",
 }
@@ -46,7 +46,8 @@ class RobotBar(Static):
         view = fleet.robots.get(selected) if selected is not None else None
         if view is not None:
             text.append(*_mark(view))
-            text.append(f"{view.robot} {view.activity}", style="reverse bold")
+            text.append(f"{view.robot} ", style="reverse bold")
+            text.append(view.activity, style=ACTIVITY_STYLES.get(view.activity) or "reverse bold")
         others = sorted(r for r in fleet.robots if r != selected)
         for robot in others:
             text.append(*_mark(fleet.robots[robot]))

@@ -9,6 +9,7 @@ app. Seeking back starts the views afresh and replays up to the tick sought, at 
 
 from __future__ import annotations
 
+import bisect
 import json
 import threading
 import time
@@ -258,8 +259,6 @@ class ReplaySource:
     # -- the player's thread --------------------------------------------------------------------
 
     def _index_at(self, t: float) -> int:
-        import bisect
-
         return bisect.bisect_right([r["t"] for r in self.records], t) - 1
 
     def _emit(self, index: int) -> None:

@@ -66,7 +66,6 @@ def test_repeated_connection_without_change_logs_nothing() -> None:
         view = apply(fleet, "connection", {"online": False}, at=at)
     assert view is not None and view.online is False
     assert list(view.log) == []
-    assert view.version == 3  # each still counts as news for the panels
 
 
 def test_state_sets_activity_job_and_faults_and_records_the_job() -> None:
@@ -356,7 +355,6 @@ def _everything(view: RobotView) -> dict[str, Any]:
         "log": list(view.log),
         "answers": dict(view.answers),
         "jobs": dict(view.jobs),
-        "version": view.version,
         "logged": view.logged,
     }
 
@@ -437,7 +435,7 @@ def test_reset_forgets_every_robot() -> None:
     assert fleet.apply(Incoming(None, "reset", {}, 2.0)) is None
     assert fleet.robots == {}
     view = apply(fleet, "state", state("idle"))  # heard again: a fresh view
-    assert view is not None and view.jobs == {} and list(view.log) == [] and view.version == 1
+    assert view is not None and view.jobs == {} and list(view.log) == []
 
 
 def test_robots_are_kept_in_the_order_first_heard() -> None:
