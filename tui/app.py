@@ -132,7 +132,7 @@ class DashApp(App[None]):
         self._signal_loop = asyncio.get_running_loop()
         with contextlib.suppress(ValueError):  # not the main thread (a test's app): no handler
             signal.signal(signal.SIGHUP, self._hang_up)
-        self.set_interval(1.0, self._redraw)  # "offline since", and sizes settling
+        self.set_interval(1.0, self._every_second)
         self._mounted = True
         self.source.start(self.inbox)
         self._redraw()
@@ -163,6 +163,12 @@ class DashApp(App[None]):
 
     def on_arrived(self, message: Arrived) -> None:
         self.take(self.inbox.drain())
+
+    def _every_second(self) -> None:
+        """What a wake-up may have missed: the inbox is drained (a wake lost while the app was
+        starting up under load left a replay unread), and the panels redrawn ("offline since")."""
+        self.take(self.inbox.drain())
+        self._redraw()
 
     def take(self, messages: list[Any]) -> None:
         """File ``messages`` (``Incoming``) and redraw what they changed: at once, unless the last

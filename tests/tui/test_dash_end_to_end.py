@@ -146,6 +146,7 @@ class Scene:
         self.db = directory / "jobs.sqlite"
         self.service_log = directory / "service.log"
         self.config = directory / "mailbot.toml"
+        self.record = directory / "run.jsonl"
         self.terminal: Terminal | None = None
         self.service: subprocess.Popen[bytes] | None = None
 
@@ -155,6 +156,7 @@ class Scene:
                 [
                     *MAILBOT, "run", "--sim", "--fast", "--broker", f"127.0.0.1:{self.broker.port}",
                     "--config", str(self.config), "--jobs", str(self.db), "--at", at,
+                    "--record", str(self.record), "--record-every", "10",
                 ],
                 env=self.env, stdout=out, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL,
             )  # fmt: skip
@@ -252,6 +254,7 @@ class Session:
     log: str = ""  # the service's, once the commands were carried out
     hangup_end_s: float | None = None  # how long the dashboard took to end after its terminal went
     hangup_report: str = ""  # the screen and logs just before the terminal went
+    service_ran: bool = False  # the service was still up when the dashboard's terminal went
     seconds: float = 0.0
     t0: float = field(default_factory=time.monotonic)
 
@@ -309,7 +312,7 @@ def operate(scene: Scene, session: Session) -> None:
     terminal.keys("E")
     scene.wait_screen(r"Release the e-stop of robot-1\?")
     terminal.keys("y")
-    scene.wait_screen(r"estop accepted: estop False")
+    scene.wait_screen(r"estop accepted: e-stop released")
     scene.wait_screen(r"E-STOP engaged", gone=True)
     scene.wait_screen(r"robot-1 delivering")
     scene.check(not scene.estop_remembered(), "the job file's e-stop, released")
@@ -325,7 +328,7 @@ def operate(scene: Scene, session: Session) -> None:
     screen = scene.wait_screen(r"OFFLINE", 20, gone=True)
     scene.check(re.search(r"● robot-1 \w+", screen.splitlines()[0]) is not None, "robot-1 online again")
     terminal.keys("e")
-    scene.wait_screen(r"estop accepted: estop True", 30)
+    scene.wait_screen(r"estop accepted: e-stop engaged", 30)
     scene.wait_screen(r"E-STOP engaged")
     terminal.keys("E")
     scene.wait_screen(r"Release the e-stop of robot-1\?")
@@ -345,6 +348,34 @@ def operate(scene: Scene, session: Session) -> None:
         session.hangup_end_s = None
     session.done("hung up")
     scene.check(scene.service is not None and scene.service.poll() is None, "the service still running")
+    session.service_ran = True
+
+    # Afterwards: the run replayed from the service's record (`mailbot run --record`).
+    scene.stop()
+    replay = [*MAILBOT, "dash", "--replay", str(scene.record), "--speed", "50"]
+    terminal = scene.terminal = Terminal(
+        "exec " + shlex.join(["env", "TERM=xterm-256color", *replay]), scene.env
+    )
+    scene.wait_screen(r"replay delivering .* replay run\.jsonl ▶", 30)
+    scene.wait_screen(rf"→ {DESTINATION}", 10)  # the route on the replayed map
+    scene.wait_screen(r"passed \S+ \(leg", 30)  # the junctions, as they were passed
+    terminal.keys("space")
+    scene.wait_screen(r"replay run\.jsonl ⏸")
+    time.sleep(1.2)  # the top line shows the paused time once the next redraw is in
+    paused_at = re.search(r"⏸ ([0-9.]+)/", terminal.screen())
+    scene.check(paused_at is not None, "the replay's time, paused")
+    assert paused_at is not None
+    terminal.keys("Left")
+
+    def taken_back() -> bool:
+        now = re.search(r"⏸ ([0-9.]+)/", terminal.screen())
+        return now is not None and float(now[1]) <= float(paused_at[1]) - 9.9
+
+    try:
+        wait_for(taken_back, 10, "the replay 10 s back, still paused")
+    except AssertionError as exc:
+        raise AssertionError(scene.report(str(exc))) from None
+    session.done("replayed")
 
 
 @pytest.fixture(scope="module")
@@ -407,6 +438,13 @@ def test_an_operator_delivers_pauses_resumes_and_stops_a_robot_through_the_dashb
 def test_the_dashboard_ends_when_its_terminal_goes_away(session: Session) -> None:
     need(session, "hung up")
     assert session.hangup_end_s is not None, f"still running {HANGUP_S} s later\n{session.hangup_report}"
+
+
+def test_the_run_is_replayed_afterwards_from_the_services_record(session: Session) -> None:
+    """``mailbot run --record`` then ``mailbot dash --replay``: the run on screen again, paused and
+    taken back 10 s by keyboard."""
+    need(session, "replayed")
+    assert session.service_ran
 
 
 def test_the_service_log_names_every_command_it_carried_out(session: Session) -> None:
