@@ -138,6 +138,7 @@ def test_a_queued_job_is_driven_to_its_destination_and_the_robot_left_passive(
 def test_deliver_command_adds_one_job_even_when_redelivered(tmap: TunnelMap, jobs: JobStore) -> None:
     service, _, link, _ = make_service(tmap, jobs)
     command = schema.Deliver(to="robertson", request_id="r-1")  # a station by name, any case
+    service.step()  # the first tick reads the robot: commands are taken from the second on
     link.queued = [command, command]  # QoS 1 may deliver a command twice
     service.step()
     assert [j.destination for j in jobs.jobs()] == ["Robertson"]
@@ -150,6 +151,7 @@ def test_deliver_command_adds_one_job_even_when_redelivered(tmap: TunnelMap, job
 
 def test_a_refused_command_from_the_broker_becomes_a_rejected_event(tmap: TunnelMap, jobs: JobStore) -> None:
     service, _, link, _ = make_service(tmap, jobs)
+    service.step()  # the first tick reads the robot: commands are taken from the second on
     link.queued = [schema.Resume(request_id="r-9")]
     service.step()
     rejected = [e for e in link.events if e["kind"] == "rejected"]
@@ -174,6 +176,7 @@ def test_every_command_in_a_burst_is_answered_exactly_once(tmap: TunnelMap, jobs
         schema.Cancel(job=1, request_id="h"),
         schema.Cancel(job=1, request_id="i"),  # cancelled already
     ]
+    service.step()  # the first tick reads the robot: commands are taken from the second on
     link.queued = list(burst)
     service.step()
     answers = [e for e in link.events if e["kind"] in ("accepted", "rejected")]
