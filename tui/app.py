@@ -41,6 +41,8 @@ PLAYER = frozenset({"play", "step", "seek", "faster"})
 PanelT = TypeVar("PanelT", bound=Widget)
 #: The panels are redrawn at most this often (seconds); a quiet robot's news is drawn at once.
 REDRAW_EVERY_S = 0.1
+#: The map and the sensors are drawn at most this often (seconds).
+TELEMETRY_EVERY_S = 0.5
 #: After a hang-up, the process ends within this many seconds whatever Textual is doing.
 HANG_UP_EXIT_S = 5.0
 
@@ -99,6 +101,9 @@ class DashApp(App[None]):
         self._last_redraw = -math.inf
         self._redraw_due = False
         self._mounted = False
+        self._telemetry_due = False
+        self._next_telemetry_draw = -math.inf
+        self._telemetry_view: RobotView | None = None
         self._stations = sorted(
             (
                 (j.id, j.name if j.name and j.name != j.id else j.id)
@@ -237,13 +242,33 @@ class DashApp(App[None]):
         view = self.fleet.robots.get(self.selected) if self.selected else None
         self._panel(RobotBar).show(self.fleet, self.selected, self.source.description)
         self._panel(Banner).show(self.fleet, view)
-        self._panel(MapPanel).show(view)
         tree = self._panel(TreePanel)
         tree.show(view)
-        tree.border_title = f"tree · {tree.tip}" if tree.tip else "tree"
-        self._panel(SensorsPanel).show(view)
+        title = f"tree · {tree.tip}" if tree.tip else "tree"
+        if tree.border_title != title:  # setting it repaints the panel, even to the same title
+            tree.border_title = title
         self._panel(JobsPanel).show(view)
         self._panel(EventLog).show(view)
+        wait = self._next_telemetry_draw - time.monotonic()
+        if wait <= 0 or view is not self._telemetry_view:
+            self._draw_telemetry()
+        elif not self._telemetry_due:
+            self._telemetry_due = True
+            self.set_timer(wait, self._draw_telemetry)
+
+    def _draw_telemetry(self) -> None:
+        """The map and the sensors, which telemetry moves four times a second: drawn at most every
+        TELEMETRY_EVERY_S (the robot's news, state and events, is drawn at once)."""
+        self._telemetry_due = False
+        self._next_telemetry_draw = time.monotonic() + TELEMETRY_EVERY_S
+        view = self._telemetry_view = self.fleet.robots.get(self.selected) if self.selected else None
+        self._panel(MapPanel).show(view)
+        self._panel(SensorsPanel).show(view)
+
+    @property
+    def settled(self) -> bool:
+        """Nothing waits to be drawn (the tests wait for this)."""
+        return not (self._redraw_due or self._telemetry_due or self.inbox.waiting)
 
     # ------------------------------------------------------------------ controls
 

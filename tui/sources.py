@@ -49,6 +49,11 @@ class Inbox:
         if was_empty:
             self.wake()
 
+    @property
+    def waiting(self) -> bool:
+        with self._lock:
+            return bool(self._items)
+
     def drain(self) -> list[Incoming]:
         with self._lock:
             items = list(self._items)

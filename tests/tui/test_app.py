@@ -24,7 +24,7 @@ from textual.widgets import DataTable, Static
 from tests.tui import scenes
 from tests.tui.fake import T0, FakeSource
 from tests.tui.scenes import OTHER, ROBOT
-from tui.app import REDRAW_EVERY_S, DashApp
+from tui.app import REDRAW_EVERY_S, TELEMETRY_EVERY_S, DashApp
 from tui.panels import BARS, Banner, EventLog, JobsPanel, MapPanel, RobotBar, SensorsPanel, TreePanel
 from tui.replay import ReplaySource
 from tui.screens import ConfirmScreen, DeliverScreen
@@ -69,10 +69,15 @@ def play(
 
 
 async def settle(pilot: Pilot[None]) -> None:
-    """Until the app's ``Arrived`` handler has filed what was published and the panels are redrawn:
-    at once, or once REDRAW_EVERY_S has passed since the last redraw."""
+    """Until the app's ``Arrived`` handler has filed what was published and the panels are redrawn
+    (the map and sensors at most every TELEMETRY_EVERY_S): ``DashApp.settled``."""
+    app = pilot.app
+    assert isinstance(app, DashApp)
     await pilot.pause()
-    await pilot.pause(REDRAW_EVERY_S)
+    for _ in range(int(3 * (REDRAW_EVERY_S + TELEMETRY_EVERY_S) / 0.02)):
+        if app.settled:
+            break
+        await pilot.pause(0.02)
     await pilot.pause()
 
 

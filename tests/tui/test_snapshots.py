@@ -44,7 +44,11 @@ def staged(
         await pilot.pause()
         scene(source)
         await pilot.pause()  # the app's Arrived handler files them
-        await pilot.pause(REDRAW_EVERY_S)  # and redraws the panels, at most every REDRAW_EVERY_S
+        for _ in range(100):  # and redraws the panels (DashApp.settled)
+            if app.settled:
+                break
+            await pilot.pause(0.02)
+        await pilot.pause(REDRAW_EVERY_S)
         await pilot.pause()  # and again to their size, if a banner came
 
     return app, run_before
