@@ -324,13 +324,21 @@ class SensorsPanel(Static):
         return str(self.content).split("\n")
 
 
+#: How each job state is shown in the jobs table.
+JOB_STYLES = {"failed": "red", "delivered": "green", "paused": "yellow", "running": "bold"}
+
+
 class JobsPanel(DataTable[str | Text]):
-    """Every job heard of, newest first."""
+    """Every job heard of, newest first (the last 50). A job whose state changed has its cells
+    updated in place; the table is rebuilt only when jobs come or go (a rebuild lays the screen out
+    again)."""
 
     def on_mount(self) -> None:
         self.cursor_type = "none"
-        self.add_columns("job", "to", "state", "why")
+        for column in ("job", "to", "state", "why"):
+            self.add_column(column, key=column)
         self._shown: Any = None
+        self._ids: list[int] = []
 
     def show(self, view: RobotView | None) -> None:
         jobs = view.jobs if view is not None else {}
@@ -338,19 +346,28 @@ class JobsPanel(DataTable[str | Text]):
         if key == self._shown:
             return
         self._shown = key
+        ids = sorted(jobs, reverse=True)[:50]
+        if ids == self._ids:
+            for job_id in ids:
+                _, _, state, why = self._cells(jobs[job_id], job_id)
+                self.update_cell(str(job_id), "state", state)
+                self.update_cell(str(job_id), "why", why)
+            return
+        self._ids = ids
         self.clear()
-        for job_id in sorted(jobs, reverse=True)[:50]:
-            job = jobs[job_id]
-            state = str(job.get("state"))
-            style = {"failed": "red", "delivered": "green", "paused": "yellow", "running": "bold"}.get(
-                state, ""
-            )
-            self.add_row(  # Text, not str: a str cell is read as markup, and these are the robot's words
-                Text(str(job_id)),
-                Text(str(job.get("destination"))),
-                Text(state, style=style),
-                Text(str(job.get("reason") or "")),
-            )
+        for job_id in ids:
+            self.add_row(*self._cells(jobs[job_id], job_id), key=str(job_id))
+
+    @staticmethod
+    def _cells(job: Any, job_id: int) -> tuple[Text, Text, Text, Text]:
+        # Text, not str: a str cell is read as markup, and these are the robot's words.
+        state = str(job.get("state"))
+        return (
+            Text(str(job_id)),
+            Text(str(job.get("destination"))),
+            Text(state, style=JOB_STYLES.get(state, "")),
+            Text(str(job.get("reason") or "")),
+        )
 
 
 class EventLog(RichLog):
