@@ -55,9 +55,11 @@ class DashApp(App[None]):
     TITLE = "mailbot dash"
     ENABLE_COMMAND_PALETTE = False  # its key would take footer room from the robot's controls
     CSS = """
-    Screen { layout: vertical; }
+    Screen { layout: vertical; layers: base alarm; }
     RobotBar { height: 1; background: $panel; }
-    Banner { height: auto; max-height: 4; }
+    /* Over the panels, not between them: its coming and going lays nothing out again (an e-stop
+       banner that pushed the panels down was most of the dashboard's drawing time). */
+    Banner { height: auto; max-height: 4; layer: alarm; position: absolute; offset: 0 1; width: 100%; }
     #main { height: 1fr; }
     #left { width: 3fr; }
     #right { width: 2fr; min-width: 30; }

@@ -823,20 +823,20 @@ def test_every_panel_has_room(size: tuple[int, int], scene: str) -> None:
     play(scenario, size=size)
 
 
-def test_the_panels_are_redrawn_when_the_banner_takes_room(monkeypatch: pytest.MonkeyPatch) -> None:
-    """The panels redraw on their own resize: without the app's 1 s redraw, which hid this for up to a
-    second."""
-    monkeypatch.setattr(DashApp, "set_interval", lambda self, *args, **kwargs: None)
+def test_the_banner_lies_over_the_panels_and_moves_none_of_them() -> None:
+    """An alarm covers the panels' top rows rather than pushing them down: its coming and going
+    lays nothing out again, and the panels keep their drawing (it was most of the drawing time)."""
 
     async def scenario(app: DashApp, source: FakeSource, pilot: Pilot[None]) -> None:
         scenes.deliver_scene(source)
         await settle(pilot)
+        before = {kind: app.query_one(kind).region for kind in (MapPanel, TreePanel, EventLog)}
         source.publish(ROBOT, "state", scenes.state("estop", faults=[scenes.CLIFF]), at=2)
         await settle(pilot)
-        await pilot.pause(0.2)
-        assert app.query_one(Banner).size.height == 3  # the fault (two lines) and the e-stop
+        banner = app.query_one(Banner)
+        assert visible(banner) and banner.region.y == 1 and banner.size.height == 3
+        assert {kind: app.query_one(kind).region for kind in before} == before
         map_lines = shown(app.query_one(MapPanel))
         assert map_lines[-2].startswith("│Southam → TunnelJunction")  # the route, above the border
-        assert any("FollowWall [*]" in line for line in shown(app.query_one(TreePanel)))
 
     play(scenario)
