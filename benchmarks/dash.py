@@ -5,15 +5,17 @@
 One private Mosquitto and ``--robots`` ``mailbot run --sim`` services in real time (robot-1…N, each
 with its own config and job file, at different stations of carleton, each given a long delivery,
 so all publish telemetry at 4 Hz, tree statuses and state as in normal work), and ``mailbot dash
---robot robot-1 --trace FILE`` in an 80×24 tmux terminal. Over the ``--seconds`` window the
-benchmark pauses and resumes robot-1 over MQTT, about once a second, and presses ``e`` in the
-dashboard (then releases the stop over MQTT) about every third second. It reports:
+--robot robot-1 --trace FILE`` in an 80×24 tmux terminal. Two windows of ``--seconds`` follow.
+In the first the robots go about their deliveries, at their normal rates, and nobody commands
+them. In the second the benchmark pauses and resumes robot-1 over MQTT about once a second, and
+presses ``e`` in the dashboard (then releases the stop over MQTT) about every third second: a
+state change a second to time, far busier than an operator. It reports:
 
 - state latency: for every state message of robot-1 the dashboard showed, painted − published
   (the ``--trace`` lines: the service's ``t``, the dashboard's time after the screen refresh);
   target p95 ≤ 250 ms; split at the time the app took the message from its inbox;
-- the dashboard's CPU over the window (``/proc/<pid>/stat`` utime + stime), as a share of one
-  core; target < 15 %;
+- the dashboard's CPU (``/proc/<pid>/stat`` utime + stime), as a share of one core, over the
+  first window (the robots at their normal rates; target < 15 %) and, beside it, the second;
 - e-stop latency: from ``tmux send-keys e`` to the ``t`` of the robot's ``accepted`` event for
   that estop (the service's Unix time when it executed it); target p95 ≤ 100 ms. Starting a tmux
   client is part of that on a loaded machine, so the figure from send-keys' return (the key is in
@@ -420,8 +422,14 @@ def _measure(fleet: Fleet, robots: int, seconds: float, width: int, height: int)
         raise SetupError(f"{exc}; its top line: {top or '(nothing)'}") from None
     time.sleep(2.0)  # the retained messages and the first redraws are not the steady state
 
-    # The window.
+    # The first window: the robots at their normal rates, nobody commanding them (the CPU target).
     load_before = os.getloadavg()
+    quiet0, quiet_mono0 = terminal.cpu_s(), time.monotonic()
+    time.sleep(seconds)
+    quiet_cpu = (terminal.cpu_s() - quiet0) / (time.monotonic() - quiet_mono0)
+
+    # The second: robot-1 paused or resumed every second and e-stopped every third, for the
+    # latencies (and the CPU an operator this busy costs, reported beside the target's).
     cpu0, wall0, mono0 = terminal.cpu_s(), time.time(), time.monotonic()
     watcher.count(True)
     estop: list[float] = []
@@ -495,7 +503,8 @@ def _measure(fleet: Fleet, robots: int, seconds: float, width: int, height: int)
         # Of which: published → taken by the app (broker, paho, the app's queue), and taken → painted.
         "state_taken_p95_ms": _ms(percentiles(taken)["p95"]),
         "state_painting_p95_ms": _ms(percentiles(painting)["p95"]),
-        "dash_cpu_share": round(cpu / window, 3),
+        "dash_cpu_share": round(quiet_cpu, 3),
+        "dash_cpu_share_commanded": round(cpu / window, 3),
         "estop_trials": len(estop) + missed,
         "estop_missed": missed,
         "estop_latency_p50_ms": _ms(stop["p50"]),
@@ -512,7 +521,7 @@ def _measure(fleet: Fleet, robots: int, seconds: float, width: int, height: int)
         "top_line": top_line,
         "pass": {
             "state_latency_p95": state["p95"] is not None and state["p95"] <= STATE_P95_S,
-            "dash_cpu": cpu / window < CPU_SHARE,
+            "dash_cpu": quiet_cpu < CPU_SHARE,
             "estop_latency_p95": stop["p95"] is not None and stop["p95"] <= ESTOP_P95_S and not missed,
         },
     }
@@ -563,10 +572,16 @@ def _table(result: dict[str, Any]) -> None:
             "",
         ),
         (
-            "dashboard CPU (one core)",
+            "dashboard CPU (one core), robots at their rates",
             f"{100 * result['dash_cpu_share']:.1f} %",
             f"< {100 * CPU_SHARE:.0f} %",
             verdict("dash_cpu"),
+        ),
+        (
+            "  with a command a second and an e-stop every 3 s",
+            f"{100 * result['dash_cpu_share_commanded']:.1f} %",
+            "",
+            "",
         ),
         (
             f"e-stop p50 / max ({result['estop_trials']} trials, {result['estop_missed']} missed)",
