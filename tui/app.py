@@ -172,8 +172,8 @@ class DashApp(App[None]):
         self.take(self.inbox.drain())
 
     def _every_second(self) -> None:
-        """What a wake-up may have missed: the inbox is drained (a wake lost while the app was
-        starting up under load left a replay unread), and the panels redrawn ("offline since")."""
+        """A safety net and a clock: the inbox is drained (were a wake-up ever lost, nothing would
+        wake the app for that inbox again), and the panels redrawn ("offline since")."""
         self.take(self.inbox.drain())
         self._redraw()
 
