@@ -36,23 +36,12 @@ from mailbot.service.schema import (
     tree_payload,
     tree_status_payload,
 )
+from tests.polling import wait_until
 from tests.service.broker import Mosquitto, free_port
 
 REPO = Path(__file__).resolve().parents[2]
 ROBOT = "mb-test"
 TOPICS = Topics(ROBOT)
-
-
-def wait_until(predicate: Callable[[], Any], timeout_s: float = 5.0, what: str = "condition") -> Any:
-    """Poll every 20 ms; the predicate's first truthy value, or fail after the deadline."""
-    deadline = time.monotonic() + timeout_s
-    while True:
-        value = predicate()
-        if value:
-            return value
-        if time.monotonic() > deadline:
-            pytest.fail(f"timed out after {timeout_s} s waiting for {what}")
-        time.sleep(0.02)
 
 
 @dataclass(frozen=True)

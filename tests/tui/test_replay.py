@@ -12,7 +12,7 @@ import json
 import math
 import threading
 import time
-from collections.abc import Callable, Mapping
+from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
@@ -21,6 +21,7 @@ import pytest
 from mailbot.errors import MailbotError
 from mailbot.simulation import simulate
 from mapping.store import load as load_map
+from tests.polling import wait_until
 from trees import snapshot
 from trees.keys import Outcome, OutcomeReason
 from tui.model import Fleet, Incoming
@@ -292,17 +293,6 @@ def test_replayed_job_reason_is_the_runs_outcome(records: list[dict[str, Any]]) 
 
 
 # -- ReplaySource -----------------------------------------------------------------------------------
-
-
-def wait_until(predicate: Callable[[], Any], timeout_s: float, what: str) -> Any:
-    deadline = time.monotonic() + timeout_s
-    while True:
-        value = predicate()
-        if value:
-            return value
-        if time.monotonic() > deadline:
-            pytest.fail(f"timed out after {timeout_s} s waiting for {what}")
-        time.sleep(0.01)
 
 
 def statuses(messages: list[Incoming]) -> list[str]:

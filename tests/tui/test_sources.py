@@ -6,10 +6,7 @@ from __future__ import annotations
 
 import json
 import threading
-import time
-from collections.abc import Callable, Iterator
-from pathlib import Path
-from typing import Any
+from collections.abc import Callable
 
 import paho.mqtt.client as mqtt
 import pytest
@@ -17,7 +14,8 @@ from paho.mqtt.enums import CallbackAPIVersion, MQTTProtocolVersion
 from paho.mqtt.subscribeoptions import SubscribeOptions
 
 from mailbot.service.credentials import BrokerAccess
-from tests.service.broker import Mosquitto, mosquitto_binary
+from tests.polling import wait_until
+from tests.service.broker import Mosquitto
 from tui.model import Incoming
 from tui.sources import MAX_PAYLOAD_BYTES, Inbox, MqttSource, decode, request_ids
 
@@ -161,31 +159,6 @@ def test_request_ids_count_up_from_one_per_prefix() -> None:
 
 
 # -- MqttSource against a real broker ---------------------------------------------------------------
-
-
-def wait_until(predicate: Callable[[], Any], timeout_s: float, what: str) -> Any:
-    """Poll every 20 ms; the predicate's first truthy value, or fail after the deadline."""
-    deadline = time.monotonic() + timeout_s
-    while True:
-        value = predicate()
-        if value:
-            return value
-        if time.monotonic() > deadline:
-            pytest.fail(f"timed out after {timeout_s} s waiting for {what}")
-        time.sleep(0.02)
-
-
-@pytest.fixture
-def broker(tmp_path: Path) -> Iterator[Mosquitto]:
-    binary = mosquitto_binary()
-    if binary is None:
-        pytest.skip("mosquitto not installed: apt-get install mosquitto")
-    server = Mosquitto(tmp_path / "broker", binary)
-    server.start()
-    try:
-        yield server
-    finally:
-        server.stop()
 
 
 class Collected:
