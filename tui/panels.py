@@ -112,6 +112,8 @@ class MapPanel(Static):
     def __init__(self, tmap: TunnelMap, **kwargs: Any) -> None:
         super().__init__(**kwargs)
         self.tmap = tmap
+        keys = terminal.junction_keys(tmap)  # the map does not change: its keys are listed once
+        self._legend = [f"{keys[j.id]} {j.id}{' (dock)' if j.dock else ''}" for j in tmap.junctions.values()]
         self._shown: tuple[Any, ...] | None = None
         self._drawn: str | None = None
         self._view: RobotView | None = None
@@ -135,8 +137,7 @@ class MapPanel(Static):
         if key == self._shown:
             return
         self._shown = key
-        keys = terminal.junction_keys(self.tmap)
-        legend = [f"{keys[j.id]} {j.id}{' (dock)' if j.dock else ''}" for j in self.tmap.junctions.values()]
+        legend = self._legend
         keys_width = max((len(line) for line in legend), default=0)
         grid_width = width if width - keys_width < 30 else width - min(keys_width, 24) - 1
         grid = terminal.draw(self.tmap, route, grid_width, height - 1, robot=robot, grid_only=True).split(

@@ -75,14 +75,24 @@ def job_id(text: str) -> int:
     return value
 
 
-def speed(text: str) -> float:
-    try:
-        value = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"not a number: {text!r}") from None
-    if not 0 < value <= MAX_SPEED_LIMIT:
-        raise argparse.ArgumentTypeError(f"must be above 0 and at most {MAX_SPEED_LIMIT} m/s, not {value}")
-    return value
+def positive_number(high: float, unit: str = "") -> Callable[[str], float]:
+    """A number above 0 and at most ``high`` (``unit`` follows it in the message)."""
+
+    def parse(text: str) -> float:
+        try:
+            value = float(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"not a number: {text!r}") from None
+        if not 0 < value <= high:
+            raise argparse.ArgumentTypeError(f"must be above 0 and at most {high:g}{unit}, not {value}")
+        return value
+
+    parse.__name__ = f"number above 0 and at most {high:g}"
+    return parse
+
+
+#: A speed in m/s, within the Create's top wheel speed.
+speed = positive_number(MAX_SPEED_LIMIT, " m/s")
 
 
 def add_noise_option(parser: argparse.ArgumentParser) -> None:

@@ -17,22 +17,12 @@ import logging
 import sys
 from pathlib import Path
 
-from mailbot.commands.args import seed
+from mailbot.commands.args import positive_number, seed
 from mailbot.commands.run import add_service_options, broker_access, load_config
 from mailbot.errors import MailbotError
 
 #: ``--speed``: how many times faster than real time a simulated robot runs.
 MAX_SIM_SPEED = 50.0
-
-
-def _sim_speed(text: str) -> float:
-    try:
-        value = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"not a number: {text!r}") from None
-    if not 0 < value <= MAX_SIM_SPEED:
-        raise argparse.ArgumentTypeError(f"must be above 0 and at most {MAX_SIM_SPEED:g}, not {value}")
-    return value
 
 
 def register(verbs: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
@@ -53,7 +43,7 @@ def register(verbs: argparse._SubParsersAction[argparse.ArgumentParser]) -> None
     dash.add_argument("--seed", type=seed, default=0, help="with --sim: the simulation's seed")
     dash.add_argument(
         "--speed",
-        type=_sim_speed,
+        type=positive_number(MAX_SIM_SPEED),
         default=None,
         metavar="X",
         help="with --sim or --replay: X times real time",

@@ -8,7 +8,6 @@ import logging
 import queue
 import time
 from collections.abc import Callable
-from typing import Any
 
 from mailbot.service import schema
 from mailbot.service.mqtt import MAX_PENDING_COMMANDS
@@ -73,9 +72,4 @@ class LoopbackLink:
 
     def _reject(self, reason: str, identity: schema.Identity) -> None:
         log.warning("command rejected: %s", reason)
-        detail: dict[str, Any] = {"reason": reason}
-        if identity.request_id is not None:
-            detail["id"] = identity.request_id
-        if identity.command is not None:
-            detail["command"] = identity.command
-        self.publish_event(schema.event_payload(self._now(), "rejected", detail))
+        self.publish_event(schema.event_payload(self._now(), "rejected", schema.rejection(reason, identity)))

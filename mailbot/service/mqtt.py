@@ -456,9 +456,4 @@ class MqttLink:
 
     def _reject(self, reason: str, identity: schema.Identity) -> None:
         log.warning("command rejected: %s", reason)
-        detail: dict[str, Any] = {"reason": reason}
-        if identity.request_id is not None:
-            detail["id"] = identity.request_id
-        if identity.command is not None:
-            detail["command"] = identity.command
-        self.publish_event(schema.event_payload(self._now(), "rejected", detail))
+        self.publish_event(schema.event_payload(self._now(), "rejected", schema.rejection(reason, identity)))

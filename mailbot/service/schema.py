@@ -400,6 +400,16 @@ def tree_status_payload(t: float, status: str, tip: str | None, sim_t: float | N
     return _dump({**_stamp(t, sim_t), "status": status, "tip": tip})
 
 
+def rejection(reason: str, identity: Identity) -> dict[str, Any]:
+    """A ``rejected`` event's detail: the reason, and the command's id and name where readable."""
+    detail: dict[str, Any] = {"reason": reason}
+    if identity.request_id is not None:
+        detail["id"] = identity.request_id
+    if identity.command is not None:
+        detail["command"] = identity.command
+    return detail
+
+
 def event_payload(t: float, kind: str, detail: Mapping[str, Any], sim_t: float | None = None) -> bytes:
     """``events`` (QoS 1, not retained): something that happened once."""
     if not kind:
