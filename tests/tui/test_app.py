@@ -9,8 +9,7 @@ with ``asyncio.run``.
 from __future__ import annotations
 
 import asyncio
-import time
-from collections.abc import Awaitable, Callable, Iterator
+from collections.abc import Awaitable, Callable
 from pathlib import Path
 from typing import Any
 
@@ -22,25 +21,16 @@ from textual.widget import Widget
 from textual.widgets import DataTable, Static
 
 from tests.tui import scenes
+from tests.tui.conftest import settle
 from tests.tui.fake import T0, FakeSource
 from tests.tui.scenes import OTHER, ROBOT
-from tui.app import REDRAW_EVERY_S, TELEMETRY_EVERY_S, DashApp
+from tui.app import DashApp
 from tui.panels import BARS, Banner, EventLog, JobsPanel, MapPanel, RobotBar, SensorsPanel, TreePanel
 from tui.replay import ReplaySource
 from tui.screens import ConfirmScreen, DeliverScreen
 from tui.sources import Source
 
 Scenario = Callable[[DashApp, FakeSource, Pilot[None]], Awaitable[None]]
-
-
-@pytest.fixture(autouse=True)
-def utc(monkeypatch: pytest.MonkeyPatch) -> Iterator[None]:
-    """Clock texts (``tui.panels.clock_text``) in UTC: T0 is 18:00:00."""
-    monkeypatch.setenv("TZ", "UTC")
-    time.tzset()
-    yield
-    monkeypatch.undo()
-    time.tzset()
 
 
 def play(
@@ -66,19 +56,6 @@ def play(
 
     asyncio.run(main())
     return app
-
-
-async def settle(pilot: Pilot[None]) -> None:
-    """Until the app's ``Arrived`` handler has filed what was published and the panels are redrawn
-    (the map and sensors at most every TELEMETRY_EVERY_S): ``DashApp.settled``."""
-    app = pilot.app
-    assert isinstance(app, DashApp)
-    await pilot.pause()
-    for _ in range(int(3 * (REDRAW_EVERY_S + TELEMETRY_EVERY_S) / 0.02)):
-        if app.settled:
-            break
-        await pilot.pause(0.02)
-    await pilot.pause()
 
 
 def plain(widget: Static) -> str:

@@ -9,28 +9,18 @@ committing them.
 
 from __future__ import annotations
 
-import time
-from collections.abc import Awaitable, Callable, Iterator
+from collections.abc import Awaitable, Callable
 from typing import Any
 
 import pytest
 from textual.pilot import Pilot
 
 from tests.tui import scenes
+from tests.tui.conftest import settle
 from tests.tui.fake import FakeSource
 from tui.app import REDRAW_EVERY_S, DashApp
 
 SIZES = [pytest.param((80, 24), id="80x24"), pytest.param((120, 40), id="120x40")]
-
-
-@pytest.fixture(autouse=True)
-def utc(monkeypatch: pytest.MonkeyPatch) -> Iterator[None]:
-    """Clock texts (``tui.panels.clock_text``) in UTC: T0 is 18:00:00."""
-    monkeypatch.setenv("TZ", "UTC")
-    time.tzset()
-    yield
-    monkeypatch.undo()
-    time.tzset()
 
 
 def staged(
@@ -43,11 +33,7 @@ def staged(
     async def run_before(pilot: Pilot[None]) -> None:
         await pilot.pause()
         scene(source)
-        await pilot.pause()  # the app's Arrived handler files them
-        for _ in range(100):  # and redraws the panels (DashApp.settled)
-            if app.settled:
-                break
-            await pilot.pause(0.02)
+        await settle(pilot)  # the app files them and redraws the panels
         await pilot.pause(REDRAW_EVERY_S)
         await pilot.pause()  # and again to their size, if a banner came
 
