@@ -136,9 +136,11 @@ class RecordPlayer:
                 "leg": board.get("/route/leg"),
             },
         )
-        if "tree" in record and index > 0:  # a new run: its own tree (a service's record)
+        new_run = index == 0 or "tree" in record  # each run has its own tree (a service's record)
+        if new_run:
             self._junctions = 0
             self._outcome = None
+            self._run += 1
         junctions = board.get("/route/junctions") or []
         for report in junctions[self._junctions :]:
             if isinstance(report, Mapping):
@@ -146,8 +148,6 @@ class RecordPlayer:
         self._junctions = len(junctions)
         outcome = board.get("/mission/outcome")
         delivered = _get(outcome, "delivered")
-        new_run = index == 0 or "tree" in record
-        self._run += new_run
         job = {
             "id": self._run,
             "origin": route.get("origin"),
