@@ -12,7 +12,10 @@ Sources, read in place and never copied into the project:
   the exponent n (a property of the corridor), not P1m (a property of our receiver). Each
   (beacon, distance) enters as one mean, weighted like one 2023–24 reading, because pings at one
   spot share that spot's fading and are not independent evidence about the slope.
-The per-packet noise is the pooled scatter of the 2021–22 pings within each distance.
+The per-packet noise is the pooled scatter of the 2021–22 pings within each distance. The decode
+rates are then solved so that a nominal beacon averages the 2023 report's consistency factors
+(90.4 % clear, 84.8 % with people in the way) over its five distances out to 14.2 m
+(``mailbot.sim.radio.field_reception``).
 """
 
 from __future__ import annotations
@@ -41,7 +44,7 @@ from mailbot.calibration import (
 )
 from mailbot.config import BleConfig
 from mailbot.errors import MailbotError
-from mailbot.sim.radio import probe
+from mailbot.sim.radio import FIELD_DISTANCES_M, field_reception, probe
 
 REPO = Path(__file__).resolve().parents[1]
 
@@ -73,15 +76,14 @@ BEACON_DIR = "2021-22/beacon-testing"
 #: The defaults that are chosen rather than fitted (docs/ble.md says why each).
 CHOSEN: dict[str, Any] = {  # Any: splatted into BleConfig
     "beacon_spread_sigma_db": 2.69,  # 2023 report: σ of the beacons' average readings
-    "reception": 0.904,  # 2023 report: consistency factor without people
-    "reception_with_people": 0.848,  # ... and with people between beacon and robot
-    "people_loss_db": 3.0,  # not measured: a body part of the time in the line of sight
+    "people_loss_db": 3.0,  # not measured: a body in the line of sight, in a corridor
     "sensitivity_dbm": -98.0,  # typical 1 Mb/s LE receivers; the lineage saw no floor down to -93
     "advertising_interval_s": 0.1,  # Apple's iBeacon recommendation; configure the beacons to it
     "scan_interval_s": 0.01125,  # BlueZ LE discovery (DISCOV_LE_SCAN_INT = 0x12 slots of 0.625 ms)
     "scan_window_s": 0.01125,  # ... DISCOV_LE_SCAN_WIN = 0x12: window = interval, scanning all the time
 }
-PROBE_DISTANCES_M = (1.0, 5.0, 10.0, REFERENCE_RANGE_M)
+#: The probe table's distances: the 2023 report's five (mailbot.sim.radio.FIELD_DISTANCES_M).
+PROBE_DISTANCES_M = FIELD_DISTANCES_M
 
 
 @dataclass(frozen=True, slots=True)
@@ -266,13 +268,18 @@ def analyse(root: Path) -> dict[str, object]:
         for prefix, (one, ten) in READINGS_2023_24.items()
         if prefix not in EXCLUDED_2023_24
     }
-    config = BleConfig(
+    levels = BleConfig(
         **CHOSEN,
         rssi_at_1m_dbm=round(chosen.rssi_at_1m_dbm, 1),
         path_loss_exponent=round(n, 2),
         packet_sigma_db=round(within, 1) if within is not None else BleConfig().packet_sigma_db,
     )
+    clear, people_rate = field_reception(levels)
+    config = dataclasses.replace(
+        levels, reception=round(clear, 3), reception_with_people=round(people_rate, 3)
+    )
     table = []
+    received: dict[str, list[float]] = {"clear": [], "people": []}
     for distance in PROBE_DISTANCES_M:
         row: dict[str, object] = {
             "distance_m": distance,
@@ -283,8 +290,11 @@ def analyse(root: Path) -> dict[str, object]:
             key = "people" if people else "clear"
             row[f"{key}_mean_dbm"] = result["rssi_mean"]
             row[f"{key}_std_db"] = result["rssi_std"]
-            row[f"{key}_received"] = round(int(result["received"] or 0) / int(result["pings"] or 1), 3)
+            fraction = int(result["received"] or 0) / int(result["pings"] or 1)
+            row[f"{key}_received"] = round(fraction, 3)
+            received[key].append(fraction)
         table.append(row)
+    field = {key: round(sum(values) / len(values), 4) for key, values in received.items()}
     return {
         "fits": {
             name: {
@@ -322,6 +332,7 @@ def analyse(root: Path) -> dict[str, object]:
         "per_beacon_rssi_at_1m_dbm": per_beacon,
         "defaults": {k: v for k, v in dataclasses.asdict(config).items() if k != "rssi_at_1m_by_beacon"},
         "probe": table,
+        "probe_field_average_received": field,
         "notes": notes,
     }
 
@@ -388,6 +399,9 @@ def _print(result: dict[str, object]) -> None:
             f"people {row['people_mean_dbm']:6.1f} ± {row['people_std_db']:.1f} "
             f"({row['people_received']:.3f})"
         )
+    field = result["probe_field_average_received"]
+    assert isinstance(field, dict)
+    print(f"  received over the five distances: clear {field['clear']:.3f}, people {field['people']:.3f}")
     notes = result["notes"]
     assert isinstance(notes, list)
     for note in notes:

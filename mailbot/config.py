@@ -127,8 +127,10 @@ class BleConfig:
     path_loss_exponent: float = 1.81
     packet_sigma_db: float = 5.2
     beacon_spread_sigma_db: float = 2.69
-    reception: float = 0.904
-    reception_with_people: float = 0.848
+    # Decode probabilities well above the floor, solved so that 1–14.2 m averages the field's
+    # 90.4 % / 84.8 % received (mailbot.sim.radio.field_reception; docs/ble.md).
+    reception: float = 0.924
+    reception_with_people: float = 0.906  # a person in the line of sight
     people_loss_db: float = 3.0  # an assumption: not measured
     sensitivity_dbm: float = -98.0
     advertising_interval_s: float = 0.1

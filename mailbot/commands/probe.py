@@ -21,7 +21,9 @@ def register(verbs: argparse._SubParsersAction[argparse.ArgumentParser]) -> None
         "beacon", help="BLE beacon: packets received and RSSI", description="A beacon at a fixed distance."
     )
     beacon.add_argument("--distance", type=float, required=True, metavar="M", help="metres")
-    beacon.add_argument("--people", action="store_true", help="people near the line of sight")
+    beacon.add_argument(
+        "--people", action="store_true", help="a person standing in the line of sight (docs/ble.md)"
+    )
     beacon.add_argument(
         "--samples", type=count(1, MAX_SAMPLES), default=1000, metavar="N", help="advertisements sent"
     )

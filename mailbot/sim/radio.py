@@ -3,9 +3,15 @@
 The model (numbers and their sources in docs/ble.md): each beacon advertises every
 ``advertising_interval_s`` plus the Bluetooth spec's random 0–10 ms advDelay; the scanner hears an
 advertisement only inside its scan window; a heard advertisement is decoded with probability
-``reception`` (``reception_with_people`` when people are near) and only if its power is above the
-receiver's sensitivity; its RSSI follows log-distance path loss from the beacon's own 1 m power,
-with Gaussian per-packet noise, rounded to whole dB as HCI reports it.
+``reception`` (``reception_with_people`` when a person stands in the line of sight) and only if its
+power is above the receiver's sensitivity; its RSSI follows log-distance path loss from the beacon's
+own 1 m power, less ``people_loss_db`` for a person in the way, with Gaussian per-packet noise,
+rounded to whole dB as HCI reports it.
+
+The two decode probabilities are not the field's consistency factors themselves: those (90.4 % and
+84.8 % received, seed §3.3) are averages over five distances out to 14.2 m, where the sensitivity
+floor also drops packets. :func:`field_reception` solves for the probabilities that reproduce them
+over :data:`FIELD_DISTANCES_M`; the defaults are its answer for the default level model.
 
 Each beacon draws from its own random stream, seeded once from the injected generator, and draws
 the same numbers for every advertisement whether or not it is heard. So what a beacon sends does
@@ -37,6 +43,16 @@ _BLOCK = 512
 _MAX_CATCH_UP = 64
 _PROBE_MAC = "00:00:00:00:00:00"
 
+#: The 2023 report's beacon test (seed §3.3): five beacons, each read at five distances with nobody
+#: between beacon and Pi and with people standing between them; its consistency factors are the
+#: received/pings of each beacon, averaged over the beacons. The report does not list the
+#: distances, only that they span where the robot meets a beacon and give a −90 dBm threshold at
+#: 14.2 m; these are five evenly spaced from 1 m out to that threshold (docs/ble.md).
+FIELD_DISTANCES_M = (1.0, 4.3, 7.6, 10.9, 14.2)
+#: The report's consistency factors: received/pings without people, and with people in the way.
+FIELD_RECEPTION = 0.904
+FIELD_RECEPTION_WITH_PEOPLE = 0.848
+
 
 @dataclass(frozen=True, slots=True)
 class Link:
@@ -44,7 +60,7 @@ class Link:
 
     distance_m: float
     extra_loss_db: float = 0.0  # walls, corners, the robot's own body
-    people: bool = False
+    people: bool = False  # someone stands in the line of sight (World.links decides who does)
 
 
 class _Receiver:
@@ -249,3 +265,51 @@ def probe(
         "rssi_mean": round(float(data.mean()), 2),
         "rssi_std": round(std, 2),
     }
+
+
+def expected_reception(distance_m: float, people: bool = False, config: BleConfig | None = None) -> float:
+    """The fraction of a nominal beacon's advertisements the scanner reports at ``distance_m``.
+
+    What :func:`probe` counts, in closed form: the scan duty cycle, times the decode probability,
+    times the share of packets whose level (normal about the path-loss curve, less the people
+    loss) is above the sensitivity.
+    """
+    config = config or BleConfig()
+    duty = min(1.0, config.scan_window_s / config.scan_interval_s)
+    decode = config.reception_with_people if people else config.reception
+    return duty * decode * _above_floor(config, distance_m, people)
+
+
+def field_reception(config: BleConfig | None = None) -> tuple[float, float]:
+    """The ``reception`` and ``reception_with_people`` that reproduce the field's consistency factors.
+
+    With them, a nominal beacon's received fraction averaged over :data:`FIELD_DISTANCES_M` is
+    90.4 % in the clear and 84.8 % with a person in the way, given the level model in ``config``
+    (path loss, packet noise, people loss, sensitivity). Scanning is taken as continuous, as the
+    defaults have it. Refused when the sensitivity floor alone drops more than the field lost.
+    """
+    config = config or BleConfig()
+    fitted = []
+    for people, target in ((False, FIELD_RECEPTION), (True, FIELD_RECEPTION_WITH_PEOPLE)):
+        kept = sum(_above_floor(config, d, people) for d in FIELD_DISTANCES_M) / len(FIELD_DISTANCES_M)
+        if kept < target:
+            raise MailbotError(
+                f"field_reception: the level model keeps {kept:.1%} of packets "
+                f"{'with' if people else 'without'} people over the field's distances, "
+                f"below the {target:.1%} the field received"
+            )
+        fitted.append(target / kept)
+    return fitted[0], fitted[1]
+
+
+def _above_floor(config: BleConfig, distance_m: float, people: bool) -> float:
+    """The probability that a packet's level, before rounding, is at or above the sensitivity."""
+    level = (
+        config.rssi_at_1m_dbm
+        - 10.0 * config.path_loss_exponent * math.log10(max(distance_m, MIN_DISTANCE_M))
+        - (config.people_loss_db if people else 0.0)
+    )
+    margin = level - config.sensitivity_dbm
+    if config.packet_sigma_db == 0:
+        return 1.0 if margin >= 0 else 0.0
+    return 0.5 * math.erfc(-margin / (config.packet_sigma_db * math.sqrt(2.0)))

@@ -351,9 +351,9 @@ class SimRobot:
         if not self.world.beacons:
             return ()
         p = self._pose
-        discs = self.world.moving_discs  # the crowd's positions, set after its last step
-        people = float(np.min(np.hypot(discs[:, 0] - p.x, discs[:, 1] - p.y))) if len(discs) else None
-        links = self.world.links(p.x, p.y, people)
+        # The world checks the crowd's positions (set after its last step) against each beacon's
+        # line of sight, every world.PEOPLE_REFRESH_S of simulated time.
+        links = self.world.links(p.x, p.y, now)
         heard = self._radio.hear(self._beacons_heard_to, now, links)
         self._beacons_heard_to = now
         return tuple(heard)

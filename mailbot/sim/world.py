@@ -32,6 +32,19 @@ WALL_LOSS_DB = 12.0
 SIGHT_REFRESH_M = 0.5
 #: Beacon distances are recomputed after the robot moves this far (0.2 dB at 1 m, less beyond).
 LINK_REFRESH_M = 0.05
+#: BLE's wavelength, c / 2.44 GHz: it sets the first Fresnel zone round each line of sight.
+BLE_WAVELENGTH_M = 0.123
+#: A person blocks a beacon when their body reaches into this share of the first Fresnel zone's
+#: radius round the line of sight (the radio engineer's 60 % clearance rule): 0.36 m beyond their
+#: 0.25 m radius halfway along a 12 m link, nothing at either end (docs/ble.md) ...
+FRESNEL_CLEARANCE = 0.6
+#: ... but never more than it is halfway along a 14.2 m link, the field's longest: a longer link's
+#: zone is wider, and a body off its line fills less of it and costs less than the people loss
+#: the field measured (a single figure; the model has no partial loss).
+FRESNEL_CLEARANCE_MAX_M = 0.4
+#: People move by themselves, so the lines of sight are checked against them at least this
+#: often (simulated seconds) even while the robot stands still: they walk at most 0.14 m in it.
+PEOPLE_REFRESH_S = 0.1
 #: Spatial fading: the spread of a beacon's level from spot to spot beyond the per-packet noise
 #: (the 2023–24 fit's residual, 3.4 dB, holds it and the beacons' spread), over about 1 m.
 FADING_SIGMA_DB = 3.0
@@ -118,7 +131,10 @@ class World:
         self._sight: dict[str, float] = {}
         self._sight_at = (math.inf, math.inf)
         self._links: dict[str, Link] = {}
-        self._links_at: tuple[float, float, bool] = (math.inf, math.inf, False)
+        self._links_at: tuple[float, float, frozenset[str]] = (math.inf, math.inf, frozenset())
+        self._in_sight: tuple[tuple[str, ...], np.ndarray] = ((), np.zeros((0, 2)))
+        self._blocked: frozenset[str] = frozenset()
+        self._people_due = -math.inf
         self._moving: np.ndarray = np.zeros((0, 3))
 
     # ------------------------------------------------------------------ furniture
@@ -237,11 +253,15 @@ class World:
                 best, angle = gap, math.atan2(dy - y, dx - x)
         return best, angle
 
-    def links(self, x: float, y: float, people_near: float | None = None) -> dict[str, Link]:
+    def links(self, x: float, y: float, now: float | None = None) -> dict[str, Link]:
         """Radio links from the robot to every beacon, with a wall loss where a corner hides it.
 
-        ``people_near`` is the distance to the nearest pedestrian, who block the signal when
-        closer than a metre.
+        A link has ``people`` set while a person (a moving disc) stands in its line of sight: the
+        disc's centre lies between robot and beacon, nearer the line than its radius plus
+        FRESNEL_CLEARANCE of the first Fresnel zone's radius there (at most
+        FRESNEL_CLEARANCE_MAX_M). Only lines of sight count: round a corner the signal does not
+        take the straight line. ``now`` (simulated seconds) lets the people be checked only every
+        PEOPLE_REFRESH_S; without it they are checked on every call.
         """
         sx, sy = self._sight_at
         if (x - sx) ** 2 + (y - sy) ** 2 > SIGHT_REFRESH_M**2:
@@ -252,19 +272,44 @@ class World:
                 for site in self.beacons
             }
             self._sight_at = (x, y)
-            self._links_at = (math.inf, math.inf, False)
-        people = people_near is not None and people_near < 1.0
-        lx, ly, was_people = self._links_at
-        if (x - lx) ** 2 + (y - ly) ** 2 > LINK_REFRESH_M**2 or people != was_people:
+            seen = [site for site in self.beacons if self._sight[site.beacon] == 0.0]
+            self._in_sight = (
+                tuple(site.beacon for site in seen),
+                np.array([(site.x, site.y) for site in seen], dtype=float).reshape(-1, 2),
+            )
+            self._links_at = (math.inf, math.inf, frozenset())
+            self._people_due = -math.inf
+        if now is None or not self._people_due - PEOPLE_REFRESH_S <= now < self._people_due:
+            self._people_due = math.inf if now is None else now + PEOPLE_REFRESH_S
+            ids, sites = self._in_sight
+            discs = self._moving
+            self._blocked = frozenset()
+            if len(discs) and ids:
+                # Beacons down the rows, people along the columns, from the robot.
+                bx, by = sites[:, 0:1] - x, sites[:, 1:2] - y
+                length = np.hypot(bx, by) + 1e-9
+                ux, uy = bx / length, by / length
+                px, py = discs[:, 0] - x, discs[:, 1] - y
+                d1 = ux * px + uy * py  # metres along the line from the robot
+                off = np.abs(ux * py - uy * px)  # metres off it
+                d1d2 = d1 * (length - d1)  # positive only between robot and beacon
+                # The first Fresnel zone's radius there is sqrt(λ·d1·d2/d).
+                fresnel = np.sqrt(np.maximum(BLE_WAVELENGTH_M / length * d1d2, 0.0))
+                reach = discs[:, 2] + np.minimum(FRESNEL_CLEARANCE * fresnel, FRESNEL_CLEARANCE_MAX_M)
+                rows = np.flatnonzero(np.any((d1d2 > 0.0) & (off < reach), axis=1))
+                self._blocked = frozenset(ids[i] for i in rows.tolist())
+        blocked = self._blocked
+        lx, ly, was_blocked = self._links_at
+        if (x - lx) ** 2 + (y - ly) ** 2 > LINK_REFRESH_M**2 or blocked != was_blocked:
             self._links = {
                 site.beacon: Link(
                     math.hypot(site.x - x, site.y - y),
                     self._sight[site.beacon] + (self._fading[site.beacon](x, y) if self._fading else 0.0),
-                    people,
+                    site.beacon in blocked,
                 )
                 for site in self.beacons
             }
-            self._links_at = (x, y, people)
+            self._links_at = (x, y, blocked)
         return self._links
 
     def contains(self, x: float, y: float) -> bool:

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import dataclasses
+import itertools
 import math
 import time
 from typing import Any
@@ -14,9 +15,21 @@ from scipy import stats
 from mailbot.config import BleConfig, from_dict
 from mailbot.errors import MailbotError
 from mailbot.messages import BeaconSighting
-from mailbot.sim.radio import ADV_DELAY_MAX_S, BeaconRadio, Link, probe
+from mailbot.sim.radio import (
+    ADV_DELAY_MAX_S,
+    FIELD_DISTANCES_M,
+    BeaconRadio,
+    Link,
+    expected_reception,
+    field_reception,
+    probe,
+)
+from mailbot.sim.world import PEOPLE_REFRESH_S, World
+from mapping.model import Exit, Hallway, Junction, Side, TunnelMap, hallway_key
+from tests.sim.worlds import hallway_map
 
-# What the lineage measured (seed §3.3): the defaults must reproduce these.
+# What the lineage measured (seed §3.3): the defaults must reproduce these. The consistency
+# factors are received/pings over five distances out to 14.2 m, with and without people between.
 CF_CLEAR = 0.904
 CF_PEOPLE = 0.848
 SPREAD_DB = 2.69
@@ -116,18 +129,68 @@ def test_very_close_reads_as_the_minimum_distance() -> None:
 # ------------------------------------------------------------------ packet reception
 
 
-def test_reception_without_people_is_the_consistency_factor() -> None:
-    assert ratio(probe(NEAR_M, samples=N, seed=5)) == pytest.approx(CF_CLEAR, abs=0.02)
+def field_average(people: bool, samples: int = 20_000, config: BleConfig | None = None) -> float:
+    """The probe's received fraction averaged over the field's five distances, as the report averaged."""
+    return float(
+        np.mean(
+            [
+                ratio(probe(d, people=people, samples=samples, seed=5 + i, config=config))
+                for i, d in enumerate(FIELD_DISTANCES_M)
+            ]
+        )
+    )
 
 
-def test_reception_with_people_is_the_consistency_factor() -> None:
-    assert ratio(probe(NEAR_M, people=True, samples=N, seed=6)) == pytest.approx(CF_PEOPLE, abs=0.02)
+@pytest.mark.parametrize(("people", "factor"), [(False, CF_CLEAR), (True, CF_PEOPLE)])
+def test_reception_over_the_field_distances_is_the_consistency_factor(people: bool, factor: float) -> None:
+    """The report's 90.4 % / 84.8 % are averages over five distances out to 14.2 m, not near-range rates."""
+    assert FIELD_DISTANCES_M[0] == 1.0 and FIELD_DISTANCES_M[-1] == RANGE_M and len(FIELD_DISTANCES_M) == 5
+    assert field_average(people) == pytest.approx(factor, abs=0.015)
+
+
+def test_the_old_near_range_fit_misses_the_field_figures() -> None:
+    """Decode rates set to the field figures themselves (as fitted at 5 m or less) fall short over
+    the field's range: the floor drops the weak tail at 11–14 m on top of them."""
+    old = dataclasses.replace(BleConfig(), reception=CF_CLEAR, reception_with_people=CF_PEOPLE)
+    assert field_average(False, config=old) < CF_CLEAR - 0.015
+    assert field_average(True, config=old) < CF_PEOPLE - 0.03
+
+
+def test_the_defaults_are_the_field_fit() -> None:
+    clear, people = field_reception()
+    assert BleConfig().reception == pytest.approx(clear, abs=0.001)
+    assert BleConfig().reception_with_people == pytest.approx(people, abs=0.001)
+    # A larger people loss leaves less for the decode rate to explain, and the fit follows it.
+    louder = dataclasses.replace(BleConfig(), people_loss_db=4.5)
+    assert field_reception(louder)[1] > people
+    with pytest.raises(MailbotError, match=r"below the 84\.8%"):
+        field_reception(dataclasses.replace(BleConfig(), people_loss_db=12.0))
+
+
+@pytest.mark.parametrize("people", [False, True])
+def test_per_distance_reception_is_plausible(people: bool) -> None:
+    """Near, the decode rate; then falling with distance as the floor bites; never absurd at 14.2 m."""
+    config = BleConfig()
+    rates = [ratio(probe(d, people=people, samples=N, seed=20 + i)) for i, d in enumerate(FIELD_DISTANCES_M)]
+    decode = config.reception_with_people if people else config.reception
+    assert rates[0] == pytest.approx(decode, abs=0.015)
+    assert all(b <= a + 0.015 for a, b in itertools.pairwise(rates))
+    assert 0.65 < rates[-1] < decode - 0.04
+    closed = [expected_reception(d, people) for d in FIELD_DISTANCES_M]
+    assert rates == pytest.approx(closed, abs=0.015)
+
+
+def test_people_cost_more_the_farther_the_beacon() -> None:
+    near = ratio(probe(1.0, samples=N, seed=30)) - ratio(probe(1.0, people=True, samples=N, seed=30))
+    far = ratio(probe(RANGE_M, samples=N, seed=31)) - ratio(probe(RANGE_M, people=True, samples=N, seed=31))
+    assert 0.0 < near < 0.04
+    assert far > near + 0.06
 
 
 @pytest.mark.parametrize(("interval", "window"), [(0.4, 0.3), (0.4, 0.2), (0.06, 0.03), (1.0, 0.1)])
 def test_scan_window_duty_cycle_reduces_reception_proportionally(interval: float, window: float) -> None:
     config = dataclasses.replace(BleConfig(), scan_interval_s=interval, scan_window_s=window)
-    expected = CF_CLEAR * window / interval
+    expected = BleConfig().reception * window / interval
     assert ratio(probe(NEAR_M, samples=20_000, seed=7, config=config)) == pytest.approx(expected, abs=0.015)
 
 
@@ -137,6 +200,108 @@ def test_heard_advertisements_fall_inside_scan_windows() -> None:
     heard = listen(radio, {b: Link(2.0) for b in beacons(5)}, 30)
     assert heard
     assert all(s.t % 0.4 < 0.1 for s in heard)
+
+
+# ------------------------------------------------------------------ people in the line of sight
+
+ROBOT_X = 8.0  # in the hallway, 12 m from the beacon at (20, 0)
+
+
+def people_world() -> World:
+    return World(hallway_map(length=20.0, width=2.0, beacon_at_end=True))
+
+
+def stand(world: World, *people: tuple[float, float]) -> None:
+    world.set_moving_discs(np.array([(x, y, 0.25) for x, y in people], dtype=float).reshape(-1, 3))
+
+
+def blocked(*people: tuple[float, float]) -> bool:
+    world = people_world()
+    stand(world, *people)
+    return world.links(ROBOT_X, 0.0)["B"].people
+
+
+@pytest.mark.parametrize("at", [(8.6, 0.1), (14.0, 0.45), (14.0, -0.3), (19.2, 0.2)])
+def test_a_person_on_the_line_of_sight_at_12_m_blocks_it(at: tuple[float, float]) -> None:
+    assert blocked(at)
+
+
+@pytest.mark.parametrize(
+    "at",
+    [
+        (14.0, 0.8),  # 0.8 m off the line, past the body plus 60 % of the 0.6 m Fresnel radius
+        (8.0, 0.5),  # beside the robot: the old rule (anyone within 1 m) counted them
+        (6.0, 0.0),  # behind the robot
+        (19.9, 0.4),  # beside the beacon, where the zone narrows to nothing
+    ],
+)
+def test_a_person_off_the_line_of_sight_does_not(at: tuple[float, float]) -> None:
+    assert not blocked(at)
+    assert not blocked()
+
+
+def test_on_a_long_link_only_people_near_the_line_count() -> None:
+    """Halfway along 55 m the 60 % zone is 0.8 m wide, but the clearance stays at the field's 0.4 m."""
+    world = World(hallway_map(length=60.0, width=3.0, beacon_at_end=True))
+    stand(world, (32.5, 0.6))
+    assert world.links(5.0, 0.0)["B"].people
+    stand(world, (32.5, 0.9))
+    assert not world.links(5.0, 0.0)["B"].people
+
+
+def hear_through(world: World, seconds: float = 120.0) -> list[BeaconSighting]:
+    radio = BeaconRadio(BleConfig(), {"B": "aa:bb:cc:dd:ee:ff"}, np.random.default_rng(40))
+    heard: list[BeaconSighting] = []
+    step = 0.015
+    for k in range(round(seconds / step)):
+        heard += radio.hear(k * step, (k + 1) * step, world.links(ROBOT_X, 0.0, k * step))
+    return heard
+
+
+def test_reception_at_12_m_falls_only_for_a_person_in_the_way() -> None:
+    alone = people_world()
+    aside = people_world()
+    stand(aside, (14.0, 0.85), (8.0, 0.5), (5.0, 0.0))
+    between = people_world()
+    stand(between, (14.0, 0.1))
+    clear = hear_through(alone)
+    assert hear_through(aside) == clear  # the same advertisements, heard alike
+    crowded = hear_through(between)
+    assert len(crowded) < 0.92 * len(clear)
+    assert np.mean([s.rssi_dbm for s in crowded]) < np.mean([s.rssi_dbm for s in clear]) - 1.0
+
+
+def test_people_are_rechecked_every_refresh_period_of_sim_time() -> None:
+    world = people_world()
+    assert not world.links(ROBOT_X, 0.0, 0.0)["B"].people
+    stand(world, (14.0, 0.0))  # steps into the line of sight
+    assert not world.links(ROBOT_X, 0.0, 0.5 * PEOPLE_REFRESH_S)["B"].people  # not looked at yet
+    assert world.links(ROBOT_X, 0.0, PEOPLE_REFRESH_S)["B"].people
+    stand(world)  # and away again: without a time, every call looks
+    assert not world.links(ROBOT_X, 0.0)["B"].people
+
+
+def test_round_a_corner_people_on_the_straight_line_do_not_count() -> None:
+    a = Junction("A", position=(0.0, 0.0)).with_exit(Side.E, Exit(None, "B"))
+    b = (
+        Junction("B", position=(20.0, 0.0))
+        .with_exit(Side.W, Exit(None, "A"))
+        .with_exit(Side.N, Exit("C", "C"))
+    )
+    c = Junction("C", position=(20.0, 20.0)).with_exit(Side.S, Exit(None, "B"))
+    tmap = TunnelMap(
+        junctions={"A": a, "B": b, "C": c},
+        hallways={
+            hallway_key("A", "B"): Hallway("A", "B", 20.0, 2.0),
+            hallway_key("B", "C"): Hallway("B", "C", 20.0, 2.0),
+        },
+    )
+    tmap.beacons["C"] = "aa:bb:cc:dd:ee:01"
+    world = World(tmap)
+    stand(world, (15.0, 10.0))  # on the straight line from (10, 0) to (20, 20), inside rock
+    link = world.links(10.0, 0.0)["C"]
+    assert link.extra_loss_db > 0.0  # the corner hides it
+    assert not link.people
 
 
 # ------------------------------------------------------------------ timing
