@@ -140,6 +140,12 @@ class DriveCommand:
         return cls((left_mps + right_mps) / 2, (right_mps - left_mps) / wheel_base_m)
 
 
+#: A song for the Create's speaker: (MIDI note, duration in 1/64 s) pairs, at most 16.
+Song = tuple[tuple[int, int], ...]
+#: "Excuse me": a falling then rising three-note call, about half a second.
+EXCUSE_ME: Song = ((76, 8), (72, 8), (79, 16))
+
+
 STOP = DriveCommand()
 
 
@@ -227,3 +233,6 @@ class PerceptionState:
     events: tuple[BeaconEvent, ...] = field(default=())
     #: The latest range of each IR sensor (front, rear), metres; None out of range or not yet read.
     ir_m: tuple[float | None, float | None] = (None, None)
+    #: What each light-bumper channel (L, FL, CL, CR, FR, R) sees: the gap from the bumper to
+    #: the surface, metres (``mailbot.light_bumper.gap_m``); None when it sees nothing.
+    light_m: tuple[float | None, ...] = (None,) * 6

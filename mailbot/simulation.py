@@ -20,7 +20,7 @@ from mailbot.clock import SimClock
 from mailbot.config import Config
 from mailbot.messages import BeaconEventKind
 from mailbot.runner import Recorder
-from mailbot.sim.crowd import Crowd
+from mailbot.sim.crowd import Crowd, People
 from mailbot.sim.robot import RobotParams, SensorNoise, SimRobot
 from mailbot.sim.world import World
 from mailbot.stack import TIME_PER_METRE_S, build_stack, route_length_m, time_limit_s, tree_context
@@ -50,8 +50,11 @@ class RunSummary:
     wall_time_s: float
     distance_m: float
     mean_speed_mps: float
-    collisions: int
-    min_clearance_m: float | None  # closest the body came to a wall or person; None if never near
+    collisions: int  # contacts with walls and obstacles
+    min_clearance_m: float | None  # closest the body came to anything; None if never near
+    person_contacts: int  # touches of a person, counted apart: each is a failure
+    min_person_clearance_m: float | None  # closest the body came to a person; None without people
+    songs: int  # "excuse me"s played (trees.blocked)
     junctions: tuple[dict[str, Any], ...]  # the junction reports, in order
     docked: bool  # ended on a dock's contacts
     battery_fraction: float | None
@@ -81,10 +84,17 @@ class RunSummary:
             "mean_speed_mps": self.mean_speed_mps,
             "collisions": self.collisions,
             "min_clearance_m": self.min_clearance_m,
+            "person_contacts": self.person_contacts,
+            "min_person_clearance_m": self.min_person_clearance_m,
+            "songs": self.songs,
             "junctions": list(self.junctions),
             "docked": self.docked,
             "battery_fraction": self.battery_fraction,
         }
+
+
+def _rounded(clearance_m: float) -> float | None:
+    return round(clearance_m, 3) if math.isfinite(clearance_m) else None
 
 
 def _charge_limit_s(params: RobotParams) -> float:
@@ -101,6 +111,7 @@ def simulate(
     seed: int = 0,
     noise: SensorNoise = SensorNoise.NOMINAL,
     pedestrians: int = 0,
+    crowd: str = "calm",
     max_speed: float = 0.45,
     config: Config | None = None,
     record: Path | None = None,
@@ -112,6 +123,7 @@ def simulate(
     route: Route | None = None,
     charge_fraction: float = 1.0,
     params: RobotParams | None = None,
+    people: People | None = None,
 ) -> RunSummary:
     """``start`` and ``route`` override the station start and the shortest route (benchmarks
     start mid-hallway and drive routes no planner would choose, such as a u-turn and back).
@@ -121,7 +133,8 @@ def simulate(
     first hallway's lane by the origin. ``charge_fraction`` is the battery's charge at the start;
     ``params`` the simulated robot's (its battery and charger among them). Time spent charging
     on a dock does not count against the time limit (it has a limit of its own: an empty battery's
-    charge, and half again).
+    charge, and half again). ``pedestrians`` people of the mix ``crowd`` walk the tunnels, or
+    ``people`` (a scenario's own, such as ``Standing`` ones) stand in them.
     """
     params = params or RobotParams()
     config = config or Config()
@@ -130,8 +143,15 @@ def simulate(
     world = World(
         tmap, fading_rng=np.random.default_rng(seed + 10_000) if noise is not SensorNoise.NONE else None
     )
-    crowd = (
-        Crowd(tmap, pedestrians, np.random.default_rng(seed + 20_000), world.geometry)
+    people = people or (
+        Crowd(
+            tmap,
+            pedestrians,
+            np.random.default_rng(seed + 20_000),
+            world.geometry,
+            mix=crowd,
+            robot_radius_m=config.robot.body_radius_m,
+        )
         if pedestrians
         else None
     )
@@ -145,7 +165,7 @@ def simulate(
         start=placement,
         config=config,
         noise=noise,
-        crowd=crowd,
+        crowd=people,
         params=params,
         charge_fraction=charge_fraction,
     )
@@ -201,7 +221,10 @@ def simulate(
         distance_m=round(travelled, 2),
         mean_speed_mps=round(travelled / sim_s, 3) if sim_s > 0 else 0.0,
         collisions=robot.collisions,
-        min_clearance_m=round(robot.min_clearance_m, 3) if math.isfinite(robot.min_clearance_m) else None,
+        min_clearance_m=_rounded(robot.min_clearance_m),
+        person_contacts=robot.person_contacts,
+        min_person_clearance_m=_rounded(robot.min_person_clearance_m),
+        songs=len(robot.songs),
         junctions=tuple(runner.junctions),
         docked=bool(frame is not None and frame.base.home_base),
         battery_fraction=round(float(frame.base.battery_fraction), 3) if frame is not None else None,

@@ -1,13 +1,15 @@
 """Perception as the loop calls it: one SensorFrame in, one PerceptionState out.
 
 Odometry runs on every frame; the wall filter predicts from it and takes each IR reading in time
-order; the beacon tracker takes each sighting. Nothing here reads a clock: time comes in the frame.
+order; the beacon tracker takes each sighting; the light bumper's signals become gaps in metres.
+Nothing here reads a clock: time comes in the frame.
 """
 
 from __future__ import annotations
 
 from collections.abc import Mapping
 
+from mailbot import light_bumper
 from mailbot.config import Config
 from mailbot.ir import PROFILES, IrProfile
 from mailbot.messages import BeaconEvent, PerceptionState, SensorFrame
@@ -55,4 +57,5 @@ class Perception:
             self.beacons.tracks(),
             tuple(events),
             (self._ir_m[0], self._ir_m[1]),
+            tuple(light_bumper.gap_m(signal) for signal in frame.base.light_bumper),
         )

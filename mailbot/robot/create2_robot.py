@@ -21,7 +21,7 @@ from mailbot.clock import Clock
 from mailbot.config import Config
 from mailbot.errors import MailbotError
 from mailbot.ir import PROFILES
-from mailbot.messages import DriveCommand, OiMode, SensorFrame
+from mailbot.messages import DriveCommand, OiMode, SensorFrame, Song
 from mailbot.robot.ads1115 import Ads1115, I2cBus, IrReader, open_bus
 from mailbot.robot.ble import BeaconScanner, ScannerFactory, bleak_scanner
 from mailbot.robot.create2 import Create2
@@ -32,6 +32,8 @@ log = logging.getLogger("mailbot.robot")
 #: ADC conversions per tick at most: two single-shot reads at 475 SPS take about 4.5 ms of the
 #: 15 ms tick, one reading per sensor per round.
 ADC_READS_PER_TICK = 2
+#: The song slot ``sing`` stores its song in (the driver's beep has slot 3).
+SONG_SLOT = 2
 
 
 @dataclass(frozen=True, slots=True)
@@ -49,7 +51,7 @@ class RobotStatus:
 
 
 class Create2Robot:
-    """``read`` / ``drive`` / ``set_mode``, as ``SimRobot`` has them, over the real parts."""
+    """``read`` / ``drive`` / ``set_mode`` / ``sing``, as ``SimRobot`` has them, over the real parts."""
 
     def __init__(
         self,
@@ -92,6 +94,11 @@ class Create2Robot:
 
     def set_mode(self, mode: OiMode) -> None:
         self.base.set_mode(mode)
+
+    def sing(self, notes: Song) -> None:
+        """Store the song in its slot and play it (the OI plays in Safe and Full mode)."""
+        self.base.song(SONG_SLOT, list(notes))
+        self.base.play(SONG_SLOT)
 
     def status(self) -> RobotStatus:
         return RobotStatus(

@@ -13,6 +13,7 @@ from enum import StrEnum
 
 import numpy as np
 
+from mailbot import light_bumper
 from mailbot.clock import Clock
 from mailbot.config import BleConfig, Config, IrMount
 from mailbot.ir import PROFILES, counts, distance_from_counts
@@ -25,10 +26,11 @@ from mailbot.messages import (
     IrSample,
     OiMode,
     SensorFrame,
+    Song,
     count_delta,
 )
 from mailbot.sim import dock as dock_ir
-from mailbot.sim.crowd import Crowd
+from mailbot.sim.crowd import People
 from mailbot.sim.ir import IrSensor
 from mailbot.sim.radio import BeaconRadio
 from mailbot.sim.world import Dock, World
@@ -37,11 +39,11 @@ from mapping.geometry import Placement
 STEP_S = 0.015
 IR_REACH_M = 1.5
 GRAZING_RAD = math.radians(85.0)
-#: Light-bumper channels L, FL, CL, CR, FR, R: where each looks, off straight ahead.
-LIGHT_BUMPER_ANGLES = tuple(math.radians(a) for a in (70.0, 40.0, 12.0, -12.0, -40.0, -70.0))
-LIGHT_BUMPER_REACH_M = 0.3
 #: Contact within this angle of straight ahead presses both bumpers.
 BUMP_BOTH_RAD = math.radians(10.0)
+#: Touching: a body this close to another counts as in contact (motion stops at contact, so
+#: a touch is as far as the robot itself can press; a person walking on can overlap it further).
+TOUCH_M = 0.002
 
 
 class SensorNoise(StrEnum):
@@ -78,7 +80,7 @@ class SimRobot:
         config: Config | None = None,
         params: RobotParams | None = None,
         noise: SensorNoise = SensorNoise.NOMINAL,
-        crowd: Crowd | None = None,
+        crowd: People | None = None,
         charge_fraction: float = 1.0,
     ) -> None:
         self.world = world
@@ -115,8 +117,15 @@ class SimRobot:
         self._cliff = False
         self._wheel_drop = False
         self._bump = (False, False)
+        #: Contacts with walls and fixed obstacles (a bumper closing on one), and with people
+        #: (any touch of the body with a person's disc, whoever moved), counted apart.
         self.collisions = 0
-        self.min_clearance_m = math.inf
+        self.person_contacts = 0
+        self.min_clearance_m = math.inf  # to anything: walls, obstacles, people
+        self.min_person_clearance_m = math.inf
+        self._touching_person = False
+        #: The songs asked for, with when: (t, notes).
+        self.songs: list[tuple[float, Song]] = []
         self._clearance = 0.0  # a lower bound on the distance to the nearest surface
         self._on_dock = self._docked()
 
@@ -147,6 +156,11 @@ class SimRobot:
 
     def drive(self, command: DriveCommand) -> None:
         self._command = command
+
+    def sing(self, notes: Song) -> None:
+        """Play a song (the OI plays only in Safe or Full mode; Passive is silent)."""
+        if self.mode in (OiMode.SAFE, OiMode.FULL):
+            self.songs.append((self.clock.now(), notes))
 
     def set_hazard(self, *, cliff: bool | None = None, wheel_drop: bool | None = None) -> None:
         """Lift the robot or put a step under it (the tunnels have neither, tests need both)."""
@@ -206,6 +220,7 @@ class SimRobot:
         before = self._clearance
         moved = math.hypot(x - p.x, y - p.y)
         people = self._people_gap(x, y)
+        self._people_contact(people - radius)
         if before - moved > radius + 0.01 and people > radius + 0.01:
             # Far from everything: no contact is possible this step. Walls cannot have come
             # nearer than the distance moved (a lower bound is enough until it gets close);
@@ -233,9 +248,17 @@ class SimRobot:
                 bump = (True, False)
             elif -math.pi / 2 <= relative < 0:
                 bump = (False, True)
-        if any(bump) and not any(self._bump):
+        if any(bump) and not any(self._bump) and not self._touching_person:
             self.collisions += 1
         self._bump = bump
+
+    def _people_contact(self, gap: float) -> None:
+        """Count a touch of a person (its start) and keep the closest the body came to one."""
+        self.min_person_clearance_m = min(self.min_person_clearance_m, gap)
+        touching = gap <= TOUCH_M
+        if touching and not self._touching_person:
+            self.person_contacts += 1
+        self._touching_person = touching
 
     def _people_gap(self, x: float, y: float) -> float:
         """Distance from (x, y) to the nearest person's edge (inf without a crowd)."""
@@ -306,9 +329,9 @@ class SimRobot:
         due.sort()
         # Light-bumper channels look out radially, so rays from the centre, less the radius, serve;
         # with nothing within their reach (the clearance says so) they all read idle uncast.
-        light = self._clearance <= radius + LIGHT_BUMPER_REACH_M
-        reach = radius + LIGHT_BUMPER_REACH_M
-        rays = [(p.x, p.y, p.heading + a, reach) for a in LIGHT_BUMPER_ANGLES] if light else []
+        light = self._clearance <= radius + light_bumper.REACH_M
+        reach = radius + light_bumper.REACH_M
+        rays = [(p.x, p.y, p.heading + a, reach) for a in light_bumper.CHANNEL_ANGLES_RAD] if light else []
         for _, i in due:
             mount = self._mounts[i]
             rays.append(
@@ -320,17 +343,8 @@ class SimRobot:
                 )
             )
         hits = self.world.raycast_from(p.x, p.y, rays)
-        # A relative signal (0–4095) that rises steeply as a surface nears; idle about 10.
-        s = (
-            [
-                10
-                if math.isinf(r)
-                else min(4095, int(4095 * (0.01 / (max(r - radius, 0.0) + 0.01)) ** 1.5) + 10)
-                for r, _ in hits[:6]
-            ]
-            if light
-            else [10] * 6
-        )
+        idle = light_bumper.IDLE
+        s = [light_bumper.signal(r - radius) for r, _ in hits[:6]] if light else [idle] * 6
         samples = []
         profile = self.ir_profile
         for (t, i), (r, incidence) in zip(due, hits[6:] if light else hits, strict=True):

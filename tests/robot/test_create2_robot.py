@@ -18,9 +18,9 @@ from mailbot.clock import MonotonicClock, SimClock
 from mailbot.config import Config
 from mailbot.errors import MailbotError
 from mailbot.ir import PROFILES, distance_from_counts
-from mailbot.messages import BeaconSighting, DriveCommand, IrSample
+from mailbot.messages import EXCUSE_ME, BeaconSighting, DriveCommand, IrSample
 from mailbot.robot.ads1115 import Ads1115, IrReader
-from mailbot.robot.create2_robot import open_robot
+from mailbot.robot.create2_robot import SONG_SLOT, open_robot
 from mailbot.robot.sensor_link import SensorLinkClient, SensorLinkServer, SimulatedAdcBus
 from mailbot.sim.emulator import OiEmulator
 from mailbot.sim.robot import SensorNoise
@@ -235,3 +235,19 @@ def test_ir_readings_follow_the_emulated_sensor(emulated: tuple[OiEmulator, Path
         assert len(read[sensor]) >= 25  # a round per sensor period (16.5 ms): every other 15 ms tick
         assert 0.10 < float(np.median(own[sensor])) < 0.25
         assert float(np.median(read[sensor])) == pytest.approx(float(np.median(own[sensor])), abs=0.005)
+
+
+def test_sing_stores_the_song_and_plays_it_over_the_serial_link(emulated: tuple[OiEmulator, Path]) -> None:
+    """The runner's "excuse me" reaches the Create as Song (140) into slot 2, then Play (141)."""
+    emulator, sensors = emulated
+    clock = MonotonicClock()
+    robot = open_robot(Config(), {}, clock, port=emulator.device, sensors=sensors)
+    try:
+        robot.read()
+        robot.sing(EXCUSE_ME)
+        wait_for(lambda: emulator.played == [SONG_SLOT])
+        robot.sing(EXCUSE_ME)
+        wait_for(lambda: emulator.played == [SONG_SLOT, SONG_SLOT])
+    finally:
+        robot.close()
+    assert emulator.songs[SONG_SLOT] == EXCUSE_ME

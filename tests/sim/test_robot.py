@@ -8,9 +8,9 @@ import numpy as np
 import pytest
 
 from mailbot.config import RobotGeometry
-from mailbot.messages import DriveCommand, OiMode, count_delta
+from mailbot.messages import EXCUSE_ME, DriveCommand, OiMode, count_delta
 from mailbot.perception.odometry import Odometry
-from mailbot.sim.robot import SensorNoise, TruePose
+from mailbot.sim.robot import SensorNoise, SimRobot, TruePose
 from tests.sim.worlds import hallway_map, robot_in, run
 
 MM_PER_COUNT = math.pi * 72 / 508.8
@@ -166,4 +166,57 @@ def test_a_person_walking_up_to_a_standing_robot_is_seen_and_touches_it() -> Non
         clock.advance(0.015)
     assert seen_at is not None and 0.2 < seen_at <= 0.3  # inside the light bumper's 0.3 m reach
     assert robot.read().base.bump_left and robot.read().base.bump_right  # head on: both bumpers
-    assert robot.collisions == 1
+    assert robot.person_contacts == 1  # a person, counted apart from walls and obstacles
+    assert robot.collisions == 0
+
+
+class _PersonStandingAt:
+    """One person standing still at (x, y)."""
+
+    def __init__(self, x: float, y: float) -> None:
+        self.x, self.y = x, y
+
+    def step(self, dt: float, robot_xy: tuple[float, float]) -> None:
+        pass
+
+    def positions(self) -> np.ndarray:
+        return np.array([[self.x, self.y, 0.25]])
+
+
+def _standing(robot: SimRobot, x: float, y: float) -> None:
+    person = _PersonStandingAt(x, y)
+    robot._crowd = person  # type: ignore[assignment]
+    robot.world.set_moving_discs(person.positions())
+
+
+def test_driving_into_a_standing_person_is_a_person_contact_not_a_collision() -> None:
+    robot, clock = robot_in(hallway_map(width=3.0), TruePose(5.0, 0.0, 0.0), noise=SensorNoise.NONE)
+    _standing(robot, 7.0, 0.0)
+    robot.full()
+    robot.drive(DriveCommand(0.3, 0.0))
+    run(robot, clock, 10.0)
+    assert robot.truth.x == pytest.approx(7.0 - 0.25 - 0.17, abs=0.01)  # stopped at the touch
+    assert robot.person_contacts == 1  # pressed against them for seconds: one contact
+    assert robot.collisions == 0
+    assert robot.min_person_clearance_m <= 0.002
+
+
+def test_passing_a_person_counts_the_closest_it_came_and_no_contact() -> None:
+    robot, clock = robot_in(hallway_map(width=3.0), TruePose(5.0, 0.0, 0.0), noise=SensorNoise.NONE)
+    _standing(robot, 7.0, 0.6)  # beside the path: 0.6 - 0.25 - 0.17 = 0.18 m at the closest
+    robot.full()
+    robot.drive(DriveCommand(0.3, 0.0))
+    run(robot, clock, 12.0)
+    assert robot.truth.x > 8.0
+    assert robot.person_contacts == 0 and robot.collisions == 0
+    assert robot.min_person_clearance_m == pytest.approx(0.18, abs=0.005)
+
+
+def test_songs_play_in_safe_and_full_and_not_in_passive() -> None:
+    robot, clock = robot_in(hallway_map(width=3.0), TruePose(5.0, 0.0, 0.0))
+    robot.start()
+    robot.sing(EXCUSE_ME)  # passive: the OI does not play
+    robot.full()
+    clock.advance(1.0)
+    robot.sing(EXCUSE_ME)
+    assert robot.songs == [(clock.now(), EXCUSE_ME)]
