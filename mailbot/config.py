@@ -186,6 +186,45 @@ class WallFollowConfig:
 
 
 @dataclass(frozen=True, slots=True)
+class ClearanceConfig:
+    """How the robot keeps clear of people and things ahead (``trees.clearance``, docs/autonomy.md).
+
+    Speed is held to what can stop, braking at ``brake_mps2`` after ``latency_s``, with
+    ``stop_gap_m`` left between the bumper and the nearest return on the path the robot is
+    driving; a return beside that path (within ``beside_m`` of the swept body) holds it to
+    ``passing_speed_mps``, rising to cruise with the gap. Stopped by a return for ``song_after_s``
+    it plays "excuse me"; after ``replan_after_s`` it turns back and goes round where the map
+    has another way.
+    """
+
+    brake_mps2: float = 0.8  # below the simulated Create's 1 m/s², so a stop is always in hand
+    stop_gap_m: float = 0.14  # 0.3 m from the centre to what it stopped for, seen 12° off the axis
+    latency_s: float = 0.045  # three 15 ms ticks: the signal read, the command, the wheels
+    side_margin_m: float = 0.05
+    beside_m: float = 0.2
+    passing_speed_mps: float = 0.2
+    song_after_s: float = 2.0
+    replan_after_s: float = 10.0
+
+    def __post_init__(self) -> None:
+        for name in (
+            "brake_mps2",
+            "stop_gap_m",
+            "latency_s",
+            "side_margin_m",
+            "beside_m",
+            "passing_speed_mps",
+            "song_after_s",
+            "replan_after_s",
+        ):
+            value = getattr(self, name)
+            if not (math.isfinite(value) and value >= 0):
+                raise ValueError(f"{name}: must be a number, 0 or more, not {value!r}")
+        if self.brake_mps2 <= 0:
+            raise ValueError(f"brake_mps2: must be more than 0, not {self.brake_mps2!r}")
+
+
+@dataclass(frozen=True, slots=True)
 class ServiceConfig:
     """``mailbot run``: which robot this is, where it keeps its jobs, its broker and its devices
     (docs/service.md)."""
@@ -254,6 +293,7 @@ class Config:
     ir: IrConfig = IrConfig()
     ble: BleConfig = BleConfig()
     wall_follow: WallFollowConfig = WallFollowConfig()
+    clearance: ClearanceConfig = ClearanceConfig()
     service: ServiceConfig = ServiceConfig()
     broker: BrokerConfig = BrokerConfig()
 

@@ -19,7 +19,7 @@ from py_trees.blackboard import Client
 
 from mailbot.clock import Clock
 from mailbot.errors import MailbotError
-from mailbot.messages import DriveCommand, OiMode, PerceptionState, SensorFrame
+from mailbot.messages import DriveCommand, OiMode, PerceptionState, SensorFrame, Song
 from mailbot.perception.localiser import Localiser
 from mailbot.perception.pipeline import Perception
 from mapping.model import TunnelMap
@@ -28,15 +28,34 @@ from trees import keys, snapshot
 
 PERIOD_S = 0.015
 #: The keys the runner writes every tick (the sensed inputs, and the stop a tick starts from),
-#: the relocation it clears once done, and what it reads.
-WRITES = (keys.FRAME, keys.PERCEPTION, keys.POSE, keys.NOW, keys.ESTOP, keys.COMMAND, keys.RELOCATE)
-READS = (keys.ROUTE, keys.LEG, keys.MANOEUVRE, keys.RECOVERY, keys.MODE, keys.OUTCOME, keys.JUNCTIONS)
+#: the relocation and the song it clears once done, and what it reads.
+WRITES = (
+    keys.FRAME,
+    keys.PERCEPTION,
+    keys.POSE,
+    keys.NOW,
+    keys.ESTOP,
+    keys.COMMAND,
+    keys.RELOCATE,
+    keys.SONG,
+)
+READS = (
+    keys.ROUTE,
+    keys.LEG,
+    keys.MANOEUVRE,
+    keys.RECOVERY,
+    keys.MODE,
+    keys.OUTCOME,
+    keys.JUNCTIONS,
+    keys.BLOCKED,
+)
 
 
 class Robot(Protocol):
     def read(self) -> SensorFrame: ...
     def drive(self, command: DriveCommand) -> None: ...
     def set_mode(self, mode: OiMode) -> None: ...
+    def sing(self, notes: Song) -> None: ...
 
 
 @dataclass(frozen=True, slots=True)
@@ -226,6 +245,10 @@ class Runner:
         if relocation is not None:
             self.localiser.relocate(relocation.came_from, relocation.junction, relocation.peak_t)
             keys.put(self._bb, keys.RELOCATE, None)
+        song = keys.get(self._bb, keys.SONG)
+        if song is not None:
+            self.robot.sing(song)
+            keys.put(self._bb, keys.SONG, None)
         mode = keys.get(self._bb, keys.MODE)
         if mode is not self._mode:
             self.robot.set_mode(mode)
@@ -252,6 +275,13 @@ class Runner:
         tree.count += 1
 
     # (Read between runs too, by the service: None until a start.)
+
+    @property
+    def blocked(self) -> bool:
+        """Stopped for something in the way long enough to have asked it to move (or with no
+        way round it): what the service reports as the ``blocked`` activity."""
+        blocked = keys.get(self._bb, keys.BLOCKED, None)
+        return blocked is not None and (blocked.sung or blocked.no_way_round)
 
     @property
     def outcome(self) -> keys.Outcome | None:

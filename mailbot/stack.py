@@ -72,7 +72,13 @@ def new_tree(ctx: TreeContext) -> py_trees.trees.BehaviourTree:
 
 def tree_context(tmap: TunnelMap, config: Config, geometry: TunnelGeometry | None = None) -> TreeContext:
     """What the subtrees know of the map, with the wall-follow gains the robot's config holds."""
-    return TreeContext(tmap, geometry or build_geometry(tmap), gains=config.wall_follow, robot=config.robot)
+    return TreeContext(
+        tmap,
+        geometry or build_geometry(tmap),
+        gains=config.wall_follow,
+        robot=config.robot,
+        clearance=config.clearance,
+    )
 
 
 def build_stack(

@@ -14,6 +14,7 @@ from enum import StrEnum
 from itertools import pairwise
 from typing import Any
 
+import networkx as nx
 import numpy as np
 from scipy.sparse import csr_array
 from scipy.sparse.csgraph import dijkstra
@@ -218,6 +219,31 @@ def plan_from_hallway(tmap: TunnelMap, behind: str, ahead: str, destination: str
     else:
         path = [behind, *_shortest(tmap, ahead, destination)]
     return _route(tmap, path, None)
+
+
+def plan_around(tmap: TunnelMap, behind: str, ahead: str, destination: str) -> Route:
+    """A route for a robot in the hallway from ``behind`` to ``ahead`` that cannot go on: back
+    through ``behind`` and on to ``destination`` without that hallway (a person stands in it).
+
+    Its path starts with ``ahead`` (the way the robot now faces away from) and its first step is
+    the action at ``behind``. MapError when the map has no other way.
+    """
+    entry_side(tmap, ahead, behind)  # raises when the two are not joined
+    blocked = {behind, ahead}
+    weighted = tmap.lengths_known
+
+    def cost(a: str, b: str, data: dict[str, Any]) -> float | None:
+        if {a, b} == blocked:
+            return None  # networkx's way of leaving an edge out
+        return float(data["length_m"]) if weighted else 1.0
+
+    if destination == behind:
+        return _route(tmap, [ahead, behind], None)
+    try:
+        rest = nx.shortest_path(tmap.graph, behind, destination, weight=cost)
+    except (nx.NetworkXNoPath, nx.NodeNotFound):
+        raise MapError(f"no way from {behind!r} to {destination!r} but through {ahead!r}") from None
+    return _route(tmap, [ahead, *rest], None)
 
 
 def entry_side(tmap: TunnelMap, junction: str, came_from: str) -> Side:

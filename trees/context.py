@@ -6,7 +6,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from mailbot.config import RobotGeometry, WallFollowConfig
+from mailbot.config import ClearanceConfig, RobotGeometry, WallFollowConfig
 from mapping.geometry import Placement, TunnelGeometry, dock_poses, start_placement
 from mapping.model import TunnelMap
 
@@ -17,6 +17,7 @@ class TreeContext:
     geometry: TunnelGeometry
     gains: WallFollowConfig = field(default_factory=WallFollowConfig)
     robot: RobotGeometry = field(default_factory=RobotGeometry)
+    clearance: ClearanceConfig = field(default_factory=ClearanceConfig)
     junction_speed_mps: float = 0.25
     approach_m: float = 1.5  # start a junction's manoeuvre this far before its square
     slow_zone_m: float = 3.0  # slow down this far before a junction's square

@@ -1,10 +1,12 @@
 """Delivery: drive the route, junction by junction, and arrive at the destination.
 
 Reactive (no memory): every tick asks, in order, whether the mission is over, whether the robot
-is leaving a dock (``trees.undock``: back off, then out to the lane), whether the destination is
-reached (docking there when it has a dock, ``trees.docking``), whether a junction is at hand,
-and otherwise follows the wall. The route's progress is on the blackboard, so any preemption
-above this subtree loses nothing.
+has been stopped long enough to say "excuse me" (``trees.blocked``), whether it is leaving a dock
+(``trees.undock``: back off, then out to the lane), whether the destination is reached (docking
+there when it has a dock, ``trees.docking``), whether a blocked hallway is to be left for another
+way, whether a junction is at hand, and otherwise follows the wall. Whatever drives, the command
+is held clear of what the light bumper sees (``trees.clearance``). The route's progress is on
+the blackboard, so any preemption above this subtree loses nothing.
 """
 
 from __future__ import annotations
@@ -14,6 +16,8 @@ from py_trees.common import Status
 
 from mapping.planner import Action
 from trees import keys
+from trees.blocked import ExcuseMe, GoRound
+from trees.clearance import KeepClear
 from trees.common import Halt, report_junction
 from trees.context import TreeContext
 from trees.docking import IsDockDestination, create_docking
@@ -106,6 +110,8 @@ def create_delivery(ctx: TreeContext) -> py_trees.composites.Sequence:
     arrive.add_children([IsAtDestination(ctx), create_arrival(ctx)])
     junction = py_trees.composites.Sequence("AtJunction", memory=False)
     junction.add_children([IsJunctionAhead(ctx), create_intersection(ctx)])
-    root.add_children([over, create_undock(ctx), arrive, junction, create_wall_follow(ctx)])
-    mission.add_children([HasMission(), TrackRoute(ctx), root])
+    root.add_children(
+        [over, ExcuseMe(ctx), create_undock(ctx), arrive, GoRound(ctx), junction, create_wall_follow(ctx)]
+    )
+    mission.add_children([HasMission(), TrackRoute(ctx), KeepClear(root, ctx)])
     return mission

@@ -33,8 +33,9 @@ from py_trees.common import Access
 from mailbot.messages import DriveCommand, OiMode
 
 if TYPE_CHECKING:
-    from mailbot.messages import MapPose, PerceptionState, SensorFrame
+    from mailbot.messages import MapPose, PerceptionState, SensorFrame, Song
     from mapping.planner import Leg, Route
+    from trees.clearance import Blocked
     from trees.collision import Recovery
     from trees.docking import Docking
     from trees.manoeuvres import Manoeuvre
@@ -68,12 +69,12 @@ ESTOP: Key[bool] = Key(
 
 # -- the mission ------------------------------------------------------------------------------
 ROUTE: Key[Route | None] = Key(
-    "/route/plan", "Route | None", ("route tracking", "battery"), "the route being driven"
+    "/route/plan", "Route | None", ("route tracking", "battery", "delivery"), "the route being driven"
 )
 LEG: Key[int] = Key(
     "/route/leg",
     "int",
-    ("route tracking", "battery", "intersection"),
+    ("route tracking", "battery", "delivery", "intersection"),
     "index in the route's steps of the junction ahead",
 )
 MANOEUVRE: Key[Manoeuvre | None] = Key(
@@ -143,6 +144,26 @@ MAX_SPEED: Key[float] = Key(
     "/config/max_speed", "float", (), "cruise speed limit, m/s (the run's: only reset writes it)"
 )
 
+# -- people and things in the way -------------------------------------------------------------
+BLOCKED: Key[Blocked | None] = Key(
+    "/clearance/blocked",
+    "Blocked | None",
+    ("delivery",),
+    "since when something in the path has held the robot stopped (trees.clearance)",
+)
+TURN_BACK: Key[float | None] = Key(
+    "/clearance/turn_back",
+    "float | None",
+    ("delivery",),
+    "the heading a turn back from a blocked hallway is turning to (trees.blocked)",
+)
+SONG: Key[Song | None] = Key(
+    "/command/song",
+    "Song | None",
+    ("runner", "delivery"),
+    "a song to play (the runner sends it, and clears it)",
+)
+
 # -- recovery ---------------------------------------------------------------------------------
 RELOCATE: Key[Relocation | None] = Key(
     "/route/relocate",
@@ -179,6 +200,9 @@ ALL: tuple[Key[Any], ...] = (
     MAX_SPEED,
     BUMPS,
     RECOVERY,
+    BLOCKED,
+    TURN_BACK,
+    SONG,
 )
 
 
@@ -299,3 +323,6 @@ def reset(route: Route | None, max_speed: float) -> None:
     _start(RELOCATE, None)
     _start(BUMPS, [])
     _start(RECOVERY, None)
+    _start(BLOCKED, None)
+    _start(TURN_BACK, None)
+    _start(SONG, None)

@@ -19,8 +19,6 @@ from trees import keys
 from trees.context import TreeContext
 from trees.motion import limit, wall_follow, wrap
 
-#: Light-bumper centre channels (CL, CR): slow above the first, stop above the second.
-AHEAD_SLOW, AHEAD_STOP = 45, 110
 #: The estimate's distance 1σ above which speed is cut in proportion.
 CONFIDENT_STD_M = 0.01
 #: An estimate whose angle is less certain than this steers by the map pose's angle instead
@@ -52,9 +50,7 @@ class FollowWall(py_trees.behaviour.Behaviour):
         super().__init__(name or ("FollowLane" if on_map else "FollowWall"))
         self.ctx = ctx
         self.on_map = on_map
-        self.bb = keys.attach(
-            self, read=(keys.PERCEPTION, keys.POSE, keys.MAX_SPEED, keys.FRAME), write=(keys.COMMAND,)
-        )
+        self.bb = keys.attach(self, read=(keys.PERCEPTION, keys.POSE, keys.MAX_SPEED), write=(keys.COMMAND,))
 
     def update(self) -> Status:
         state = keys.get(self.bb, keys.PERCEPTION, None)
@@ -62,10 +58,8 @@ class FollowWall(py_trees.behaviour.Behaviour):
         if state is None or pose is None:
             keys.put(self.bb, keys.COMMAND, DriveCommand())
             return Status.RUNNING
-        frame = keys.get(self.bb, keys.FRAME, None)
-        light = frame.base.light_bumper if frame is not None else (0,) * 6
         cruise = keys.get(self.bb, keys.MAX_SPEED)
-        speed = _speed_with_light(self.ctx, state, pose, cruise, (light[2], light[3]))
+        speed = _speed(self.ctx, state, pose, cruise)
         if self.on_map or not state.wall.visible:
             distance, angle = lane_error(self.ctx, pose)
             setpoint = self.ctx.gains.setpoint_m
@@ -82,14 +76,9 @@ class FollowWall(py_trees.behaviour.Behaviour):
         return Status.RUNNING
 
 
-def _speed_with_light(
-    ctx: TreeContext, state: PerceptionState, pose: MapPose, cruise: float, ahead: tuple[int, int]
-) -> float:
-    if max(ahead) >= AHEAD_STOP:
-        return 0.0
+def _speed(ctx: TreeContext, state: PerceptionState, pose: MapPose, cruise: float) -> float:
+    """Cruise, slower near a junction and on an unsure wall (what is ahead is ``trees.clearance``'s)."""
     speed = cruise
-    if max(ahead) >= AHEAD_SLOW:
-        speed = min(speed, ctx.junction_speed_mps)
     if pose.hallway is not None:
         to_square = pose.length_m - pose.along_m - ctx.geometry.square_m(pose.hallway[1]) / 2
         if to_square < ctx.slow_zone_m:

@@ -21,6 +21,7 @@ from tui.model import Fleet, LogLine, RobotView
 LEVEL_STYLES = {"info": "", "good": "green", "warning": "yellow", "error": "bold red"}
 ACTIVITY_STYLES = {
     "delivering": "bold green",
+    "blocked": "bold yellow",
     "docking": "green",
     "charging": "cyan",
     "idle": "reverse bold",

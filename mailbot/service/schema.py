@@ -28,6 +28,7 @@ class Activity(StrEnum):
 
     IDLE = "idle"
     DELIVERING = "delivering"
+    BLOCKED = "blocked"  # delivering, but stopped for something in the way and has asked to pass
     PAUSED = "paused"
     DOCKING = "docking"
     CHARGING = "charging"

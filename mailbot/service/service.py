@@ -422,6 +422,8 @@ class Service:
         if current is not None and current.state is JobState.PAUSED:
             return Activity.PAUSED
         if self.run is not None:
+            if self.runner.blocked:
+                return Activity.BLOCKED
             return Activity.DELIVERING if self.run.job is not None else Activity.DOCKING
         if self.frame is not None and self.frame.base.charging_state.charging:
             return Activity.CHARGING

@@ -13,7 +13,7 @@ from mapping import store
 from mapping.errors import MapError
 from mapping.formats import read_junctions
 from mapping.model import Exit, Hallway, Junction, Side, TunnelMap, hallway_key
-from mapping.planner import Action, all_routes, entry_side, plan, replan, turn
+from mapping.planner import Action, Leg, all_routes, entry_side, plan, plan_around, replan, turn
 from tests.conftest import lineage_file
 
 # The turn table (mapping.planner.turn): row = side entered, column = side left.
@@ -222,3 +222,25 @@ def test_headerless_map_routes_from_its_first_junction() -> None:
     tmap = TunnelMap(junctions=parsed.junctions)
     route = plan(tmap, "1", "20")
     assert route.origin == "1" and route.steps[-1].action is Action.ARRIVE
+
+
+def test_plan_around_turns_back_and_leaves_the_blocked_hallway_out() -> None:
+    tmap = grid({("A", "B"): 10, ("B", "C"): 10, ("A", "D"): 50, ("D", "C"): 50})
+    # Blocked between A and B, facing B, bound for C: back through A and round by D.
+    route = plan_around(tmap, "A", "B", "C")
+    assert route.path == ("B", "A", "D", "C")
+    assert route.leg(0) == Leg("B", "A", "D", Action.LEFT)  # entered A from B (its E), left by S
+    assert route.length_m == 110.0
+    # Bound for the junction behind: just back there.
+    assert plan_around(tmap, "A", "B", "A").path == ("B", "A")
+    # Bound for the junction ahead: round to it from the other side.
+    assert plan_around(tmap, "A", "B", "B").path == ("B", "A", "D", "C", "B")
+
+
+def test_plan_around_says_when_there_is_no_other_way() -> None:
+    tmap = grid({("A", "B"): 10, ("B", "C"): 10, ("A", "D"): 50, ("D", "C"): 50})
+    tmap.unlink("A", Side.S)
+    with pytest.raises(MapError, match="no way from 'A' to 'C' but through 'B'"):
+        plan_around(tmap, "A", "B", "C")
+    with pytest.raises(MapError):
+        plan_around(tmap, "A", "C", "D")  # not joined: no hallway to be in

@@ -11,15 +11,17 @@ import pytest
 from py_trees.common import Status
 
 from mailbot.clock import SimClock
-from mailbot.config import Config
-from mailbot.messages import DriveCommand, OiMode, SensorFrame
+from mailbot.config import Config, RobotGeometry
+from mailbot.messages import EXCUSE_ME, DriveCommand, OiMode, SensorFrame, Song
 from mailbot.perception.localiser import Localiser
 from mailbot.perception.pipeline import Perception
 from mailbot.runner import Runner, SafetyFilter
+from mailbot.sim.crowd import Standing
 from mailbot.simulation import simulate
 from mapping.model import Junction, Side, TunnelMap
 from mapping.planner import plan
 from tests.trees.conftest import DT, context, sensor_frame
+from tests.trees.test_blocked import loop_map
 from trees import keys
 
 ZERO = DriveCommand(0.0, 0.0)
@@ -113,6 +115,7 @@ class ScriptedRobot:
 
     t: float = 0.0
     sent: list[DriveCommand] = field(default_factory=list)
+    sung: list[Song] = field(default_factory=list)
 
     def read(self) -> SensorFrame:
         frame = sensor_frame(self.t)
@@ -124,6 +127,9 @@ class ScriptedRobot:
 
     def set_mode(self, mode: OiMode) -> None:
         pass
+
+    def sing(self, notes: Song) -> None:
+        self.sung.append(notes)
 
 
 class DriveOnTicks(py_trees.behaviour.Behaviour):
@@ -159,6 +165,35 @@ def test_a_tick_that_writes_no_command_sends_a_stop() -> None:
     assert seen == robot.sent  # what the tree left on the blackboard is what was sent
 
 
+class SingOnTick(py_trees.behaviour.Behaviour):
+    """Asks for ``song`` on tick ``at`` (from 0)."""
+
+    def __init__(self, song: Song, at: int) -> None:
+        super().__init__("SingOnTick")
+        self.song, self.at, self.count = song, at, 0
+        self.bb = keys.attach(self, write=(keys.SONG,))
+
+    def update(self) -> Status:
+        if self.count == self.at:
+            keys.put(self.bb, keys.SONG, self.song)
+        self.count += 1
+        return Status.RUNNING
+
+
+def test_a_song_asked_for_is_sent_once_and_cleared() -> None:
+    ctx = context()
+    config = Config()
+    robot = ScriptedRobot()
+    tree = py_trees.trees.BehaviourTree(SingOnTick(EXCUSE_ME, 2))
+    runner = Runner(robot, SimClock(), Perception(config, {}), Localiser(ctx.geometry, config), tree, ctx.map)
+    runner.start(plan(ctx.map, "W", "E"), 0.35)
+    bb = keys.client("test", read=(keys.SONG,))
+    for tick in range(5):
+        runner.tick()
+        assert robot.sung == ([EXCUSE_ME] if tick >= 2 else []), tick
+        assert keys.get(bb, keys.SONG) is None
+
+
 # --------------------------------------------------------------------------------- whole deliveries
 
 
@@ -190,3 +225,18 @@ def test_simulated_delivery_through_a_junction(origin: str, destination: str, ac
     ]
     assert summary.min_clearance_m > 0.05
     assert 0.1 < summary.mean_speed_mps <= 0.45
+
+
+@pytest.mark.slow
+def test_a_person_standing_in_a_one_metre_hallway_is_never_touched_and_the_robot_goes_round() -> None:
+    """The whole stack in the simulator: A → C, a person standing in the lane half-way to B. The
+    robot stops short, says "excuse me", turns back and delivers round by D."""
+    tmap = loop_map()
+    lane_y = -(1.0 / 2 - (RobotGeometry().body_radius_m + 0.15))
+    summary = simulate(tmap, "A", "C", seed=0, people=Standing([(5.0, lane_y)]), max_sim_s=240.0)
+    assert summary.delivered, summary
+    assert summary.person_contacts == 0
+    assert summary.collisions == 0
+    assert summary.songs == 1
+    assert summary.min_person_clearance_m is not None and summary.min_person_clearance_m >= 0.1
+    assert [r["junction"] for r in summary.junctions] == ["A", "D", "C"]

@@ -261,48 +261,6 @@ def test_search_wall_converges_onto_the_lane(ctx: TreeContext, scripted: Any) ->
 # -------------------------------------------------------------------------------------------- speed
 
 
-@pytest.mark.parametrize("channel", [2, 3])
-def test_light_bumper_centre_slows_then_stops(ctx: TreeContext, scripted: Any, channel: int) -> None:
-    tree = create_wall_follow(ctx)
-    script(scripted, state=perception(wall(0.25, 0.0)))
-    for value, speed in [
-        (0, CRUISE),
-        (44, CRUISE),
-        (46, 0.25),
-        (100, 0.25),
-        (111, 0.0),
-        (4000, 0.0),
-        (0, CRUISE),
-    ]:
-        bumper = [0] * 6
-        bumper[channel] = value
-        script(scripted, frame=sensor_frame(light_bumper=tuple(bumper)))
-        tree.tick_once()
-        assert_statuses(tree, **ON_WALL)
-        cmd = command(scripted)
-        if speed == 0.0:
-            assert cmd == DriveCommand(0.0, 0.0), value
-        else:
-            assert cmd.linear_mps == pytest.approx(speed), value
-            assert cmd.angular_radps == pytest.approx(expected_angular(ctx, speed, 0.25, 0.0)), value
-        assert cmd.linear_mps <= CRUISE
-
-
-def test_light_bumper_side_channels_do_not_slow(ctx: TreeContext, scripted: Any) -> None:
-    tree = create_wall_follow(ctx)
-    script(scripted, frame=sensor_frame(light_bumper=light(0, 0, others=4095)))
-    tree.tick_once()
-    assert command(scripted).linear_mps == pytest.approx(CRUISE)
-
-
-def test_light_bumper_stops_when_searching_too(ctx: TreeContext, scripted: Any) -> None:
-    tree = create_wall_follow(ctx)
-    script(scripted, state=perception(wall(visible=False)), frame=sensor_frame(light_bumper=light(0, 300)))
-    tree.tick_once()
-    assert_statuses(tree, **SEARCHING)
-    assert command(scripted) == DriveCommand(0.0, 0.0)
-
-
 @pytest.mark.parametrize(
     ("max_speed", "along", "speed"),
     [

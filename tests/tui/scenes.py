@@ -28,7 +28,7 @@ HALLWAY = ["Southam", "TunnelJunction"]
 ALONG = 0.5
 
 #: The nodes running while the robot follows a wall between junctions, from the root down.
-RUNNING = ("Mailbot", "Delivery", "Deliver", "WallFollow", "OnTheWall", "FollowWall")
+RUNNING = ("Mailbot", "Delivery", "KeepClear", "Deliver", "WallFollow", "OnTheWall", "FollowWall")
 #: The nodes that succeeded on the way there.
 SUCCEEDED = ("HasMission?", "TrackRoute", "IsWallVisible?")
 #: The guards and branches ticked before, that failed (nothing to do there).
@@ -43,10 +43,12 @@ FAILED = (
     "IsChargeStop?",
     "MissionOver",
     "IsMissionOver?",
+    "ExcuseMe",
     "Undock",
     "IsUndocking?",
     "AtDestination",
     "IsAtDestination?",
+    "GoRound",
     "AtJunction",
     "IsJunctionAhead?",
 )

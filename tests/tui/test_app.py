@@ -564,9 +564,9 @@ def test_a_tree_line_too_long_for_the_panel_is_cut_not_wrapped() -> None:
         scenes.deliver_scene(source)
         await settle(pilot)
         inside = [line[1:-1].rstrip() for line in shown(app.query_one(TreePanel))[1:-1]]
-        # "          --> IsWallVisible? [✓]" is 32 wide in a panel 30 wide at 80×24.
+        # "            --> IsWallVisible? [✓]" is 34 wide in a panel 30 wide at 80×24.
         assert [line for line in inside if line.startswith("[")] == []
-        assert any("IsWallVisible?" in line and ("[✓]" in line or line.endswith("…")) for line in inside)
+        assert any("IsWallVisible" in line and ("[✓]" in line or line.endswith("…")) for line in inside)
 
     play(scenario)
 

@@ -1,0 +1,162 @@
+"""trees/blocked.py in the whole tree, tick by tick: a person standing in a 1 m hallway stops the
+robot short, it says "excuse me" once, and after the wait turns back onto the way round; where
+there is none it waits on, blocked, and goes on when the person leaves."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import replace
+from typing import Any
+
+import pytest
+
+from mailbot.messages import EXCUSE_ME, DriveCommand, MapPose
+from mapping.model import Junction, Side, TunnelMap
+from mapping.planner import plan
+from tests.trees.conftest import (
+    DT,
+    board,
+    command,
+    context,
+    map_pose,
+    moved,
+    perception,
+    script,
+    sensor_frame,
+)
+from trees import keys
+from trees.context import TreeContext
+from trees.root import create_root
+
+WIDTH_M = 1.0
+CRUISE = 0.45
+
+
+def loop_map(*, closed: bool = True) -> TunnelMap:
+    """A (0, 0) ─E─ B (10, 0) ─N─ C (10, 10) ─W─ D (0, 12) ─S─ A: 1 m hallways round a loop,
+    A–B–C the shorter way (``closed=False`` leaves D–A out, so that it is the only way)."""
+    tmap = TunnelMap()
+    for jid, position in (("A", (0.0, 0.0)), ("B", (10.0, 0.0)), ("C", (10.0, 10.0)), ("D", (0.0, 12.0))):
+        tmap.add_junction(Junction(jid, position=position))
+    tmap.link("A", Side.E, "B", length_m=10.0, width_m=WIDTH_M)
+    tmap.link("B", Side.N, "C", length_m=10.0, width_m=WIDTH_M)
+    tmap.link("C", Side.W, "D", length_m=math.hypot(10.0, 2.0), width_m=WIDTH_M)
+    if closed:
+        tmap.link("D", Side.S, "A", length_m=12.0, width_m=WIDTH_M)
+    return tmap
+
+
+class Rig:
+    """The root tree on an A → C delivery, the robot mid-way along A→B on its lane."""
+
+    def __init__(self, ctx: TreeContext) -> None:
+        self.ctx = ctx
+        self.bb = board()
+        keys.reset(plan(ctx.map, "A", "C"), CRUISE)
+        self.root = create_root(ctx)
+        lane = -(WIDTH_M / 2 - ctx.lane_offset_m)
+        self.pose: MapPose = map_pose(ctx.map, 4.0, lane, 0.0, ("A", "B"))
+        self.now = 0.0
+        self.songs: list[tuple[float, Any]] = []
+
+    def tick(self, light_m: tuple[float | None, ...] = (None,) * 6) -> DriveCommand:
+        route = keys.get(self.bb, keys.ROUTE)
+        leg = route.leg(keys.get(self.bb, keys.LEG)) if route is not None else None
+        hallway = (leg.previous, leg.junction) if leg is not None else self.pose.hallway
+        self.pose = map_pose(self.ctx.map, self.pose.x, self.pose.y, self.pose.heading, hallway)
+        state = replace(perception(t=self.now), light_m=light_m)
+        script(self.bb, frame=sensor_frame(self.now), state=state, pose=self.pose, now=self.now, estop=False)
+        self.root.tick_once()
+        song = keys.get(self.bb, keys.SONG)
+        if song is not None:  # as the runner does: send it, clear it
+            self.songs.append((self.now, song))
+            keys.put(self.bb, keys.SONG, None)
+        cmd = command(self.bb)
+        self.pose = moved(self.ctx.map, self.pose, cmd)
+        self.now = round(self.now + DT, 6)
+        return cmd
+
+
+def person_ahead(rig: Rig, person_x: float) -> tuple[float | None, ...]:
+    """What the centre channels see of a person (a 0.25 m disc) standing in the lane at ``person_x``
+    while the robot faces +x; nothing once it faces away."""
+    if math.cos(rig.pose.heading) < 0.5:
+        return (None,) * 6
+    gap = person_x - 0.25 - rig.pose.x - rig.ctx.body_radius_m
+    return (None, None, gap, gap, None, None) if gap <= 0.3 else (None,) * 6
+
+
+def test_stops_short_sings_once_then_turns_back_onto_the_way_round() -> None:
+    ctx = context(loop_map())
+    rig = Rig(ctx)
+    person_x = 5.0
+    params = ctx.clearance
+    stopped_at = None
+    while rig.now < params.replan_after_s + 5.0:
+        cmd = rig.tick(person_ahead(rig, person_x))
+        gap = person_x - 0.25 - rig.pose.x - ctx.body_radius_m
+        assert gap > 0.1, rig.now  # never closer than 0.1 m: it never pushes
+        if cmd == DriveCommand() and stopped_at is None:
+            stopped_at = rig.now
+        if stopped_at is not None and keys.get(rig.bb, keys.TURN_BACK) is None:
+            assert cmd == DriveCommand(), rig.now  # stopped it stays, until it turns back
+        if keys.get(rig.bb, keys.TURN_BACK) is not None:
+            break
+    assert stopped_at is not None
+    assert person_x - 0.25 - rig.pose.x >= 0.3  # the robot's centre 0.3 m short of the person
+    # "Excuse me" once, song_after_s into the stop.
+    assert [song for _, song in rig.songs] == [EXCUSE_ME]
+    assert rig.songs[0][0] == pytest.approx(stopped_at + params.song_after_s, abs=2 * DT)
+    # Replanned round by D, after the wait.
+    assert rig.now == pytest.approx(stopped_at + params.replan_after_s, abs=2 * DT)
+    assert keys.get(rig.bb, keys.ROUTE).path == ("B", "A", "D", "C")
+    assert keys.get(rig.bb, keys.LEG) == 0
+    # Turning in place to face A, then driving off towards it.
+    turned = False
+    for _ in range(400):
+        cmd = rig.tick(person_ahead(rig, person_x))
+        if keys.get(rig.bb, keys.TURN_BACK) is not None:
+            assert cmd.linear_mps == 0.0 and cmd.angular_radps != 0.0
+        elif not turned:
+            turned = True
+            assert math.cos(rig.pose.heading) < -0.99  # facing back along the hallway
+        else:
+            assert cmd.linear_mps > 0
+    assert turned
+    assert rig.pose.x < 4.9  # on its way back to A
+    assert keys.get(rig.bb, keys.BLOCKED) is None
+    assert len(rig.songs) == 1
+
+
+def test_with_no_way_round_it_waits_on_blocked_and_goes_on_when_the_person_leaves() -> None:
+    ctx = context(loop_map(closed=False))
+    rig = Rig(ctx)
+    person_x = 5.0
+    leave_at = ctx.clearance.replan_after_s + 5.0
+    while rig.now < leave_at:
+        cmd = rig.tick(person_ahead(rig, person_x))
+    assert cmd == DriveCommand()
+    blocked = keys.get(rig.bb, keys.BLOCKED)
+    assert blocked is not None and blocked.sung and blocked.no_way_round
+    assert keys.get(rig.bb, keys.ROUTE).path == ("A", "B", "C")  # the plan kept
+    assert keys.get(rig.bb, keys.TURN_BACK) is None
+    assert len(rig.songs) == 1
+    cmd = rig.tick()  # the person has gone
+    assert cmd.linear_mps > 0
+    assert keys.get(rig.bb, keys.BLOCKED) is None
+    for _ in range(20):
+        assert rig.tick().linear_mps > 0
+
+
+def test_a_stop_shorter_than_the_song_wait_is_silent() -> None:
+    ctx = context(loop_map())
+    rig = Rig(ctx)
+    person_x = 5.0
+    while rig.now < 3.0:
+        rig.tick(person_ahead(rig, person_x))
+    assert keys.get(rig.bb, keys.BLOCKED) is not None
+    person_gone_at = rig.now
+    while rig.now < person_gone_at + ctx.clearance.replan_after_s:
+        assert rig.tick().linear_mps > 0  # gone before the wait: no song, no replan
+    assert rig.songs == [] or rig.songs[0][0] < person_gone_at
+    assert keys.get(rig.bb, keys.ROUTE).path == ("A", "B", "C")

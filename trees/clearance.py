@@ -1,0 +1,206 @@
+"""Keep clear: hold every forward motion the delivery asks for to what can stop short of a return.
+
+The light bumper's six channels (perception turns their signals into gaps, ``light_m``) are
+weighed by where the robot is going: the command's curvature gives the arc the body will sweep,
+and each return is placed against that arc.
+
+* On the arc (within ``side_margin_m`` of the swept body): the speed is the most that can still
+  stop ``stop_gap_m`` short of it, braking at ``brake_mps2`` after ``latency_s``. So speed falls
+  smoothly as the return nears, and is zero inside the stopping distance plus the gap.
+* Beside the arc (within ``beside_m``): the speed is held to ``passing_speed_mps`` at the swept
+  edge, rising to cruise at ``beside_m``: people beside the path can step into it.
+* A return the right-wall estimate explains (the range its line predicts for the channel) is the
+  wall the robot follows, not something in its way. Homing onto a dock, returns as far as the
+  dock (where the IR put it) are the dock and its wall; anything nearer still counts.
+
+Turning in place sweeps nothing new (the Create is round), and the bumper looks only forward,
+so a command that does not drive forward passes unchanged. :class:`KeepClear` decorates the
+delivery, so the wall follower, every junction manoeuvre, the undock and the docking approaches
+obey the same rule; it also keeps ``BLOCKED``: since when a return has held the robot stopped.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import py_trees
+from py_trees.common import Status
+
+from mailbot import light_bumper
+from mailbot.config import ClearanceConfig
+from mailbot.messages import DriveCommand, WallEstimate
+from trees import keys
+from trees.context import TreeContext
+from trees.docking import DockPhase, from_dock_frame
+
+#: A return within this of the range the wall estimate predicts for its channel is that wall.
+WALL_MATCH_M = 0.05
+#: Homing onto a dock, a return within this of the dock's distance (or beyond) is the dock.
+DOCK_MATCH_M = 0.1
+#: Curvatures below this are driven as straight lines.
+STRAIGHT_CURVATURE = 1e-3
+#: A speed limit below this is a stop: the last millimetres to the gap are not crept.
+CREEP_MPS = 0.03
+
+
+@dataclass(frozen=True, slots=True)
+class Blocked:
+    """A return has held the robot stopped since ``since_t``; ``sung``: "excuse me" was played;
+    ``no_way_round``: a replan found no other way, so the robot waits on."""
+
+    since_t: float
+    sung: bool = False
+    no_way_round: bool = False
+
+
+@dataclass(frozen=True, slots=True)
+class Placed:
+    """A return placed against the path: how far the body travels before it reaches it
+    (``free_m``, on the path) and how far beside the swept body it is (``beside_m``, < 0 on it)."""
+
+    free_m: float
+    beside_m: float
+
+
+def place(gap_m: float, channel_rad: float, curvature: float, radius_m: float) -> Placed | None:
+    """Where a return ``gap_m`` beyond the bumper on the channel at ``channel_rad`` lies against
+    the arc of ``curvature`` (1/m, counter-clockwise positive) the centre drives; None when it is
+    behind (more than half a turn round the arc)."""
+    rho = radius_m + gap_m
+    px, py = rho * math.cos(channel_rad), rho * math.sin(channel_rad)
+    if abs(curvature) < STRAIGHT_CURVATURE:
+        along, lateral = px, abs(py)
+    else:
+        r = 1.0 / curvature  # the turning centre is at (0, r)
+        lateral = abs(math.hypot(px, py - r) - abs(r))
+        robot_angle = math.atan2(-r, 0.0)
+        point_angle = math.atan2(py - r, px)
+        swept = (point_angle - robot_angle) if curvature > 0 else (robot_angle - point_angle)
+        swept %= 2 * math.pi
+        if swept > math.pi:
+            return None
+        along = abs(r) * swept
+    front = math.sqrt(radius_m**2 - lateral**2) if lateral < radius_m else 0.0
+    return Placed(along - front, lateral - radius_m)
+
+
+def stopping_speed(free_m: float, params: ClearanceConfig) -> float:
+    """The most speed that still stops ``params.stop_gap_m`` short of something ``free_m`` ahead:
+    v·latency + v²/(2·brake) = free − gap."""
+    room = free_m - params.stop_gap_m
+    if room <= 0:
+        return 0.0
+    a, lag = params.brake_mps2, params.latency_s
+    return a * (-lag + math.sqrt(lag * lag + 2 * room / a))
+
+
+def is_wall(gap_m: float, channel_rad: float, wall: WallEstimate | None, radius_m: float) -> bool:
+    """Does the right-wall estimate explain a return on this channel? Its line lies
+    ``distance + radius`` from the centre, along the direction ``angle`` (robot frame)."""
+    if wall is None or not wall.visible or channel_rad >= 0:
+        return False
+    towards = math.cos(channel_rad - (wall.angle_rad - math.pi / 2))
+    if towards <= 0.05:
+        return False
+    predicted = (wall.distance_m + radius_m) / towards
+    return abs(predicted - (radius_m + gap_m)) <= WALL_MATCH_M
+
+
+def speed_limit(
+    light_m: tuple[float | None, ...],
+    curvature: float,
+    cruise: float,
+    params: ClearanceConfig,
+    radius_m: float,
+    *,
+    wall: WallEstimate | None = None,
+    known_beyond_m: float = math.inf,
+) -> float:
+    """The speed the returns allow on the arc of ``curvature``: ``cruise`` when none is near.
+    Returns at ``known_beyond_m`` or further are a known surface (the dock being homed on)."""
+    limit = cruise
+    for gap, channel in zip(light_m, light_bumper.CHANNEL_ANGLES_RAD, strict=True):
+        if gap is None or gap >= known_beyond_m or is_wall(gap, channel, wall, radius_m):
+            continue
+        placed = place(gap, channel, curvature, radius_m)
+        if placed is None:
+            continue
+        if placed.beside_m < params.side_margin_m:
+            limit = min(limit, stopping_speed(placed.free_m, params))
+        elif placed.beside_m < params.side_margin_m + params.beside_m:
+            share = (placed.beside_m - params.side_margin_m) / params.beside_m
+            passing = min(params.passing_speed_mps, cruise)
+            limit = min(limit, passing + (cruise - passing) * share)
+    return max(limit, 0.0)
+
+
+def keep_clear(
+    command: DriveCommand,
+    light_m: tuple[float | None, ...],
+    params: ClearanceConfig,
+    radius_m: float,
+    *,
+    wall: WallEstimate | None = None,
+    known_beyond_m: float = math.inf,
+) -> DriveCommand:
+    """``command`` slowed along its own arc to :func:`speed_limit` (turn rate scaled with the
+    speed, so the path is the same); unchanged when it does not drive forward."""
+    v = command.linear_mps
+    if v <= 0.0:
+        return command
+    curvature = command.angular_radps / v
+    limit = speed_limit(light_m, curvature, v, params, radius_m, wall=wall, known_beyond_m=known_beyond_m)
+    if limit >= v:
+        return command
+    if limit < CREEP_MPS:
+        return DriveCommand()
+    return DriveCommand(limit, command.angular_radps * limit / v)
+
+
+class KeepClear(py_trees.decorators.Decorator):
+    """Tick the child, then hold the command it wrote to :func:`keep_clear`; keep ``BLOCKED``."""
+
+    def __init__(self, child: py_trees.behaviour.Behaviour, ctx: TreeContext) -> None:
+        super().__init__(name="KeepClear", child=child)
+        self.ctx = ctx
+        self.bb = keys.attach(
+            self,
+            read=(keys.PERCEPTION, keys.NOW, keys.POSE, keys.DOCKING),
+            write=(keys.COMMAND, keys.BLOCKED),
+        )
+
+    def update(self) -> Status:
+        state = keys.get(self.bb, keys.PERCEPTION, None)
+        wanted = keys.get(self.bb, keys.COMMAND)
+        command = wanted
+        if state is not None:
+            command = keep_clear(
+                wanted,
+                state.light_m,
+                self.ctx.clearance,
+                self.ctx.body_radius_m,
+                wall=state.wall,
+                known_beyond_m=self._dock_gap() - DOCK_MATCH_M,
+            )
+        keys.put(self.bb, keys.COMMAND, command)
+        if wanted.linear_mps > 0.0 and command.linear_mps <= 0.0:
+            if keys.get(self.bb, keys.BLOCKED) is None:
+                keys.put(self.bb, keys.BLOCKED, Blocked(keys.get(self.bb, keys.NOW, 0.0)))
+            self.feedback_message = "stopped: something in the way"
+            return self.decorated.status
+        # Moving again, or not asking to: whatever held the robot is no longer holding it.
+        if keys.get(self.bb, keys.BLOCKED) is not None:
+            keys.put(self.bb, keys.BLOCKED, None)
+        slowed = command.linear_mps < wanted.linear_mps
+        self.feedback_message = f"slowed to {command.linear_mps:.2f} m/s" if slowed else ""
+        return self.decorated.status
+
+    def _dock_gap(self) -> float:
+        """Homing onto a dock: the gap from the bumper to the dock, where the IR put it."""
+        docking = keys.get(self.bb, keys.DOCKING)
+        pose = keys.get(self.bb, keys.POSE, None)
+        if docking is None or docking.phase is not DockPhase.SEEKING or pose is None:
+            return math.inf
+        x, y = from_dock_frame(self.ctx, docking.junction, *docking.shift)
+        return math.hypot(x - pose.x, y - pose.y) - self.ctx.body_radius_m
