@@ -109,6 +109,11 @@ def test_no_traceback_reaches_the_user(tmp_path: Path) -> None:
         (("bench", "intersections", "--trials", "1000000000"), "argument --trials: must be from 1 to 100000"),
         (("bench", "delivery", "--seed", "-5"), "argument --seed: must be 0 or more"),
         (
+            ("sim", "--crowd", "rowdy"),
+            "argument --crowd: invalid choice: 'rowdy' (choose from 'calm', 'busy')",
+        ),
+        (("bench", "delivery", "--crowd", "x"), "argument --crowd: invalid choice: 'x'"),
+        (
             ("probe", "ir", "--distance", "0.2", "--samples", "10000000000"),
             "argument --samples: must be from 1",
         ),

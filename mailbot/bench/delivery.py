@@ -62,6 +62,7 @@ class DeliveryJob:
     noise: SensorNoise
     pedestrians: int
     config: Config
+    crowd: str = "calm"
 
     def __call__(self) -> RunSummary:
         from mailbot.simulation import simulate
@@ -73,6 +74,7 @@ class DeliveryJob:
             seed=self.seed,
             noise=self.noise,
             pedestrians=self.pedestrians,
+            crowd=self.crowd,
             config=self.config,
         )
 
@@ -85,10 +87,14 @@ def run_delivery(job: DeliveryJob) -> RunSummary:
 def delivery_report(runs: Sequence[RunSummary]) -> dict[str, Any]:
     delivered = [r for r in runs if r.delivered]
     speeds = [r.mean_speed_mps for r in delivered]
+    people = [r.min_person_clearance_m for r in runs if r.min_person_clearance_m is not None]
     return {
         "pairs": len(runs),
         "delivered": len(delivered),
         "mean_speed_mps": round(sum(speeds) / len(speeds), 3) if speeds else None,
         "collisions": sum(r.collisions for r in runs),
+        "person_contacts": sum(r.person_contacts for r in runs),
+        "runs_touching_people": sum(1 for r in runs if r.person_contacts),
+        "min_person_clearance_m": min(people) if people else None,
         "runs": [r.to_json() for r in runs],
     }

@@ -104,6 +104,24 @@ def add_noise_option(parser: argparse.ArgumentParser) -> None:
     )
 
 
+#: The crowd mixes ``--crowd`` takes (``mailbot.sim.crowd.MIXES``; docs/simulator.md).
+CROWD_CHOICES = ("calm", "busy")
+
+
+def add_people_options(parser: argparse.ArgumentParser) -> None:
+    """``--pedestrians K`` and ``--crowd calm|busy``, as ``mailbot sim`` and ``bench delivery`` take them."""
+    parser.add_argument(
+        "--pedestrians", type=count(0, MAX_PEDESTRIANS), default=0, metavar="K", help="people in the tunnels"
+    )
+    parser.add_argument(
+        "--crowd",
+        choices=CROWD_CHOICES,
+        default="calm",
+        help="who they are: calm (mostly polite walkers, the default) or busy (more who hold their "
+        "line, overtake, cross at junctions, stand in groups)",
+    )
+
+
 def noise_of(args: argparse.Namespace) -> SensorNoise:
     from mailbot.sim.robot import SensorNoise
 

@@ -21,8 +21,8 @@ import os
 from mailbot import config as robot_config
 from mailbot.commands.args import (
     DEFAULT_MAP,
-    MAX_PEDESTRIANS,
     add_noise_option,
+    add_people_options,
     count,
     noise_of,
     positive_int,
@@ -59,7 +59,7 @@ def register(verbs: argparse._SubParsersAction[argparse.ArgumentParser]) -> None
     delivery.add_argument("--map", default=DEFAULT_MAP, metavar="MAP")
     delivery.add_argument("--seed", type=seed, default=0)
     delivery.add_argument("--pairs", type=positive_int, metavar="N", help="N ordered pairs drawn by the seed")
-    delivery.add_argument("--pedestrians", type=count(0, MAX_PEDESTRIANS), default=0, metavar="K")
+    add_people_options(delivery)
     add_noise_option(delivery)
     _workers_option(delivery)
     delivery.add_argument("--json", action="store_true")
@@ -135,7 +135,10 @@ def _delivery(args: argparse.Namespace) -> int:
     for a, b in pairs:
         check_simulable(tmap, plan(tmap, a, b).path)
     noise, config = noise_of(args), robot_config.load()
-    jobs = [DeliveryJob(str(args.map), a, b, args.seed, noise, args.pedestrians, config) for a, b in pairs]
+    jobs = [
+        DeliveryJob(str(args.map), a, b, args.seed, noise, args.pedestrians, config, args.crowd)
+        for a, b in pairs
+    ]
     console = Console()
     runs = run_all(
         run_delivery,
@@ -149,6 +152,8 @@ def _delivery(args: argparse.Namespace) -> int:
         print(json.dumps(report))
         return 0
     title = f"delivery on {args.map}: seed {args.seed}, noise {args.noise}"
+    if args.pedestrians:
+        title += f", {args.pedestrians} pedestrians ({args.crowd})"
     table = Table(title=title, min_width=len(title))
     table.add_column("")
     table.add_column("", justify="right")
@@ -157,6 +162,9 @@ def _delivery(args: argparse.Namespace) -> int:
     table.add_row("delivered", f"{report['delivered']} ({_rate(report['delivered'], report['pairs'])})")
     table.add_row("mean speed", "–" if speed is None else f"{speed:.3f} m/s")
     table.add_row("collisions", str(report["collisions"]))
+    table.add_row("person contacts", f"{report['person_contacts']} in {report['runs_touching_people']} runs")
+    closest = report["min_person_clearance_m"]
+    table.add_row("min clearance to people", "–" if closest is None else f"{closest:.3f} m")
     table.show_header = False
     console.print(table)
     failed = [r for r in runs if not r.delivered]

@@ -17,10 +17,9 @@ from typing import TYPE_CHECKING
 
 from mailbot.commands.args import (
     DEFAULT_MAP,
-    MAX_PEDESTRIANS,
     add_noise_option,
+    add_people_options,
     add_record_options,
-    count,
     noise_of,
     record_path,
     seed,
@@ -51,7 +50,7 @@ def register(verbs: argparse._SubParsersAction[argparse.ArgumentParser]) -> None
     sim.add_argument("--to", dest="destination", metavar="B", help="destination junction (id or name)")
     sim.add_argument("--seed", type=seed, default=0)
     add_noise_option(sim)
-    sim.add_argument("--pedestrians", type=count(0, MAX_PEDESTRIANS), default=0, metavar="K")
+    add_people_options(sim)
     sim.add_argument("--max-speed", type=speed, default=0.45, metavar="V", help="m/s (default 0.45)")
     sim.add_argument("--json", action="store_true", help="print the summary as one JSON object")
     sim.add_argument("--plot", metavar="FILE", help="draw the run to FILE.png or FILE.svg")
@@ -117,6 +116,7 @@ def _sim(args: argparse.Namespace) -> int:
             seed=args.seed,
             noise=noise_of(args),
             pedestrians=args.pedestrians,
+            crowd=args.crowd,
             max_speed=args.max_speed,
             config=config,
             record=record,
@@ -175,6 +175,10 @@ def _with_bar(
     return summary
 
 
+def _metres(value: float | None) -> str:
+    return "–" if value is None else f"{value:.3f} m"
+
+
 def summary_table(summary: RunSummary) -> Table:
     from rich.table import Table
 
@@ -182,7 +186,6 @@ def summary_table(summary: RunSummary) -> Table:
     table = Table(title=f"{summary.origin} → {summary.destination}", show_header=False)
     table.add_column("", style="bold")
     table.add_column("")
-    clearance = summary.min_clearance_m
     rows = [
         ("outcome", outcome),
         ("reason", summary.reason),
@@ -192,7 +195,9 @@ def summary_table(summary: RunSummary) -> Table:
         ("distance", f"{summary.distance_m:.1f} m"),
         ("mean speed", f"{summary.mean_speed_mps:.3f} m/s"),
         ("collisions", str(summary.collisions)),
-        ("min clearance", "–" if clearance is None else f"{clearance:.3f} m"),
+        ("min clearance", _metres(summary.min_clearance_m)),
+        ("person contacts", str(summary.person_contacts)),
+        ("min clearance to people", _metres(summary.min_person_clearance_m)),
         ("on a dock", "yes" if summary.docked else "no"),
     ]
     if summary.battery_fraction is not None:
