@@ -48,6 +48,7 @@ READS = (
     keys.OUTCOME,
     keys.JUNCTIONS,
     keys.BLOCKED,
+    keys.TURN_BACK,
 )
 
 
@@ -212,8 +213,11 @@ class Runner:
             self.localiser.set_hallway(leg.previous, leg.junction)
 
     def _in_hallway(self) -> bool:
-        """Between junctions, not in a manoeuvre: where the wall seen is the hallway's own."""
-        if keys.get(self._bb, keys.MANOEUVRE) is not None or keys.get(self._bb, keys.RECOVERY) is not None:
+        """Between junctions, not in a manoeuvre, a recovery or a turn back: where the wall seen is
+        the hallway's own right wall."""
+        if any(
+            keys.get(self._bb, key) is not None for key in (keys.MANOEUVRE, keys.RECOVERY, keys.TURN_BACK)
+        ):
             return False
         pose = self.localiser.pose
         if pose.hallway is None:

@@ -240,3 +240,24 @@ def test_a_person_standing_in_a_one_metre_hallway_is_never_touched_and_the_robot
     assert summary.songs == 1
     assert summary.min_person_clearance_m is not None and summary.min_person_clearance_m >= 0.1
     assert [r["junction"] for r in summary.junctions] == ["A", "D", "C"]
+
+
+@pytest.mark.parametrize("busy", [None, keys.MANOEUVRE, keys.RECOVERY, keys.TURN_BACK])
+def test_the_wall_corrects_the_pose_only_between_junctions_with_nothing_under_way(
+    monkeypatch: pytest.MonkeyPatch, busy: Any
+) -> None:
+    """Turning back (like a manoeuvre or a recovery) the wall seen is not the hallway's right wall
+    yet: it must not move the map pose."""
+    ctx = context()
+    config = Config()
+    localiser = Localiser(ctx.geometry, config)
+    corrected: list[object] = []
+    monkeypatch.setattr(localiser, "correct_wall", corrected.append)
+    tree = py_trees.trees.BehaviourTree(DriveOnTicks(DriveCommand(), set()))
+    runner = Runner(ScriptedRobot(), SimClock(), Perception(config, {}), localiser, tree, ctx.map)
+    runner.start(plan(ctx.map, "W", "E"), 0.35)
+    localiser.reset(-5.0, -0.68, 0.0)  # mid-way along W → J, on the lane
+    if busy is not None:
+        keys.put(keys.client("test", write=(busy,)), busy, object())
+    runner.tick()
+    assert len(corrected) == (1 if busy is None else 0)
