@@ -9,9 +9,10 @@ and each return is placed against that arc.
   smoothly as the return nears, and is zero inside the stopping distance plus the gap.
 * Beside the arc (within ``beside_m``): the speed is held to ``passing_speed_mps`` at the swept
   edge, rising to cruise at ``beside_m``: people beside the path can step into it.
-* A return the right-wall estimate explains (the range its line predicts for the channel) is the
-  wall the robot follows, not something in its way. Homing onto a dock, returns as far as the
-  dock (where the IR put it) are the dock and its wall; anything nearer still counts.
+* A return the map explains (it lies on a wall of the map, seen from the map pose) is a wall,
+  not something in the way: the robot's paths keep off the walls already, and the bumper is the
+  last line. Homing onto a dock, returns as far as the dock (where the IR put it) are the dock;
+  anything nearer still counts.
 
 Turning in place sweeps nothing new (the Create is round), and the bumper looks only forward,
 so a command that does not drive forward passes unchanged. :class:`KeepClear` decorates the
@@ -29,13 +30,15 @@ from py_trees.common import Status
 
 from mailbot import light_bumper
 from mailbot.config import ClearanceConfig
-from mailbot.messages import DriveCommand, WallEstimate
+from mailbot.messages import DriveCommand, MapPose
+from mapping.segments import NearWalls
 from trees import keys
 from trees.context import TreeContext
 from trees.docking import DockPhase, from_dock_frame
 
-#: A return within this of the range the wall estimate predicts for its channel is that wall.
-WALL_MATCH_M = 0.05
+#: A return this close to a wall of the map, placed from the map pose, is that wall (the pose's
+#: few centimetres of error, and the signal curve's).
+WALL_MATCH_M = 0.1
 #: Homing onto a dock, a return within this of the dock's distance (or beyond) is the dock.
 DOCK_MATCH_M = 0.1
 #: Curvatures below this are driven as straight lines.
@@ -95,16 +98,21 @@ def stopping_speed(free_m: float, params: ClearanceConfig) -> float:
     return a * (-lag + math.sqrt(lag * lag + 2 * room / a))
 
 
-def is_wall(gap_m: float, channel_rad: float, wall: WallEstimate | None, radius_m: float) -> bool:
-    """Does the right-wall estimate explain a return on this channel? Its line lies
-    ``distance + radius`` from the centre, along the direction ``angle`` (robot frame)."""
-    if wall is None or not wall.visible or channel_rad >= 0:
-        return False
-    towards = math.cos(channel_rad - (wall.angle_rad - math.pi / 2))
-    if towards <= 0.05:
-        return False
-    predicted = (wall.distance_m + radius_m) / towards
-    return abs(predicted - (radius_m + gap_m)) <= WALL_MATCH_M
+def off_the_map(
+    light_m: tuple[float | None, ...], pose: MapPose, walls: NearWalls, radius_m: float
+) -> tuple[float | None, ...]:
+    """``light_m`` less the returns the map explains: each placed from ``pose`` in the map frame,
+    dropped when it lies within ``WALL_MATCH_M`` of a wall."""
+    out: list[float | None] = []
+    for gap, channel in zip(light_m, light_bumper.CHANNEL_ANGLES_RAD, strict=True):
+        kept = gap
+        if gap is not None:
+            rho, bearing = radius_m + gap, pose.heading + channel
+            x, y = pose.x + rho * math.cos(bearing), pose.y + rho * math.sin(bearing)
+            if walls.nearest(x, y, around=(pose.x, pose.y))[0] <= WALL_MATCH_M:
+                kept = None
+        out.append(kept)
+    return tuple(out)
 
 
 def speed_limit(
@@ -114,14 +122,13 @@ def speed_limit(
     params: ClearanceConfig,
     radius_m: float,
     *,
-    wall: WallEstimate | None = None,
     known_beyond_m: float = math.inf,
 ) -> float:
     """The speed the returns allow on the arc of ``curvature``: ``cruise`` when none is near.
     Returns at ``known_beyond_m`` or further are a known surface (the dock being homed on)."""
     limit = cruise
     for gap, channel in zip(light_m, light_bumper.CHANNEL_ANGLES_RAD, strict=True):
-        if gap is None or gap >= known_beyond_m or is_wall(gap, channel, wall, radius_m):
+        if gap is None or gap >= known_beyond_m:
             continue
         placed = place(gap, channel, curvature, radius_m)
         if placed is None:
@@ -141,7 +148,6 @@ def keep_clear(
     params: ClearanceConfig,
     radius_m: float,
     *,
-    wall: WallEstimate | None = None,
     known_beyond_m: float = math.inf,
 ) -> DriveCommand:
     """``command`` slowed along its own arc to :func:`speed_limit` (turn rate scaled with the
@@ -150,7 +156,7 @@ def keep_clear(
     if v <= 0.0:
         return command
     curvature = command.angular_radps / v
-    limit = speed_limit(light_m, curvature, v, params, radius_m, wall=wall, known_beyond_m=known_beyond_m)
+    limit = speed_limit(light_m, curvature, v, params, radius_m, known_beyond_m=known_beyond_m)
     if limit >= v:
         return command
     if limit < CREEP_MPS:
@@ -172,16 +178,14 @@ class KeepClear(py_trees.decorators.Decorator):
 
     def update(self) -> Status:
         state = keys.get(self.bb, keys.PERCEPTION, None)
+        pose = keys.get(self.bb, keys.POSE, None)
         wanted = keys.get(self.bb, keys.COMMAND)
         command = wanted
-        if state is not None:
+        if state is not None and pose is not None:
+            radius = self.ctx.body_radius_m
+            seen = off_the_map(state.light_m, pose, self.ctx.walls, radius)
             command = keep_clear(
-                wanted,
-                state.light_m,
-                self.ctx.clearance,
-                self.ctx.body_radius_m,
-                wall=state.wall,
-                known_beyond_m=self._dock_gap() - DOCK_MATCH_M,
+                wanted, seen, self.ctx.clearance, radius, known_beyond_m=self._dock_gap() - DOCK_MATCH_M
             )
         keys.put(self.bb, keys.COMMAND, command)
         if wanted.linear_mps > 0.0 and command.linear_mps <= 0.0:

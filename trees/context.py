@@ -9,6 +9,10 @@ import numpy as np
 from mailbot.config import ClearanceConfig, RobotGeometry, WallFollowConfig
 from mapping.geometry import Placement, TunnelGeometry, dock_poses, start_placement
 from mapping.model import TunnelMap
+from mapping.segments import NearWalls
+
+#: The walls near the robot are searched out to this: the light bumper's reach beyond the body.
+WALL_SEARCH_M = 0.6
 
 
 @dataclass(frozen=True, slots=True)
@@ -24,9 +28,12 @@ class TreeContext:
     #: Each dock's pose (x, y, facing), by junction: filled once from the map, by the rule the
     #: simulator places its docks by (:func:`mapping.geometry.dock_poses`).
     docks: dict[str, tuple[float, float, float]] = field(init=False, repr=False, compare=False)
+    #: The map's walls near the robot, for telling a wall the light bumper sees from a person.
+    walls: NearWalls = field(init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "docks", dock_poses(self.map, self.geometry))
+        object.__setattr__(self, "walls", NearWalls(self.geometry, WALL_SEARCH_M))
 
     @property
     def body_radius_m(self) -> float:

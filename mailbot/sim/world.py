@@ -3,8 +3,8 @@
 Map frame: metres, angles counter-clockwise from +x (the map's own junction bearings, clockwise
 from +y, are converted here, once). Walls are kept as numpy segment arrays so rays and contacts
 cost a few microseconds: the robot asks every 15 ms, so a shapely call per question would make
-the simulator slower than the robot it imitates. Only the segments near the robot are searched;
-that set is refreshed as it moves.
+the simulator slower than the robot it imitates. Only the segments near the robot are searched
+(``mapping.segments.NearWalls``); that set is refreshed as it moves.
 """
 
 from __future__ import annotations
@@ -20,6 +20,7 @@ from shapely.geometry import LineString
 from mailbot.sim.radio import Link
 from mapping.geometry import TunnelGeometry, build_geometry, dock_poses
 from mapping.model import TunnelMap
+from mapping.segments import NearWalls
 
 #: Walls farther than this from the robot are not searched: the IR reach (1.5 m) plus the
 #: sensors' offset from the centre (0.2 m), and a little to spare.
@@ -114,13 +115,7 @@ class World:
         self.map = tmap
         self.geometry = geometry or build_geometry(tmap)
         self.obstacles = tuple(obstacles)
-        segments = []
-        for line in self.geometry.walls.geoms:
-            coords = np.asarray(line.coords)
-            segments.append(np.hstack([coords[:-1], coords[1:]]))
-        self._segments = np.vstack(segments) if segments else np.zeros((0, 4))
-        self._local_at = (math.inf, math.inf)
-        self._local: list[tuple[float, float, float, float, float]] = []
+        self._walls = NearWalls(self.geometry, LOCAL_RADIUS_M, LOCAL_REFRESH_M)
         self.beacons = self._beacon_sites()
         self._fading = (
             {site.beacon: _FadingField(fading_rng, fading_sigma_db) for site in self.beacons}
@@ -164,32 +159,6 @@ class World:
 
     # ------------------------------------------------------------------ queries
 
-    def _near(self, x: float, y: float) -> list[tuple[float, float, float, float, float]]:
-        """The segments near (x, y) as (x1, y1, dx, dy, |d|²), cached while the robot stays near.
-
-        Plain floats, not numpy: a handful of segments is all there is near the robot, and for so
-        few numpy's per-call cost is larger than the arithmetic.
-        """
-        lx, ly = self._local_at
-        if (x - lx) ** 2 + (y - ly) ** 2 > LOCAL_REFRESH_M**2:
-            s = self._segments
-            # Distance from (x, y) to each segment's bounding box.
-            dx = np.maximum(np.maximum(np.minimum(s[:, 0], s[:, 2]) - x, x - np.maximum(s[:, 0], s[:, 2])), 0)
-            dy = np.maximum(np.maximum(np.minimum(s[:, 1], s[:, 3]) - y, y - np.maximum(s[:, 1], s[:, 3])), 0)
-            near = s[dx * dx + dy * dy <= (LOCAL_RADIUS_M + LOCAL_REFRESH_M) ** 2]
-            self._local = [
-                (
-                    float(x1),
-                    float(y1),
-                    float(x2 - x1),
-                    float(y2 - y1),
-                    max(float((x2 - x1) ** 2 + (y2 - y1) ** 2), 1e-12),
-                )
-                for x1, y1, x2, y2 in near
-            ]
-            self._local_at = (x, y)
-        return self._local
-
     def _discs(self) -> list[tuple[float, float, float]]:
         fixed = [(d.x, d.y, d.radius) for d in self.obstacles]
         return (
@@ -207,7 +176,7 @@ class World:
         self, cx: float, cy: float, rays: list[tuple[float, float, float, float]]
     ) -> list[tuple[float, float]]:
         """(range, incidence) for each ray (x, y, angle, reach), all starting near the robot at cx, cy."""
-        segments = self._near(cx, cy)
+        segments = self._walls.near(cx, cy)
         discs = self._discs()
         out = []
         for ox, oy, angle, reach in rays:
@@ -239,14 +208,8 @@ class World:
     def nearest_contact(self, x: float, y: float) -> tuple[float, float]:
         """Distance from a point to the nearest wall or obstacle surface, and the map angle
         from the point towards it."""
-        best2, qx_best, qy_best = math.inf, 0.0, 0.0
-        for x1, y1, ex, ey, length2 in self._near(x, y):
-            k = min(1.0, max(0.0, ((x - x1) * ex + (y - y1) * ey) / length2))
-            qx, qy = x1 + k * ex - x, y1 + k * ey - y
-            d2 = qx * qx + qy * qy
-            if d2 < best2:
-                best2, qx_best, qy_best = d2, qx, qy
-        best, angle = math.sqrt(best2), math.atan2(qy_best, qx_best)
+        best, qx, qy = self._walls.nearest(x, y)
+        angle = math.atan2(qy, qx)
         for dx, dy, r in self._discs():
             gap = math.hypot(dx - x, dy - y) - r
             if gap < best:

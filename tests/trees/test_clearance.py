@@ -16,6 +16,7 @@ from mailbot.messages import DriveCommand, PerceptionState
 from mapping.planner import Action, Leg
 from tests.trees.conftest import (
     DT,
+    WIDTH_M,
     board,
     command,
     lane_y,
@@ -26,7 +27,7 @@ from tests.trees.conftest import (
     wall,
 )
 from trees import keys
-from trees.clearance import Blocked, KeepClear, is_wall, keep_clear, place, speed_limit, stopping_speed
+from trees.clearance import Blocked, KeepClear, keep_clear, off_the_map, place, speed_limit, stopping_speed
 from trees.context import TreeContext
 from trees.intersection import DriveManoeuvre
 from trees.manoeuvres import plan
@@ -89,16 +90,22 @@ def test_stopping_speed_stops_with_the_gap_left() -> None:
     assert stopping_speed(0.2, PARAMS) < stopping_speed(0.25, PARAMS) < stopping_speed(0.3, PARAMS)
 
 
-def test_the_right_wall_estimate_explains_its_own_return() -> None:
+def test_returns_on_a_wall_of_the_map_are_the_wall(ctx: TreeContext) -> None:
+    """On the W → J lane (the right wall 0.32 m from the centre, the left one 1.68 m): the right
+    channel's return at the wall is the wall; one 12 cm nearer (11 cm off the wall), or on the
+    left, is not."""
+    pose = map_pose(ctx.map, -8.0, lane_y(ctx), 0.0, HALLWAY)
     right = light_bumper.CHANNEL_ANGLES_RAD[5]
-    estimate = wall(0.15, 0.0)
-    gap = (0.15 + RADIUS) / math.cos(right + math.pi / 2) - RADIUS
-    assert is_wall(gap, right, estimate, RADIUS)
-    assert not is_wall(gap - 0.1, right, estimate, RADIUS)  # something nearer than the wall
-    assert not is_wall(gap, right, wall(visible=False), RADIUS)
-    assert not is_wall(gap, light_bumper.CHANNEL_ANGLES_RAD[0], estimate, RADIUS)  # the left side
-    assert speed_limit(seen(5, gap), 0.0, 0.45, PARAMS, RADIUS, wall=estimate) == 0.45
-    assert speed_limit(seen(5, gap), 0.0, 0.45, PARAMS, RADIUS) < 0.45
+    wall_gap = -(-WIDTH_M / 2 - lane_y(ctx)) / math.sin(-right) - RADIUS
+    assert off_the_map(seen(5, wall_gap), pose, ctx.walls, RADIUS) == seen()
+    assert off_the_map(seen(5, wall_gap - 0.12), pose, ctx.walls, RADIUS) == seen(5, wall_gap - 0.12)
+    assert off_the_map(seen(0, 0.1), pose, ctx.walls, RADIUS) == seen(0, 0.1)
+    # Turned to face the right wall square on, the centre channels see it: the wall, not a person.
+    facing = map_pose(ctx.map, -8.0, lane_y(ctx), -math.pi / 2, HALLWAY)
+    square_on = WIDTH_M / 2 + lane_y(ctx) - RADIUS
+    slant = square_on / math.cos(math.radians(12.0))
+    light = (None, None, slant, slant, None, None)
+    assert off_the_map(light, facing, ctx.walls, RADIUS) == seen()
 
 
 def test_turning_in_place_and_reversing_pass_unchanged() -> None:
@@ -118,13 +125,11 @@ def test_slowing_keeps_the_path() -> None:
 
 
 def cruising(ctx: TreeContext, scripted: Any, distance: float = 0.15) -> Any:
+    """Following the wall estimate; the map pose mid-hallway, both walls beyond the bumper's reach
+    (so that no return here is explained by the map)."""
     tree = KeepClear(create_wall_follow(ctx), ctx)
     keys.put(scripted, keys.MAX_SPEED, 0.45)
-    script(
-        scripted,
-        state=perception(wall(distance, 0.0)),
-        pose=map_pose(ctx.map, -8.0, lane_y(ctx), 0.0, HALLWAY),
-    )
+    script(scripted, state=perception(wall(distance, 0.0)), pose=map_pose(ctx.map, -8.0, -0.3, 0.0, HALLWAY))
     return tree
 
 
