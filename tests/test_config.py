@@ -27,6 +27,14 @@ def test_partial_tables_keep_the_other_defaults(tmp_path: Path) -> None:
     assert loaded.ble.reception == 0.8 and loaded.ble.path_loss_exponent == BleConfig().path_loss_exponent
 
 
+def test_a_clearance_table_sets_its_keys_and_keeps_the_others(tmp_path: Path) -> None:
+    path = tmp_path / "mailbot.toml"
+    path.write_text("[clearance]\nreplan_after_s = 30\nstop_gap_m = 0.2\n")
+    loaded = config.load(path).clearance
+    assert (loaded.replan_after_s, loaded.stop_gap_m) == (30.0, 0.2)
+    assert loaded.brake_mps2 == config.ClearanceConfig().brake_mps2
+
+
 def test_every_mistake_is_named(tmp_path: Path) -> None:
     path = tmp_path / "mailbot.toml"
     path.write_text('[ble]\nreception = "high"\nloudness = 3\n[ir.rear]\nx_m = true\n')
@@ -153,6 +161,8 @@ def test_the_deployed_example_config_loads_and_says_what_it_sets() -> None:
             '[ir]\nprofile = "sharp"\n',
             "[ir] profile: must be one of gp2y0a21, gp2y0a41, lineage, not 'sharp'",
         ),
+        ("[clearance]\nbrake_mps2 = 0\n", "[clearance] brake_mps2: must be more than 0, not 0.0"),
+        ("[clearance]\nreplan_after_s = -1\n", "[clearance] replan_after_s: must be a number, 0 or more"),
     ],
 )
 def test_values_the_physics_cannot_run_with_are_refused(tmp_path: Path, text: str, line: str) -> None:
