@@ -20,6 +20,7 @@ from mailbot.service.jobs import JobState, JobStore
 from mailbot.service.memory import Place, remembered_estop, remembered_place
 from mailbot.service.schema import Activity
 from mailbot.service.service import Service
+from mailbot.sim.crowd import Standing
 from mailbot.sim.robot import SensorNoise, SimRobot
 from mailbot.sim.station import robot_at_station
 from mapping import store
@@ -427,3 +428,24 @@ def test_the_wire_matches_the_documented_examples(tmap: TunnelMap, jobs: JobStor
     ]
     assert jobs_published and all(set(j) == set(documented_state["job"]) for j in jobs_published)
     assert {s["mode"] for s in link.states} <= {"off", "passive", "safe", "full", "unknown"}
+
+
+def test_a_person_in_the_way_shows_as_blocked_until_they_leave(tmap: TunnelMap, jobs: JobStore) -> None:
+    service, sim, link, _ = make_service(tmap, jobs)
+    jobs.add("Robertson")
+    run_until(service, lambda: service.clock.now() >= 20, 30)
+    assert service.activity is Activity.DELIVERING
+    p = sim.truth
+    ahead = 0.17 + 0.25 + 0.25  # a person's centre, 0.25 m beyond the bumper, dead ahead
+    sim._crowd = Standing([(p.x + ahead * math.cos(p.heading), p.y + ahead * math.sin(p.heading))])
+    sim.world.set_moving_discs(sim._crowd.positions())
+    stopped_at = service.clock.now()
+    run_until(service, lambda: service.activity is Activity.BLOCKED, 10)
+    assert service.clock.now() - stopped_at >= Config().clearance.song_after_s
+    assert link.states[-1]["activity"] == "blocked"
+    assert len(sim.songs) == 1
+    assert sim.person_contacts == 0
+    sim._crowd = Standing([])
+    sim.world.set_moving_discs(sim._crowd.positions())
+    run_until(service, lambda: service.activity is Activity.DELIVERING, 5)
+    assert link.states[-1]["activity"] == "delivering"
