@@ -12,7 +12,8 @@ and each return is placed against that arc.
 * A return the map explains (it lies on a wall of the map, seen from the map pose) is a wall,
   not something in the way: the robot's paths keep off the walls already, and the bumper is the
   last line. Homing onto a dock, returns as far as the dock (where the IR put it) are the dock;
-  anything nearer still counts.
+  anything nearer still counts, until the dock's own beams say the robot is on its centre line
+  inside its force field (0.6 m): there, what is ahead is the dock, whatever the pose says.
 
 Turning in place sweeps nothing new (the Create is round), and the bumper looks only forward,
 so a command that does not drive forward passes unchanged. :class:`KeepClear` decorates the
@@ -30,7 +31,7 @@ from py_trees.common import Status
 
 from mailbot import light_bumper
 from mailbot.config import ClearanceConfig
-from mailbot.messages import DriveCommand, MapPose
+from mailbot.messages import DriveCommand, MapPose, dock_beams
 from mapping.segments import NearWalls
 from trees import keys
 from trees.context import TreeContext
@@ -172,7 +173,7 @@ class KeepClear(py_trees.decorators.Decorator):
         self.ctx = ctx
         self.bb = keys.attach(
             self,
-            read=(keys.PERCEPTION, keys.NOW, keys.POSE, keys.DOCKING),
+            read=(keys.PERCEPTION, keys.NOW, keys.POSE, keys.DOCKING, keys.FRAME),
             write=(keys.COMMAND, keys.BLOCKED),
         )
 
@@ -201,10 +202,16 @@ class KeepClear(py_trees.decorators.Decorator):
         return self.decorated.status
 
     def _dock_gap(self) -> float:
-        """Homing onto a dock: the gap from the bumper to the dock, where the IR put it."""
+        """Homing onto a dock: the gap from the bumper to the dock, where the IR put it; none on
+        its centre line inside its force field (the pose can be a third of a metre out by then,
+        where beacons were lost to people; the dock's beams are not)."""
         docking = keys.get(self.bb, keys.DOCKING)
         pose = keys.get(self.bb, keys.POSE, None)
         if docking is None or docking.phase is not DockPhase.SEEKING or pose is None:
             return math.inf
+        frame = keys.get(self.bb, keys.FRAME, None)
+        red, green, force_field = dock_beams(frame.base.dock_ir if frame is not None else 0)
+        if red and green and force_field:
+            return 0.0
         x, y = from_dock_frame(self.ctx, docking.junction, *docking.shift)
         return math.hypot(x - pose.x, y - pose.y) - self.ctx.body_radius_m

@@ -15,7 +15,7 @@ Every hallway is 2 m wide, every square 2 m. The dock at E stands at (6, 1) faci
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Any
 
 import py_trees
@@ -114,7 +114,12 @@ class Rig:
         return (leg.previous, leg.junction) if leg is not None else None
 
     def tick(
-        self, *, dock_ir: int | None = None, home_base: bool | None = None, **frame: Any
+        self,
+        *,
+        dock_ir: int | None = None,
+        home_base: bool | None = None,
+        light_m: tuple[float | None, ...] = (None,) * 6,
+        **frame: Any,
     ) -> DriveCommand:
         base: dict[str, Any] = {
             "dock_ir": self.ir() if dock_ir is None else dock_ir,
@@ -133,7 +138,7 @@ class Rig:
         script(
             self.bb,
             frame=sensor_frame(self.now, **base),
-            state=perception(t=self.now),
+            state=replace(perception(t=self.now), light_m=light_m),
             pose=pose,
             now=self.now,
             estop=False,

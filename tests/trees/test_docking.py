@@ -287,6 +287,25 @@ def test_docks_when_the_pose_is_off_along_the_wall(ctx: TreeContext, error: floa
     assert rig.on_contacts()
 
 
+@pytest.mark.parametrize(("code", "goes_on"), [(BOTH | FF, True), (BOTH, False)])
+def test_homing_the_dock_ahead_is_the_dock_inside_its_force_field(
+    ctx: TreeContext, code: int, goes_on: bool
+) -> None:
+    """0.3 m from the dock on its centre line, the map pose 0.35 m further out (beacons lost to
+    people on the way): the light bumper sees the dock 0.13 m ahead, where the pose puts nothing.
+    Inside the force field (the dock's own beam says so) the seek creeps on; outside it, a return
+    nearer than the dock is something in the way."""
+    dock = ctx.dock("E")
+    assert dock is not None
+    rig = seeking(ctx, dock[0], dock[1] - 0.3, NORTH, centred=True, near=True)
+    rig.pose_error = (0.0, -0.35)
+    ahead = 0.3 - ctx.body_radius_m
+    cmd = rig.tick(dock_ir=code, light_m=(None, None, ahead, ahead, None, None))
+    assert_statuses(rig.tree, **SEEKING)
+    assert (cmd.linear_mps > 0) is goes_on
+    assert (keys.get(rig.bb, keys.BLOCKED) is None) is goes_on
+
+
 # ------------------------------------------------------------------------------------------ retries
 
 
