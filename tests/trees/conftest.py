@@ -103,11 +103,6 @@ def sensor_frame(t: float = 0.0, **base: Any) -> SensorFrame:
     return SensorFrame(t, BaseSensors(0, 0, **base))
 
 
-def light(cl: int = 0, cr: int = 0, *, others: int = 0) -> tuple[int, int, int, int, int, int]:
-    """Light-bumper channels L, FL, CL, CR, FR, R with the centre pair given."""
-    return (others, others, cl, cr, others, others)
-
-
 def wall(
     distance_m: float = 0.15,
     angle_rad: float = 0.0,

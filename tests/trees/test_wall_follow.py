@@ -25,7 +25,6 @@ from tests.trees.conftest import (
     command,
     context,
     lane_y,
-    light,
     map_pose,
     moved,
     perception,
@@ -325,7 +324,6 @@ def test_no_perception_yet_commands_zero_and_keeps_running(ctx: TreeContext) -> 
     along=st.floats(0.0, 10.0),
     y_from_lane=st.floats(-0.3, 0.6),
     heading=st.floats(-1.0, 1.0),
-    centre=st.integers(0, 130),
 )
 def test_commands_stay_within_limits(
     *,
@@ -336,7 +334,6 @@ def test_commands_stay_within_limits(
     along: float,
     y_from_lane: float,
     heading: float,
-    centre: int,
 ) -> None:
     py_trees.blackboard.Blackboard.clear()  # hypothesis runs many examples in one test
     ctx = context()
@@ -348,7 +345,6 @@ def test_commands_stay_within_limits(
         bb,
         state=perception(wall(distance, angle, visible=visible)),
         pose=pose,
-        frame=sensor_frame(light_bumper=light(centre, 0)),
     )
     tree.tick_once()
     assert tree.status is Status.RUNNING
