@@ -207,19 +207,10 @@ class ClearanceConfig:
     replan_after_s: float = 10.0
 
     def __post_init__(self) -> None:
-        for name in (
-            "brake_mps2",
-            "stop_gap_m",
-            "latency_s",
-            "side_margin_m",
-            "beside_m",
-            "passing_speed_mps",
-            "song_after_s",
-            "replan_after_s",
-        ):
-            value = getattr(self, name)
+        for item in dataclasses.fields(self):  # every one a float
+            value = getattr(self, item.name)
             if not (math.isfinite(value) and value >= 0):
-                raise ValueError(f"{name}: must be a number, 0 or more, not {value!r}")
+                raise ValueError(f"{item.name}: must be a number, 0 or more, not {value!r}")
         if self.brake_mps2 <= 0:
             raise ValueError(f"brake_mps2: must be more than 0, not {self.brake_mps2!r}")
 

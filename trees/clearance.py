@@ -182,7 +182,9 @@ class KeepClear(py_trees.decorators.Decorator):
         pose = keys.get(self.bb, keys.POSE, None)
         wanted = keys.get(self.bb, keys.COMMAND)
         command = wanted
-        if state is not None and pose is not None:
+        # Only forward motion is held (keep_clear passes the rest unchanged): no returns to place
+        # in a tick that turns in place, reverses or stands.
+        if wanted.linear_mps > 0.0 and state is not None and pose is not None:
             radius = self.ctx.body_radius_m
             seen = off_the_map(state.light_m, pose, self.ctx.walls, radius)
             command = keep_clear(
