@@ -113,7 +113,10 @@ DOCKING: Key[Docking | None] = Key(
     "/docking/state", "Docking | None", ("docking",), "the docking in progress: attempt, phase, seek start"
 )
 UNDOCK: Key[Undocking | None] = Key(
-    "/docking/undock", "Undocking | None", ("undock",), "the undock in progress: where the reverse began"
+    "/docking/undock",
+    "Undocking | None",
+    ("undock",),
+    "the undock in progress (or a station left facing away): where it began",
 )
 
 # -- commands ---------------------------------------------------------------------------------

@@ -470,6 +470,64 @@ def test_undock_full_mode_then_reverse_half_a_metre_then_out_to_the_lane(ctx: Tr
     assert cmd.linear_mps > 0
 
 
+def test_a_run_that_starts_facing_into_a_dead_end_station_turns_out_to_the_lane(ctx: TreeContext) -> None:
+    """Arrived at S (a dead end without a dock) from J, level with its centre and facing south: a
+    run S → W first crosses to S → J's lane and faces north, with no reverse, and the leg is still
+    the first. Wall followed from where it stood, it drove on south into the dead end."""
+    x0, y0, heading0 = hallway_pose(ctx, "J", "S", 10.0)
+    assert heading0 == pytest.approx(-NORTH)
+    rig = Rig(ctx, create_root(ctx), x0, y0, heading0)
+    keys.reset(plan(ctx.map, "S", "W"), 0.35)
+    lane_x = 1.0 - ctx.lane_offset_m  # S → J's lane, east of the centreline
+    cmd = rig.tick()
+    assert_statuses(
+        rig.tree,
+        **{"IsUndocking?": Status.SUCCESS},
+        BackOffDock=Status.SUCCESS,
+        PlanToLane=Status.SUCCESS,
+        DriveToLane=Status.RUNNING,
+        WallFollow=Status.INVALID,
+    )
+    undock = keys.get(rig.bb, keys.UNDOCK)
+    assert undock is not None and not undock.reversing
+    assert cmd.linear_mps == 0 and cmd.angular_radps > 0  # turning left in place, towards the lane
+    manoeuvre = keys.get(rig.bb, keys.MANOEUVRE)
+    assert manoeuvre.points == (pytest.approx((lane_x, -10.0)), pytest.approx((lane_x, -10.0 + 1.0 + 0.3)))
+    assert manoeuvre.final_heading == pytest.approx(NORTH)
+    for _ in range(3000):
+        cmd = rig.tick()
+        assert cmd.linear_mps >= 0  # it never backs
+        assert keys.get(rig.bb, keys.LEG) == 0
+        if keys.get(rig.bb, keys.UNDOCK) is None:
+            break
+        assert_statuses(rig.tree, DriveToLane=Status.RUNNING, WallFollow=Status.INVALID)
+    assert_statuses(rig.tree, Undocked=Status.SUCCESS)
+    assert (rig.x, rig.y) == (pytest.approx(lane_x, abs=0.05), pytest.approx(-8.7, abs=0.05))
+    assert abs(wrap(rig.heading - NORTH)) <= math.radians(2)
+    cmd = rig.tick()
+    assert_statuses(rig.tree, Undock=Status.FAILURE, WallFollow=Status.RUNNING)
+    assert cmd.linear_mps > 0 and keys.get(rig.bb, keys.UNDOCK) is None
+
+
+@pytest.mark.parametrize(
+    ("along", "heading"),
+    [
+        pytest.param(1.0 + 0.3, NORTH, id="a station start: past the square, facing down the hallway"),
+        pytest.param(0.0, NORTH + math.radians(40), id="in the square, facing nearly down it"),
+        pytest.param(3.0, -NORTH, id="out of the square, facing back"),
+    ],
+)
+def test_no_departure_path_where_the_robot_already_faces_its_way_or_has_left(
+    ctx: TreeContext, along: float, heading: float
+) -> None:
+    x, y, _ = hallway_pose(ctx, "S", "J", along)
+    rig = Rig(ctx, create_root(ctx), x, y, heading)
+    keys.reset(plan(ctx.map, "S", "W"), 0.35)
+    rig.tick()
+    assert keys.get(rig.bb, keys.UNDOCK) is None
+    assert_statuses(rig.tree, **{"IsUndocking?": Status.FAILURE})
+
+
 @pytest.mark.parametrize("state", ["outcome", "charge stop", "docking"])
 def test_no_undock_while_the_robot_is_meant_to_stay(ctx: TreeContext, state: str) -> None:
     rig = Rig(ctx, create_root(ctx), *on_dock(ctx, "E"))
