@@ -279,17 +279,36 @@ def get(bb: Client, key: Key[T]) -> T: ...
 @overload
 def get(bb: Client, key: Key[T], default: D) -> T | D: ...
 def get(bb: Client, key: Key[Any], default: Any = _REQUIRED) -> Any:
-    """A key's value; ``default`` when it has not been written yet (without one: KeyError)."""
+    """A key's value; ``default`` when it has not been written yet (without one: KeyError).
+
+    The client's own access check, then the store: what ``Client.get`` does, without its name
+    parsing, which cost a fifth of a simulated run (60 reads a tick). With py_trees' activity
+    stream on, the library's path, so that every read is logged."""
+    path = key.path
+    if Blackboard.activity_stream is not None or not (
+        path in bb.read or path in bb.write or path in bb.exclusive
+    ):
+        try:
+            return bb.get(path)
+        except KeyError:
+            if default is _REQUIRED:
+                raise
+            return default
     try:
-        return bb.get(key.path)
+        return Blackboard.storage[bb.remappings[path]]
     except KeyError:
         if default is _REQUIRED:
-            raise
+            raise KeyError(f"client '{bb.name}' tried to access '{path}' but it does not yet exist") from None
         return default
 
 
 def put(bb: Client, key: Key[T], value: T) -> None:
-    bb.set(key.path, value, overwrite=True)
+    """Write a key the client may write (``Client.set``'s check, then the store)."""
+    path = key.path
+    if Blackboard.activity_stream is not None or not (path in bb.write or path in bb.exclusive):
+        bb.set(path, value, overwrite=True)
+        return
+    Blackboard.storage[bb.remappings[path]] = value
 
 
 def leg_ahead(bb: Client) -> Leg | None:

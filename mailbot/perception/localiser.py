@@ -56,6 +56,7 @@ class Localiser:
         self._x = self._y = self._heading = 0.0
         self._hallway: tuple[str, str] | None = None
         self._trail: deque[tuple[float, float, float]] = deque()
+        self._frames: dict[tuple[str, str], tuple[np.ndarray, np.ndarray, np.ndarray, float, float]] = {}
 
     def reset(self, x: float, y: float, heading: float) -> None:
         self._x, self._y, self._heading = x, y, heading
@@ -67,13 +68,18 @@ class Localiser:
     def _frame(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, float, float]:
         """Start point, direction, right normal, length and width of the current hallway."""
         assert self._hallway is not None
-        a, b = self._hallway
-        pa, pb = self.geometry.hallway_ends(a, b)
-        start, end = np.array(pa), np.array(pb)
-        length = float(np.linalg.norm(end - start))
-        u = (end - start) / length
-        width = self.geometry.width(a, b)
-        return start, u, np.array([u[1], -u[0]]), length, width
+        frame = self._frames.get(self._hallway)
+        if frame is None:  # the map does not change under a localiser: once per hallway
+            a, b = self._hallway
+            pa, pb = self.geometry.hallway_ends(a, b)
+            start, end = np.array(pa), np.array(pb)
+            length = float(np.linalg.norm(end - start))
+            u = (end - start) / length
+            frame = (start, u, np.array([u[1], -u[0]]), length, self.geometry.width(a, b))
+            for array in frame[:3]:
+                array.flags.writeable = False  # shared by every call
+            self._frames[self._hallway] = frame
+        return frame
 
     def predict(self, t: float, ds: float, dtheta: float) -> None:
         mid = self._heading + dtheta / 2
@@ -146,5 +152,5 @@ class Localiser:
         if self._hallway is None:
             return MapPose(self._x, self._y, self._heading)
         start, u, _, length, _ = self._frame()
-        along = float(np.dot(np.array([self._x, self._y]) - start, u))
+        along = (self._x - float(start[0])) * float(u[0]) + (self._y - float(start[1])) * float(u[1])
         return MapPose(self._x, self._y, self._heading, self._hallway, along, length)
