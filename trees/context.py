@@ -22,7 +22,10 @@ class TreeContext:
     gains: WallFollowConfig = field(default_factory=WallFollowConfig)
     robot: RobotGeometry = field(default_factory=RobotGeometry)
     clearance: ClearanceConfig = field(default_factory=ClearanceConfig)
-    junction_speed_mps: float = 0.25
+    #: Manoeuvres (junctions, arrivals, the undock's and the docking's paths) drive their segments
+    #: at this speed at most. 0.25 until 2026-12-18; 0.35 lifted the door-to-door mean of 20 pairs
+    #: from 0.415 to 0.428 m/s with 200 junction trials unchanged (docs/autonomy.md, "Measured").
+    junction_speed_mps: float = 0.35
     approach_m: float = 1.5  # start a junction's manoeuvre this far before its square
     slow_zone_m: float = 3.0  # slow down this far before a junction's square
     #: Each dock's pose (x, y, facing), by junction: filled once from the map, by the rule the

@@ -266,8 +266,8 @@ def test_search_wall_converges_onto_the_lane(ctx: TreeContext, scripted: Any) ->
         (0.35, 2.0, 0.35),  # 7 m short of the square: cruise
         (0.35, 6.0, 0.35),  # 3 m: the edge of the slow zone
         (0.45, 6.5, 0.45 * 2.5 / 3.0),  # 2.5 m: in proportion
-        (0.35, 8.5, 0.25),  # 0.5 m: floored at the junction speed
-        (0.35, 9.5, 0.25),  # inside the square
+        (0.45, 8.5, 0.35),  # 0.5 m: floored at the junction speed
+        (0.45, 9.5, 0.35),  # inside the square
     ],
 )
 def test_slows_near_the_junction_square(
