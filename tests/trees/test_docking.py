@@ -509,6 +509,27 @@ def test_a_run_that_starts_facing_into_a_dead_end_station_turns_out_to_the_lane(
     assert cmd.linear_mps > 0 and keys.get(rig.bb, keys.UNDOCK) is None
 
 
+def test_a_run_that_leaves_a_station_at_a_right_angle_turns_into_the_hallway_first(ctx: TreeContext) -> None:
+    """Arrived at J from W (level with its centre, facing east), a run J → N turns left into N's
+    lane inside the square and leaves facing north, rather than following a wall east."""
+    x0, y0, heading0 = hallway_pose(ctx, "W", "J", 10.0)
+    rig = Rig(ctx, create_root(ctx), x0, y0, heading0)
+    keys.reset(plan(ctx.map, "J", "N"), 0.35)
+    cmd = rig.tick()
+    assert_statuses(rig.tree, DriveToLane=Status.RUNNING)
+    assert cmd.linear_mps == 0 and cmd.angular_radps > 0
+    lane_x = 1.0 - ctx.lane_offset_m  # J → N's lane, east of its centreline
+    manoeuvre = keys.get(rig.bb, keys.MANOEUVRE)
+    assert manoeuvre.points == (pytest.approx((lane_x, 0.0)), pytest.approx((lane_x, 1.3)))
+    for _ in range(3000):
+        rig.tick()
+        if keys.get(rig.bb, keys.UNDOCK) is None:
+            break
+    assert (rig.x, rig.y) == (pytest.approx(lane_x, abs=0.05), pytest.approx(1.3, abs=0.05))
+    assert abs(wrap(rig.heading - NORTH)) <= math.radians(2)
+    assert keys.get(rig.bb, keys.LEG) == 0
+
+
 @pytest.mark.parametrize(
     ("along", "heading"),
     [
