@@ -67,6 +67,11 @@ class TunnelGeometry:
             end, start = line.coords
         return (float(start[0]), float(start[1])), (float(end[0]), float(end[1]))
 
+    def heading(self, a: str, b: str) -> float:
+        """The heading down hallway ``a`` → ``b``: from ``a``'s centre towards ``b``'s."""
+        pa, pb = self.hallway_ends(a, b)
+        return math.atan2(pb[1] - pa[1], pb[0] - pa[0])
+
     def path_length_m(self, path: tuple[str, ...]) -> float | None:
         """Centre to centre along ``path`` (None when a hallway on it has no positions)."""
         total = 0.0
@@ -82,11 +87,11 @@ class TunnelGeometry:
         """``along_m`` down the hallway from ``a`` towards ``b``, facing ``b``, with the robot's
         centre ``right_gap_m`` from the right-hand wall."""
         try:
-            pa, pb = self.hallway_ends(a, b)
+            pa, _ = self.hallway_ends(a, b)
         except KeyError:
             raise ValueError(f"hallway {a}–{b} has no positions") from None
         width = self.widths[(a, b) if (a, b) in self.widths else (b, a)]
-        heading = math.atan2(pb[1] - pa[1], pb[0] - pa[0])
+        heading = self.heading(a, b)
         ux, uy = math.cos(heading), math.sin(heading)
         lateral = width / 2 - right_gap_m  # to the right of the centreline, negative = right
         return Placement(pa[0] + ux * along_m + uy * lateral, pa[1] + uy * along_m - ux * lateral, heading)

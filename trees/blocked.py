@@ -103,12 +103,7 @@ class GoRound(py_trees.behaviour.Behaviour):
         keys.put(self.bb, keys.ROUTE, around)
         keys.put(self.bb, keys.LEG, 0)
         keys.put(self.bb, keys.BLOCKED, None)
-        behind, ahead = (
-            self.ctx.map.junctions[leg.previous].position,
-            self.ctx.map.junctions[leg.junction].position,
-        )
-        assert behind is not None and ahead is not None
-        heading = math.atan2(behind[1] - ahead[1], behind[0] - ahead[0])
+        heading = self.ctx.geometry.heading(leg.junction, leg.previous)
         keys.put(self.bb, keys.TURN_BACK, heading)
         self.feedback_message = f"{leg.previous}–{leg.junction} blocked: round by {' '.join(around.path)}"
         return heading

@@ -285,20 +285,18 @@ def get(bb: Client, key: Key[Any], default: Any = _REQUIRED) -> Any:
     parsing, which cost a fifth of a simulated run (60 reads a tick). With py_trees' activity
     stream on, the library's path, so that every read is logged."""
     path = key.path
-    if Blackboard.activity_stream is not None or not (
-        path in bb.read or path in bb.write or path in bb.exclusive
-    ):
-        try:
-            return bb.get(path)
-        except KeyError:
-            if default is _REQUIRED:
-                raise
+    if Blackboard.activity_stream is None and (path in bb.read or path in bb.write or path in bb.exclusive):
+        value = Blackboard.storage.get(bb.remappings[path], _REQUIRED)
+        if value is not _REQUIRED:
+            return value
+        if default is not _REQUIRED:
             return default
+        # Not written yet, and required: the library's own KeyError, below.
     try:
-        return Blackboard.storage[bb.remappings[path]]
+        return bb.get(path)
     except KeyError:
         if default is _REQUIRED:
-            raise KeyError(f"client '{bb.name}' tried to access '{path}' but it does not yet exist") from None
+            raise
         return default
 
 

@@ -101,9 +101,7 @@ class IsUndocking(py_trees.behaviour.Behaviour):
             return False
         if pose.along_m > self.ctx.geometry.square_m(leg.previous) / 2:
             return False
-        pa, pb = self.ctx.map.junctions[leg.previous].position, self.ctx.map.junctions[leg.junction].position
-        assert pa is not None and pb is not None
-        down = math.atan2(pb[1] - pa[1], pb[0] - pa[0])
+        down = self.ctx.geometry.heading(leg.previous, leg.junction)
         return abs(wrap(pose.heading - down)) > FACING_AWAY_RAD
 
 
@@ -147,14 +145,11 @@ class PlanToLane(PlanManoeuvre):
 
     def plan(self, leg: Leg) -> Manoeuvre:
         here, towards = leg.previous, leg.junction
-        pa, pb = self.ctx.map.junctions[here].position, self.ctx.map.junctions[towards].position
-        assert pa is not None and pb is not None
         points = (
             self.ctx.lane_point(here, towards, 0.0),  # level with the centre: inside the square
             self.ctx.lane_point(here, towards, self.ctx.geometry.square_m(here) / 2 + LANE_BEYOND_SQUARE_M),
         )
-        heading = math.atan2(pb[1] - pa[1], pb[0] - pa[0])
-        return Manoeuvre(here, Action.STRAIGHT, points, heading)
+        return Manoeuvre(here, Action.STRAIGHT, points, self.ctx.geometry.heading(here, towards))
 
 
 class Undocked(py_trees.behaviour.Behaviour):
