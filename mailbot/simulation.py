@@ -155,6 +155,8 @@ def simulate(
         if pedestrians
         else None
     )
+    if people is not None:
+        world.populate(people)
     clock = SimClock()
     ctx = tree_context(tmap, config, world.geometry)
     placement = start or ctx.start_placement(route.path)
@@ -165,7 +167,6 @@ def simulate(
         start=placement,
         config=config,
         noise=noise,
-        crowd=people,
         params=params,
         charge_fraction=charge_fraction,
     )

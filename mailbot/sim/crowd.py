@@ -16,6 +16,7 @@ Every random draw comes from the generator the crowd is given, so a crowd is a f
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass
 from enum import StrEnum
 from typing import Protocol
@@ -153,7 +154,7 @@ class _Person:
 class People(Protocol):
     """What the simulated robot needs of the people around it."""
 
-    def step(self, dt: float, robot_xy: tuple[float, float]) -> None: ...
+    def step(self, dt: float, robots_xy: Sequence[tuple[float, float]]) -> None: ...
     def positions(self) -> np.ndarray: ...
 
 
@@ -164,7 +165,7 @@ class Standing:
     def __init__(self, spots: list[tuple[float, float]]) -> None:
         self._positions = np.array([(x, y, PERSON_RADIUS_M) for x, y in spots], dtype=float).reshape(-1, 3)
 
-    def step(self, dt: float, robot_xy: tuple[float, float]) -> None:
+    def step(self, dt: float, robots_xy: Sequence[tuple[float, float]]) -> None:
         pass
 
     def positions(self) -> np.ndarray:
@@ -174,8 +175,9 @@ class Standing:
 class Crowd:
     """``count`` people (members of a group count one each) in the mix ``mix`` ("calm", "busy").
 
-    ``step(dt, robot_xy)`` moves everyone on by ``dt`` around a robot of ``robot_radius_m`` at
-    ``robot_xy``; ``positions()`` is every person's x, y, radius after the last step.
+    ``step(dt, robots_xy)`` moves everyone on by ``dt`` around robots of ``robot_radius_m`` at
+    ``robots_xy``; ``positions()`` is every person's x, y, radius after the last step. Each
+    person deals with the robot nearest them (assumed: one at a time, as people do).
     """
 
     def __init__(
@@ -306,15 +308,23 @@ class Crowd:
             )
         return self._xyr
 
-    def step(self, dt: float, robot_xy: tuple[float, float]) -> None:
-        """Everyone on by ``dt`` seconds, with the robot's centre at ``robot_xy``."""
-        rx, ry = robot_xy
+    def step(self, dt: float, robots_xy: Sequence[tuple[float, float]]) -> None:
+        """Everyone on by ``dt`` seconds, with the robots' centres at ``robots_xy``."""
         reach = AWARE_M + (_MAX_SPEED_MPS + SIDE_SPEED_MPS) * dt + self._contact
         reach2 = reach * reach
         drift = SIDE_SPEED_MPS * dt
+        lone = robots_xy[0] if len(robots_xy) == 1 else None
         for p in self._people:
-            dx, dy = rx - p.x, ry - p.y
-            if dx * dx + dy * dy <= reach2:
+            if lone is not None:
+                rx, ry = lone
+                dx, dy = rx - p.x, ry - p.y
+                d2 = dx * dx + dy * dy
+            else:
+                d2, rx, ry = min(
+                    (((x - p.x) ** 2 + (y - p.y) ** 2, x, y) for x, y in robots_xy),
+                    default=(math.inf, 0.0, 0.0),
+                )
+            if d2 <= reach2:
                 self._meet(p, dt, rx, ry)
                 continue
             # Far from the robot (the common case, kept cheap): stand, or walk on.

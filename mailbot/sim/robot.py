@@ -1,8 +1,9 @@
 """A simulated Create 2 behind the same interface as the real one: ``read()`` and ``drive()``.
 
-The robot is passive: ``read()`` integrates the physics from the last read up to the injected
-clock's time in fixed 15 ms steps (the Create's stream period), then samples the sensors. So the
-runner's one loop owns time, and a run is a pure function of its seed.
+The robot is passive: ``read()`` has the world step everything in it (this robot's physics
+among them) up to the injected clock's time in fixed 15 ms steps (the Create's stream period),
+then samples the sensors. So the runner's one loop owns time, and a run is a pure function of its
+seed. Several robots may share one world (``World.add_robot``): each sees the others as discs.
 """
 
 from __future__ import annotations
@@ -30,20 +31,17 @@ from mailbot.messages import (
     count_delta,
 )
 from mailbot.sim import dock as dock_ir
-from mailbot.sim.crowd import People
 from mailbot.sim.ir import IrSensor
 from mailbot.sim.radio import BeaconRadio
-from mailbot.sim.world import Dock, World
+from mailbot.sim.world import STEP_S, TOUCH_M, Dock, World
 from mapping.geometry import Placement
 
-STEP_S = 0.015
+__all__ = ["STEP_S", "RobotParams", "SensorNoise", "SimRobot", "TruePose"]
+
 IR_REACH_M = 1.5
 GRAZING_RAD = math.radians(85.0)
 #: Contact within this angle of straight ahead presses both bumpers.
 BUMP_BOTH_RAD = math.radians(10.0)
-#: Touching: a body this close to another counts as in contact (motion stops at contact, so
-#: a touch is as far as the robot itself can press; a person walking on can overlap it further).
-TOUCH_M = 0.002
 
 
 class SensorNoise(StrEnum):
@@ -80,21 +78,20 @@ class SimRobot:
         config: Config | None = None,
         params: RobotParams | None = None,
         noise: SensorNoise = SensorNoise.NOMINAL,
-        crowd: People | None = None,
         charge_fraction: float = 1.0,
     ) -> None:
+        """The robot joins ``world`` at ``start`` at the clock's time (people, if any, are the
+        world's: ``World.populate``)."""
         self.world = world
         self.clock = clock
         self.config = config or Config()
         self.params = params or RobotParams()
         self.geometry = self.config.robot
+        self.body_radius_m = self.geometry.body_radius_m
         if noise is SensorNoise.LINEAGE and self.params.slip_sigma == 0.0:
             self.params = replace(self.params, slip_sigma=0.02)
         self.noise = noise
         self._rng = rng
-        self._crowd = crowd
-        if crowd is not None:
-            world.set_moving_discs(crowd.positions())
         profile_name = "lineage" if noise is SensorNoise.LINEAGE else self.config.ir.profile
         self.ir_profile = PROFILES[profile_name]
         self._ir = [IrSensor(self.ir_profile, rng) for _ in range(2)]
@@ -106,8 +103,7 @@ class SimRobot:
         ble = self.config.ble if noise is not SensorNoise.NONE else _ideal_radio(self.config.ble)
         self._radio = BeaconRadio(ble, {site.beacon: site.mac for site in world.beacons}, rng)
         self._pose = start
-        self._t = clock.now()
-        self._beacons_heard_to = self._t
+        self._beacons_heard_to = clock.now()
         self._command = DriveCommand()
         self._wheels = [0.0, 0.0]  # actual left, right speeds (m/s)
         self._encoders = [0.0, 0.0]
@@ -124,10 +120,12 @@ class SimRobot:
         self.min_clearance_m = math.inf  # to anything: walls, obstacles, people
         self.min_person_clearance_m = math.inf
         self._touching_person = False
+        self._touching_robot = False
         #: The songs asked for, with when: (t, notes).
         self.songs: list[tuple[float, Song]] = []
         self._clearance = 0.0  # a lower bound on the distance to the nearest surface
         self._on_dock = self._docked()
+        self._view = world.add_robot(self, clock.now())
 
     # ------------------------------------------------------------------ commands
 
@@ -186,7 +184,8 @@ class SimRobot:
             for d in self._docks_near(0.5)
         )
 
-    def _step(self, dt: float) -> None:
+    def step(self, dt: float) -> None:
+        """This robot's physics on by ``dt`` (the world calls it: ``World.advance_to``)."""
         params, geometry = self.params, self.geometry
         docked = self._on_dock = self._docked()
         if self.mode is OiMode.SAFE and (self._cliff or self._wheel_drop or docked):
@@ -208,9 +207,6 @@ class SimRobot:
             vl, vr = vl * (1 - abs(slip[0])), vr * (1 - abs(slip[1]))
         self._move((vl + vr) / 2, (vr - vl) / geometry.wheel_base_m, dt)
         self._battery(dt, docked)
-        if self._crowd is not None:
-            self._crowd.step(dt, (self._pose.x, self._pose.y))
-            self.world.set_moving_discs(self._crowd.positions())
 
     def _move(self, v: float, w: float, dt: float) -> None:
         p, radius = self._pose, self.geometry.body_radius_m
@@ -219,23 +215,26 @@ class SimRobot:
         x, y = p.x + v * dt * math.cos(mid), p.y + v * dt * math.sin(mid)
         before = self._clearance
         moved = math.hypot(x - p.x, y - p.y)
-        people = self._people_gap(x, y)
+        view = self._view
+        people = view.people_gap(x, y)
         self._people_contact(people - radius)
-        if before - moved > radius + 0.01 and people > radius + 0.01:
+        robots = view.robot_gap(x, y)
+        self._touching_robot = robots - radius <= TOUCH_M
+        if before - moved > radius + 0.01 and min(people, robots) > radius + 0.01:
             # Far from everything: no contact is possible this step. Walls cannot have come
             # nearer than the distance moved (a lower bound is enough until it gets close);
-            # people move by themselves, so their distance is taken afresh every step.
+            # people and robots move by themselves, so their distance is taken afresh every step.
             self._pose = TruePose(x, y, (heading + math.pi) % (2 * math.pi) - math.pi)
-            self._clearance = min(before - moved, people)
+            self._clearance = min(before - moved, people, robots)
             self._bump = (False, False)
             return
-        before, _ = self.world.nearest_contact(p.x, p.y)
-        after, toward = self.world.nearest_contact(x, y)
+        before, _ = view.nearest_contact(p.x, p.y)
+        after, toward = view.nearest_contact(x, y)
         if after < radius and after < before:
             # Pushing into a wall: the robot gets as far as touching it, and the wheels turn on.
             f = max(0.0, min(1.0, (before - radius) / (before - after)))
             x, y = p.x + f * (x - p.x), p.y + f * (y - p.y)
-            after, toward = self.world.nearest_contact(x, y)
+            after, toward = view.nearest_contact(x, y)
         self._pose = TruePose(x, y, (heading + math.pi) % (2 * math.pi) - math.pi)
         self._clearance = after
         self.min_clearance_m = min(self.min_clearance_m, after - radius)
@@ -248,8 +247,8 @@ class SimRobot:
                 bump = (True, False)
             elif -math.pi / 2 <= relative < 0:
                 bump = (False, True)
-        if any(bump) and not any(self._bump) and not self._touching_person:
-            self.collisions += 1
+        if any(bump) and not any(self._bump) and not (self._touching_person or self._touching_robot):
+            self.collisions += 1  # people and robots are counted on their own
         self._bump = bump
 
     def _people_contact(self, gap: float) -> None:
@@ -259,13 +258,6 @@ class SimRobot:
         if touching and not self._touching_person:
             self.person_contacts += 1
         self._touching_person = touching
-
-    def _people_gap(self, x: float, y: float) -> float:
-        """Distance from (x, y) to the nearest person's edge (inf without a crowd)."""
-        discs = self.world.moving_discs  # the crowd's positions, set after its last step
-        if not len(discs):
-            return math.inf
-        return float(np.min(np.hypot(discs[:, 0] - x, discs[:, 1] - y) - discs[:, 2]))
 
     def _battery(self, dt: float, docked: bool) -> None:
         params = self.params
@@ -282,9 +274,7 @@ class SimRobot:
 
     def read(self) -> SensorFrame:
         now = self.clock.now()
-        while self._t + STEP_S <= now + 1e-9:
-            self._step(STEP_S)
-            self._t += STEP_S
+        self.world.advance_to(now)
         light, ir = self._cast(now)
         return SensorFrame(now, self._base(light), ir, self._read_beacons(now))
 
@@ -342,7 +332,7 @@ class SimRobot:
                     IR_REACH_M,
                 )
             )
-        hits = self.world.raycast_from(p.x, p.y, rays)
+        hits = self._view.raycast_from(p.x, p.y, rays)
         idle = light_bumper.IDLE
         s = [light_bumper.signal(r - radius) for r, _ in hits[:6]] if light else [idle] * 6
         samples = []
@@ -367,7 +357,7 @@ class SimRobot:
         p = self._pose
         # The world checks the crowd's positions (set after its last step) against each beacon's
         # line of sight, every world.PEOPLE_REFRESH_S of simulated time.
-        links = self.world.links(p.x, p.y, now)
+        links = self._view.links(p.x, p.y, now)
         heard = self._radio.hear(self._beacons_heard_to, now, links)
         self._beacons_heard_to = now
         return tuple(heard)

@@ -1,10 +1,16 @@
-"""The simulated tunnels: walls from the map's geometry, beacons, docks and obstacles.
+"""The simulated tunnels: walls from the map's geometry, beacons, docks, obstacles, people and
+the robots in them, stepped together.
 
 Map frame: metres, angles counter-clockwise from +x (the map's own junction bearings, clockwise
 from +y, are converted here, once). Walls are kept as numpy segment arrays so rays and contacts
 cost a few microseconds: the robot asks every 15 ms, so a shapely call per question would make
-the simulator slower than the robot it imitates. Only the segments near the robot are searched
-(``mapping.segments.NearWalls``); that set is refreshed as it moves.
+the simulator slower than the robot it imitates. Each robot asks through its own
+:class:`~mailbot.sim.view.WorldView`, which searches only the segments near it.
+
+Time: :meth:`World.advance_to` steps every robot's physics, then the people, in fixed 15 ms steps
+(the Create's stream period), and counts robots touching. A robot's ``read()`` calls it, so
+whichever robot reads first at a new time moves the whole world there; a lone robot steps as it
+always has (its physics, then the people).
 """
 
 from __future__ import annotations
@@ -12,40 +18,24 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass
+from typing import TYPE_CHECKING, Protocol
 
 import numpy as np
 import shapely
-from shapely.geometry import LineString
 
 from mailbot.sim.radio import Link
-from mapping.geometry import TunnelGeometry, build_geometry, dock_poses
+from mailbot.sim.view import WorldView
+from mapping.geometry import Placement, TunnelGeometry, build_geometry, dock_poses
 from mapping.model import TunnelMap
-from mapping.segments import NearWalls
 
-#: Walls farther than this from the robot are not searched: the IR reach (1.5 m) plus the
-#: sensors' offset from the centre (0.2 m), and a little to spare.
-LOCAL_RADIUS_M = 1.8
-#: The local wall set is rebuilt when the robot has moved this far from where it was built.
-LOCAL_REFRESH_M = 0.5
-#: Extra loss when a wall stands between the robot and a beacon (round a corner).
-WALL_LOSS_DB = 12.0
-#: Beacon sight lines are rechecked after the robot moves this far.
-SIGHT_REFRESH_M = 0.5
-#: Beacon distances are recomputed after the robot moves this far (0.2 dB at 1 m, less beyond).
-LINK_REFRESH_M = 0.05
-#: BLE's wavelength, c / 2.44 GHz: it sets the first Fresnel zone round each line of sight.
-BLE_WAVELENGTH_M = 0.123
-#: A person blocks a beacon when their body reaches into this share of the first Fresnel zone's
-#: radius round the line of sight (the radio engineer's 60 % clearance rule): 0.36 m beyond their
-#: 0.25 m radius halfway along a 12 m link, nothing at either end (docs/ble.md) ...
-FRESNEL_CLEARANCE = 0.6
-#: ... but never more than it is halfway along a 14.2 m link, the field's longest: a longer link's
-#: zone is wider, and a body off its line fills less of it and costs less than the people loss
-#: the field measured (a single figure; the model has no partial loss).
-FRESNEL_CLEARANCE_MAX_M = 0.4
-#: People move by themselves, so the lines of sight are checked against them at least this
-#: often (simulated seconds) even while the robot stands still: they walk at most 0.14 m in it.
-PEOPLE_REFRESH_S = 0.1
+if TYPE_CHECKING:
+    from mailbot.sim.crowd import People
+
+#: The physics step: the Create's stream period.
+STEP_S = 0.015
+#: Touching: a body this close to another counts as in contact (motion stops at contact, so
+#: a touch is as far as the robot itself can press; a person walking on can overlap it further).
+TOUCH_M = 0.002
 #: Spatial fading: the spread of a beacon's level from spot to spot beyond the per-packet noise
 #: (the 2023–24 fit's residual, 3.4 dB, holds it and the beacons' spread), over about 1 m.
 FADING_SIGMA_DB = 3.0
@@ -101,7 +91,21 @@ class BeaconSite:
     y: float
 
 
+class Body(Protocol):
+    """A robot as the world steps it: ``step(dt)`` moves it on by its own physics."""
+
+    body_radius_m: float
+
+    @property
+    def truth(self) -> Placement: ...
+
+    def step(self, dt: float) -> None: ...
+
+
 class World:
+    """The tunnels and everything in them. Robots join with :meth:`add_robot` and get a view of
+    their own; people with :meth:`populate`."""
+
     def __init__(
         self,
         tmap: TunnelMap,
@@ -115,7 +119,6 @@ class World:
         self.map = tmap
         self.geometry = geometry or build_geometry(tmap)
         self.obstacles = tuple(obstacles)
-        self._walls = NearWalls(self.geometry, LOCAL_RADIUS_M, LOCAL_REFRESH_M)
         self.beacons = self._beacon_sites()
         self._fading = (
             {site.beacon: _FadingField(fading_rng, fading_sigma_db) for site in self.beacons}
@@ -123,14 +126,15 @@ class World:
             else {}
         )
         self.docks = self._docks()
-        self._sight: dict[str, float] = {}
-        self._sight_at = (math.inf, math.inf)
-        self._links: dict[str, Link] = {}
-        self._links_at: tuple[float, float, frozenset[str]] = (math.inf, math.inf, frozenset())
-        self._in_sight: tuple[tuple[str, ...], np.ndarray] = ((), np.zeros((0, 2)))
-        self._blocked: frozenset[str] = frozenset()
-        self._people_due = -math.inf
         self._moving: np.ndarray = np.zeros((0, 3))
+        self.people: People | None = None
+        self.robots: list[Body] = []
+        self._t: float | None = None
+        #: Robots touching each other: each start of a touch between two of them counts once.
+        self.robot_contacts = 0
+        self.min_robot_clearance_m = math.inf
+        self._touching: set[tuple[int, int]] = set()
+        self._view = WorldView(self)  # for questions asked from a point, seeing every robot
 
     # ------------------------------------------------------------------ furniture
 
@@ -149,6 +153,17 @@ class World:
             Dock(j, x, y, facing) for j, (x, y, facing) in dock_poses(self.map, self.geometry).items()
         )
 
+    def fading_db(self, beacon: str, x: float, y: float) -> float:
+        """The beacon's fixed fading loss at (x, y) (0 without fading)."""
+        return self._fading[beacon](x, y) if self._fading else 0.0
+
+    # ------------------------------------------------------------------ what moves
+
+    def populate(self, people: People) -> None:
+        """Put ``people`` in the tunnels; they step after the robots, around all of them."""
+        self.people = people
+        self._moving = people.positions()
+
     def set_moving_discs(self, discs: np.ndarray) -> None:
         """Discs that move (pedestrians) as an (n, 3) array of x, y, radius, for this step."""
         self._moving = discs
@@ -157,123 +172,61 @@ class World:
     def moving_discs(self) -> np.ndarray:
         return self._moving
 
-    # ------------------------------------------------------------------ queries
+    def add_robot(self, robot: Body, now: float) -> WorldView:
+        """Put ``robot`` in the world at time ``now``: the view it sees the world through."""
+        if self._t is None:
+            self._t = now
+        self.robots.append(robot)
+        return WorldView(self, len(self.robots) - 1)
 
-    def _discs(self) -> list[tuple[float, float, float]]:
-        fixed = [(d.x, d.y, d.radius) for d in self.obstacles]
-        return (
-            fixed + [(float(a), float(b), float(c)) for a, b, c in self._moving]
-            if len(self._moving)
-            else fixed
-        )
+    def advance_to(self, now: float) -> None:
+        """Step everything on to ``now`` in STEP_S steps: each robot's physics in the order they
+        joined, then the people around them."""
+        if self._t is None:
+            self._t = now
+        while self._t + STEP_S <= now + 1e-9:
+            for robot in self.robots:
+                robot.step(STEP_S)
+            if self.people is not None:
+                self.people.step(STEP_S, [(r.truth.x, r.truth.y) for r in self.robots])
+                self._moving = self.people.positions()
+            if len(self.robots) > 1:
+                self._count_robot_contacts()
+            self._t += STEP_S
+
+    def _count_robot_contacts(self) -> None:
+        robots = self.robots
+        for i in range(len(robots)):
+            a = robots[i]
+            for j in range(i + 1, len(robots)):
+                b = robots[j]
+                gap = (
+                    math.hypot(a.truth.x - b.truth.x, a.truth.y - b.truth.y)
+                    - a.body_radius_m
+                    - b.body_radius_m
+                )
+                self.min_robot_clearance_m = min(self.min_robot_clearance_m, gap)
+                if gap <= TOUCH_M:
+                    if (i, j) not in self._touching:
+                        self.robot_contacts += 1
+                        self._touching.add((i, j))
+                else:
+                    self._touching.discard((i, j))
+
+    # ------------------------------------------------------------------ questions from a point
 
     def raycast(self, x: float, y: float, angle: float, max_range: float) -> tuple[float, float]:
         """Range to the first wall or obstacle along a ray from (x, y) (inf beyond ``max_range``)
         and the incidence angle there (0 = square on)."""
-        return self.raycast_from(x, y, [(x, y, angle, max_range)])[0]
-
-    def raycast_from(
-        self, cx: float, cy: float, rays: list[tuple[float, float, float, float]]
-    ) -> list[tuple[float, float]]:
-        """(range, incidence) for each ray (x, y, angle, reach), all starting near the robot at cx, cy."""
-        segments = self._walls.near(cx, cy)
-        discs = self._discs()
-        out = []
-        for ox, oy, angle, reach in rays:
-            ux, uy = math.cos(angle), math.sin(angle)
-            best, cos_inc = math.inf, 1.0
-            for x1, y1, ex, ey, length2 in segments:
-                denom = ux * ey - uy * ex
-                if denom == 0.0:
-                    continue
-                px, py = x1 - ox, y1 - oy
-                t = (px * ey - py * ex) / denom
-                if t <= 0.0 or t >= best or t > reach:
-                    continue
-                u = (px * uy - py * ux) / denom
-                if 0.0 <= u <= 1.0:
-                    best, cos_inc = t, abs(denom) / math.sqrt(length2)
-            incidence = math.acos(min(cos_inc, 1.0))
-            for dx, dy, r in discs:
-                qx, qy = dx - ox, dy - oy
-                along = ux * qx + uy * qy
-                inside = r * r - (qx * qx + qy * qy - along * along)
-                if along > 0 and inside >= 0:
-                    t = along - math.sqrt(inside)
-                    if 0 < t < best and t <= reach:
-                        best, incidence = t, 0.0
-            out.append((best, incidence))
-        return out
+        return self._view.raycast(x, y, angle, max_range)
 
     def nearest_contact(self, x: float, y: float) -> tuple[float, float]:
-        """Distance from a point to the nearest wall or obstacle surface, and the map angle
-        from the point towards it."""
-        best, qx, qy = self._walls.nearest(x, y)
-        angle = math.atan2(qy, qx)
-        for dx, dy, r in self._discs():
-            gap = math.hypot(dx - x, dy - y) - r
-            if gap < best:
-                best, angle = gap, math.atan2(dy - y, dx - x)
-        return best, angle
+        """Distance from a point to the nearest surface, and the map angle towards it."""
+        return self._view.nearest_contact(x, y)
 
     def links(self, x: float, y: float, now: float | None = None) -> dict[str, Link]:
-        """Radio links from the robot to every beacon, with a wall loss where a corner hides it.
-
-        A link has ``people`` set while a person (a moving disc) stands in its line of sight: the
-        disc's centre lies between robot and beacon, nearer the line than its radius plus
-        FRESNEL_CLEARANCE of the first Fresnel zone's radius there (at most
-        FRESNEL_CLEARANCE_MAX_M). Only lines of sight count: round a corner the signal does not
-        take the straight line. ``now`` (simulated seconds) lets the people be checked only every
-        PEOPLE_REFRESH_S; without it they are checked on every call.
-        """
-        sx, sy = self._sight_at
-        if (x - sx) ** 2 + (y - sy) ** 2 > SIGHT_REFRESH_M**2:
-            self._sight = {
-                site.beacon: 0.0
-                if self.geometry.free_space.covers(LineString([(x, y), (site.x, site.y)]))
-                else WALL_LOSS_DB
-                for site in self.beacons
-            }
-            self._sight_at = (x, y)
-            seen = [site for site in self.beacons if self._sight[site.beacon] == 0.0]
-            self._in_sight = (
-                tuple(site.beacon for site in seen),
-                np.array([(site.x, site.y) for site in seen], dtype=float).reshape(-1, 2),
-            )
-            self._links_at = (math.inf, math.inf, frozenset())
-            self._people_due = -math.inf
-        if now is None or not self._people_due - PEOPLE_REFRESH_S <= now < self._people_due:
-            self._people_due = math.inf if now is None else now + PEOPLE_REFRESH_S
-            ids, sites = self._in_sight
-            discs = self._moving
-            self._blocked = frozenset()
-            if len(discs) and ids:
-                # Beacons down the rows, people along the columns, from the robot.
-                bx, by = sites[:, 0:1] - x, sites[:, 1:2] - y
-                length = np.hypot(bx, by) + 1e-9
-                ux, uy = bx / length, by / length
-                px, py = discs[:, 0] - x, discs[:, 1] - y
-                d1 = ux * px + uy * py  # metres along the line from the robot
-                off = np.abs(ux * py - uy * px)  # metres off it
-                d1d2 = d1 * (length - d1)  # positive only between robot and beacon
-                # The first Fresnel zone's radius there is sqrt(λ·d1·d2/d).
-                fresnel = np.sqrt(np.maximum(BLE_WAVELENGTH_M / length * d1d2, 0.0))
-                reach = discs[:, 2] + np.minimum(FRESNEL_CLEARANCE * fresnel, FRESNEL_CLEARANCE_MAX_M)
-                rows = np.flatnonzero(np.any((d1d2 > 0.0) & (off < reach), axis=1))
-                self._blocked = frozenset(ids[i] for i in rows.tolist())
-        blocked = self._blocked
-        lx, ly, was_blocked = self._links_at
-        if (x - lx) ** 2 + (y - ly) ** 2 > LINK_REFRESH_M**2 or blocked != was_blocked:
-            self._links = {
-                site.beacon: Link(
-                    math.hypot(site.x - x, site.y - y),
-                    self._sight[site.beacon] + (self._fading[site.beacon](x, y) if self._fading else 0.0),
-                    site.beacon in blocked,
-                )
-                for site in self.beacons
-            }
-            self._links_at = (x, y, blocked)
-        return self._links
+        """Radio links from (x, y) to every beacon (:meth:`WorldView.links`)."""
+        return self._view.links(x, y, now)
 
     def contains(self, x: float, y: float) -> bool:
         return bool(shapely.intersects_xy(self.geometry.free_space, x, y))

@@ -437,15 +437,13 @@ def test_a_person_in_the_way_shows_as_blocked_until_they_leave(tmap: TunnelMap, 
     assert service.activity is Activity.DELIVERING
     p = sim.truth
     ahead = 0.17 + 0.25 + 0.25  # a person's centre, 0.25 m beyond the bumper, dead ahead
-    sim._crowd = Standing([(p.x + ahead * math.cos(p.heading), p.y + ahead * math.sin(p.heading))])
-    sim.world.set_moving_discs(sim._crowd.positions())
+    sim.world.populate(Standing([(p.x + ahead * math.cos(p.heading), p.y + ahead * math.sin(p.heading))]))
     stopped_at = service.clock.now()
     run_until(service, lambda: service.activity is Activity.BLOCKED, 10)
     assert service.clock.now() - stopped_at >= Config().clearance.song_after_s
     assert link.states[-1]["activity"] == "blocked"
     assert len(sim.songs) == 1
     assert sim.person_contacts == 0
-    sim._crowd = Standing([])
-    sim.world.set_moving_discs(sim._crowd.positions())
+    sim.world.populate(Standing([]))
     run_until(service, lambda: service.activity is Activity.DELIVERING, 5)
     assert link.states[-1]["activity"] == "delivering"

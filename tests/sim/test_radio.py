@@ -24,7 +24,8 @@ from mailbot.sim.radio import (
     field_reception,
     probe,
 )
-from mailbot.sim.world import PEOPLE_REFRESH_S, World
+from mailbot.sim.view import PEOPLE_REFRESH_S
+from mailbot.sim.world import World
 from mapping.model import Exit, Hallway, Junction, Side, TunnelMap, hallway_key
 from tests.sim.worlds import hallway_map
 

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 
 import numpy as np
 import pytest
@@ -145,7 +146,7 @@ class _PersonWalkingAt:
     def __init__(self, x: float) -> None:
         self.x = x
 
-    def step(self, dt: float, robot_xy: tuple[float, float]) -> None:
+    def step(self, dt: float, robots_xy: Sequence[tuple[float, float]]) -> None:
         self.x -= 1.2 * dt
 
     def positions(self) -> np.ndarray:
@@ -157,7 +158,7 @@ def test_a_person_walking_up_to_a_standing_robot_is_seen_and_touches_it() -> Non
     cast and contact checked) must follow them, not only the robot's own motion."""
     robot, clock = robot_in(hallway_map(width=3.0), TruePose(5.0, 0.0, 0.0), noise=SensorNoise.NONE)
     person = _PersonWalkingAt(9.0)
-    robot._crowd = person  # type: ignore[assignment]
+    robot.world.populate(person)
     seen_at = None
     while clock.now() < 4.0 and not robot.read().base.bumped:
         gap = person.x - 5.0 - 0.25 - 0.17
@@ -176,7 +177,7 @@ class _PersonStandingAt:
     def __init__(self, x: float, y: float) -> None:
         self.x, self.y = x, y
 
-    def step(self, dt: float, robot_xy: tuple[float, float]) -> None:
+    def step(self, dt: float, robots_xy: Sequence[tuple[float, float]]) -> None:
         pass
 
     def positions(self) -> np.ndarray:
@@ -184,9 +185,7 @@ class _PersonStandingAt:
 
 
 def _standing(robot: SimRobot, x: float, y: float) -> None:
-    person = _PersonStandingAt(x, y)
-    robot._crowd = person  # type: ignore[assignment]
-    robot.world.set_moving_discs(person.positions())
+    robot.world.populate(_PersonStandingAt(x, y))
 
 
 def test_driving_into_a_standing_person_is_a_person_contact_not_a_collision() -> None:

@@ -150,7 +150,7 @@ def walk(crowd: Crowd, seconds: float, robot: Robot, dt: float = 0.015) -> tuple
     frames, robots = [crowd.positions()[:, :2]], [where(0.0)]
     for i in range(1, round(seconds / dt) + 1):
         at = where(i * dt)
-        crowd.step(dt, at)
+        crowd.step(dt, [at])
         frames.append(crowd.positions()[:, :2])
         robots.append(at)
     return np.array(frames), np.array(robots)
@@ -178,7 +178,7 @@ def test_the_crowd_walks_the_hallways_at_walking_speed() -> None:
     crowd = Crowd(tmap, 12, np.random.default_rng(4), world.geometry)
     before = crowd.positions()
     for _ in range(100):
-        crowd.step(0.1, FAR)
+        crowd.step(0.1, [FAR])
     after = crowd.positions()
     speeds = np.hypot(*(after[:, :2] - before[:, :2]).T) / 10.0
     # Straight-line displacement over 10 s: at most the walking speed, less where they turned.
@@ -196,7 +196,7 @@ def test_crowd_is_a_function_of_the_seed(mix: str) -> None:
     def positions(seed: int) -> np.ndarray:
         crowd = Crowd(tmap, 20, np.random.default_rng(seed), geometry, mix=mix)
         for _ in range(300):
-            crowd.step(0.1, (23.0, 262.0))  # beside UC, where people meet it
+            crowd.step(0.1, [(23.0, 262.0)])  # beside UC, where people meet it
         return crowd.positions()
 
     assert np.array_equal(positions(1), positions(1))
@@ -209,7 +209,7 @@ def test_the_crowd_has_as_many_people_as_asked(mix: str, count: int) -> None:
     tmap = store.load("carleton").require_valid()
     crowd = Crowd(tmap, count, np.random.default_rng(count), World(tmap).geometry, mix=mix)
     assert crowd.positions().shape == (count, 3)
-    crowd.step(0.015, FAR)
+    crowd.step(0.015, [FAR])
     assert crowd.positions().shape == (count, 3)
 
 
