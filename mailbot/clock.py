@@ -52,3 +52,21 @@ class MonotonicClock:
         delay = t - self.now()
         if delay > 0:
             time.sleep(delay)
+
+
+class LockstepClock:
+    """One robot's clock in a fleet that a single loop ticks in turn (``mailbot.fleet_simulation``).
+
+    ``now()`` is the shared clock's. ``sleep_until()`` does not wait: the robots tick one after
+    another at the same time, and the loop advances the shared clock once all have ticked. A
+    robot's own sleep must not move time on for the robots after it.
+    """
+
+    def __init__(self, shared: SimClock) -> None:
+        self._shared = shared
+
+    def now(self) -> float:
+        return self._shared.now()
+
+    def sleep_until(self, t: float) -> None:
+        pass

@@ -103,6 +103,34 @@ def _charge_limit_s(params: RobotParams) -> float:
     return 1.5 * params.battery_capacity_ah / net_a * 3600.0 + 600.0
 
 
+def simulated_world(
+    tmap: TunnelMap,
+    config: Config,
+    *,
+    seed: int = 0,
+    noise: SensorNoise = SensorNoise.NOMINAL,
+    pedestrians: int = 0,
+    crowd: str = "calm",
+) -> World:
+    """The tunnels of ``tmap`` for a run of ``seed``: the beacons' fading (none with ideal
+    sensors) and ``pedestrians`` people of the mix ``crowd``, each drawn from its own generator."""
+    world = World(
+        tmap, fading_rng=np.random.default_rng(seed + 10_000) if noise is not SensorNoise.NONE else None
+    )
+    if pedestrians:
+        world.populate(
+            Crowd(
+                tmap,
+                pedestrians,
+                np.random.default_rng(seed + 20_000),
+                world.geometry,
+                mix=crowd,
+                robot_radius_m=config.robot.body_radius_m,
+            )
+        )
+    return world
+
+
 def simulate(
     tmap: TunnelMap,
     origin: str,
@@ -140,21 +168,7 @@ def simulate(
     config = config or Config()
     route = route or plan(tmap, origin, destination)
     rng = np.random.default_rng(seed)
-    world = World(
-        tmap, fading_rng=np.random.default_rng(seed + 10_000) if noise is not SensorNoise.NONE else None
-    )
-    people = people or (
-        Crowd(
-            tmap,
-            pedestrians,
-            np.random.default_rng(seed + 20_000),
-            world.geometry,
-            mix=crowd,
-            robot_radius_m=config.robot.body_radius_m,
-        )
-        if pedestrians
-        else None
-    )
+    world = simulated_world(tmap, config, seed=seed, noise=noise, pedestrians=pedestrians, crowd=crowd)
     if people is not None:
         world.populate(people)
     clock = SimClock()

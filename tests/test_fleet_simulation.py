@@ -1,0 +1,101 @@
+"""mailbot/fleet_simulation.py: robots with their own stacks in one world, ticked in lockstep."""
+
+from __future__ import annotations
+
+from functools import cache
+
+import pytest
+
+from mailbot.config import Config
+from mailbot.fleet_simulation import FleetSimulation
+from mailbot.messages import OiMode
+from mailbot.simulation import simulate
+from mailbot.stack import tree_context
+from mapping import store
+from mapping.geometry import Placement, build_geometry
+from mapping.model import TunnelMap
+from mapping.planner import Route, plan
+from trees.keys import OutcomeReason
+
+
+@cache
+def carleton() -> TunnelMap:
+    return store.load("carleton").require_valid()
+
+
+def fleet_for(
+    *pairs: tuple[str, str], seed: int = 3, pedestrians: int = 0
+) -> tuple[FleetSimulation, list[Route]]:
+    tmap = carleton()
+    routes = [plan(tmap, a, b) for a, b in pairs]
+    ctx = tree_context(tmap, Config(), build_geometry(tmap))
+    fleet = FleetSimulation(
+        tmap, [ctx.start_placement(r.path) for r in routes], seed=seed, pedestrians=pedestrians
+    )
+    return fleet, routes
+
+
+@pytest.mark.slow
+def test_a_fleet_of_one_drives_exactly_as_simulate_does() -> None:
+    alone = simulate(carleton(), "Steacie", "Richcraft", seed=3)
+    fleet, routes = fleet_for(("Steacie", "Richcraft"))
+    fleet.start(0, routes[0])
+    assert fleet.run_until_idle(600.0)
+    member = fleet.members[0]
+    assert [o.reason for o in member.outcomes] == [OutcomeReason.DELIVERED]
+    assert round(fleet.clock.now(), 2) == alone.sim_time_s
+    assert tuple(member.runner.junctions) == alone.junctions
+    assert member.robot.collisions == alone.collisions == 0
+
+
+@pytest.mark.slow
+def test_two_robots_meeting_in_a_hallway_pass_each_other_and_both_deliver() -> None:
+    """Steacie → Richcraft and back at once: the two meet head on in the hallway between, each
+    in its own lane on its right, and pass without touching."""
+    fleet, routes = fleet_for(("Steacie", "Richcraft"), ("Richcraft", "Steacie"))
+    for i, route in enumerate(routes):
+        fleet.start(i, route)
+    assert fleet.run_until_idle(600.0)
+    for member in fleet.members:
+        assert [o.reason for o in member.outcomes] == [OutcomeReason.DELIVERED]
+        assert member.robot.collisions == 0
+    assert fleet.world.robot_contacts == 0
+    assert 0.5 < fleet.world.min_robot_clearance_m < 2.0  # they did pass each other, lanes apart
+
+
+def _ticked(fleet: FleetSimulation, ticks: int) -> list[Placement]:
+    for _ in range(ticks):
+        fleet.tick()
+    return [m.robot.truth for m in fleet.members]
+
+
+def test_a_fleet_is_a_function_of_its_seed() -> None:
+    def after(seed: int) -> list[Placement]:
+        fleet, routes = fleet_for(("Steacie", "Richcraft"), ("UC", "Canal"), seed=seed, pedestrians=8)
+        for i, route in enumerate(routes):
+            fleet.start(i, route)
+        return _ticked(fleet, 400)
+
+    assert after(1) == after(1)
+    assert after(1) != after(2)
+
+
+def test_a_robot_without_a_run_stands_still_in_passive_while_another_drives() -> None:
+    fleet, routes = fleet_for(("Steacie", "Richcraft"), ("UC", "Canal"))
+    fleet.start(1, routes[1])
+    parked = fleet.members[0].robot.truth
+    _ticked(fleet, 400)
+    idle, driving = fleet.members
+    assert idle.robot.truth == parked
+    assert idle.robot.mode is OiMode.PASSIVE
+    assert not idle.busy and driving.busy
+    assert driving.robot.truth != fleet.members[1].stack.ctx.start_placement(routes[1].path)
+
+
+def test_each_robot_keeps_its_own_blackboard() -> None:
+    fleet, routes = fleet_for(("Steacie", "Richcraft"), ("UC", "Canal"))
+    for i, route in enumerate(routes):
+        fleet.start(i, route)
+    _ticked(fleet, 200)
+    assert [m.runner.route for m in fleet.members] == routes
+    assert [m.runner.namespace for m in fleet.members] == ["/mb-1", "/mb-2"]
