@@ -8,7 +8,7 @@ action is ``arrive``. The origin has no action: the robot leaves it through :att
 
 from __future__ import annotations
 
-from collections.abc import Iterator
+from collections.abc import Iterator, Sequence
 from dataclasses import dataclass
 from enum import StrEnum
 from itertools import pairwise
@@ -191,6 +191,20 @@ def _shortest(tmap: TunnelMap, origin: str, destination: str) -> list[str]:
 def plan(tmap: TunnelMap, origin: str, destination: str) -> Route:
     """The shortest route between two junctions, by id."""
     return _route(tmap, _shortest(tmap, origin, destination), None)
+
+
+def route_along(tmap: TunnelMap, path: Sequence[str]) -> Route:
+    """The route that drives ``path`` as it stands, from a station at its start (as :func:`plan`'s
+    routes do): what a dispatcher's order says to drive. MapError when two junctions in a row are
+    not joined by a hallway, or a junction is not on the map."""
+    for jid in path:
+        tmap.junction_strict(jid)
+    if len(path) < 2:
+        raise MapError(f"a route needs at least two junctions, not {list(path)!r}")
+    for a, b in pairwise(path):
+        if not tmap.graph.has_edge(a, b):
+            raise MapError(f"no hallway joins {a!r} and {b!r}")
+    return _route(tmap, list(path), None)
 
 
 def replan(tmap: TunnelMap, at: str, entered: Side, destination: str) -> Route:

@@ -1,0 +1,229 @@
+"""The robot's side of VDA 5050 (mailbot/service/fleet_agent.py): orders driven stop by stop, the
+dwell at each, pauses and cancels, refusals; every state it reports checked against the official
+schema."""
+
+from __future__ import annotations
+
+from typing import Any
+
+import pytest
+
+from mailbot.fleet.orders import Outcome, order_from_route
+from mailbot.fleet.vda5050 import Headers, encode
+from mailbot.service.fleet_agent import FleetAgent
+from mapping.model import TunnelMap
+from mapping.planner import plan, route_along
+from tests.fleet.test_vda5050 import NOW, assert_valid, carleton
+from tests.sim.worlds import hallway_map
+
+#: A pickup at UC for a delivery to the Library, by a robot standing at Steacie.
+PICKUP, DESTINATION = "UC", "Library"
+
+
+def job_order(
+    start: str = "Steacie",
+    origin: str = PICKUP,
+    destination: str = DESTINATION,
+    *,
+    order_id: str = "req-1",
+    update: int = 0,
+    released: int | None = None,
+    tmap: TunnelMap | None = None,
+    wait: bool = True,
+) -> bytes:
+    tmap = tmap or carleton()
+    path = [*plan(tmap, start, origin).path, *plan(tmap, origin, destination).path[1:]]
+    message = order_from_route(
+        route_along(tmap, path),
+        tmap,
+        order_id=order_id,
+        order_update_id=update,
+        headers=Headers("dispatcher"),
+        now=NOW,
+        released_nodes=released,
+        wait_at=(origin, destination) if wait else (),
+    )
+    return encode(message)
+
+
+def agent(last_node: str = "Steacie", tmap: TunnelMap | None = None) -> FleetAgent:
+    return FleetAgent(tmap or carleton(), Headers("mb-1"), dwell_s=20.0, last_node_id=last_node)
+
+
+def state(a: FleetAgent, now: float = NOW) -> dict[str, Any]:
+    message = a.state(now, battery_percent=80.0, charging=False, driving=False, estop=False)
+    assert_valid("state", message)
+    return message
+
+
+def drive_to_stop(a: FleetAgent, now: float) -> str:
+    """Drive the stop now due: pass its junctions, arrive; the stop's node id."""
+    stop = a.next_stop()
+    assert stop is not None
+    for junction in stop.route.path[1:-1]:
+        a.passed(junction)
+    a.arrived(stop.node, now)
+    return stop.node.node_id
+
+
+def test_an_order_is_driven_stop_by_stop_with_a_dwell_at_each() -> None:
+    a = agent()
+    verdict = a.take_order(job_order())
+    assert verdict is not None and verdict.outcome is Outcome.ACCEPTED
+    first = a.next_stop()
+    assert first is not None
+    assert first.route.path == ("Steacie", "UC") and first.node.node_id == PICKUP
+    s = state(a)
+    assert [n["nodeId"] for n in s["nodeStates"]] == ["UC", "Azrieli/Tory", "Library"]
+    assert {x["actionStatus"] for x in s["actionStates"]} == {"WAITING"}
+
+    assert drive_to_stop(a, NOW + 60) == PICKUP
+    assert a.waiting and a.next_stop() is None  # the sender has dwell_s to load it
+    s = state(a)
+    assert s["lastNodeId"] == PICKUP
+    assert [x["actionStatus"] for x in s["actionStates"]] == ["RUNNING", "WAITING"]
+    a.tick(NOW + 60 + 19.9)
+    assert a.waiting
+    a.tick(NOW + 60 + 20.0)
+    assert not a.waiting and a.changed
+    second = a.next_stop()
+    assert second is not None and second.route.path == ("UC", "Azrieli/Tory", "Library")
+
+    assert drive_to_stop(a, NOW + 300) == DESTINATION
+    assert a.pending  # the recipient's dwell: the order is not finished yet
+    a.tick(NOW + 320)
+    s = state(a)
+    assert s["nodeStates"] == [] and s["edgeStates"] == []
+    assert [x["actionStatus"] for x in s["actionStates"]] == ["FINISHED", "FINISHED"]
+    assert not a.pending and a.next_stop() is None
+    assert s["errors"] == []
+
+
+def test_junctions_passed_are_reported_as_they_are_reached() -> None:
+    a = agent()
+    a.take_order(job_order("Steacie", "Steacie", "Library"))
+    a.tick(NOW + 20)  # the pickup where it stands
+    stop = a.next_stop()
+    assert stop is not None and stop.route.path == ("Steacie", "UC", "Azrieli/Tory", "Library")
+    a.passed("UC")
+    assert state(a)["lastNodeId"] == "UC"
+    a.passed("Canal")  # not the order's next node: nothing changes
+    assert state(a)["lastNodeId"] == "UC"
+
+
+def test_a_re_sent_order_is_ignored_and_an_older_update_rejected() -> None:
+    a = agent()
+    a.take_order(job_order(update=1))
+    drive_to_stop(a, NOW)
+    again = a.take_order(job_order(update=1))
+    assert again is not None and again.outcome is Outcome.IGNORED
+    assert state(a)["lastNodeId"] == PICKUP  # progress kept
+    older = a.take_order(job_order(update=0))
+    assert older is not None and older.outcome is Outcome.REJECTED
+    assert state(a)["errors"][-1]["errorType"] == "orderUpdateError"
+
+
+def test_the_robot_stops_at_the_decision_point_until_an_update_releases_more() -> None:
+    """Offline, or held back by traffic: it drives its released base and waits at its end."""
+    a = agent()
+    a.take_order(
+        job_order("Steacie", "Steacie", "Library", released=3, wait=False)
+    )  # base: Steacie, UC, Azrieli/Tory
+    stop = a.next_stop()
+    assert stop is not None and stop.node.node_id == "Azrieli/Tory"
+    drive_to_stop(a, NOW)
+    assert a.next_stop() is None
+    assert [n["released"] for n in state(a)["nodeStates"]] == [False]
+    update = order_from_route(
+        route_along(carleton(), ["Azrieli/Tory", "Library"]),
+        carleton(),
+        order_id="req-1",
+        order_update_id=1,
+        headers=Headers("dispatcher"),
+        now=NOW,
+        first_sequence_id=4,
+    )
+    verdict = a.take_order(encode(update))
+    assert verdict is not None and verdict.outcome is Outcome.ACCEPTED
+    stop = a.next_stop()
+    assert stop is not None and stop.route.path == ("Azrieli/Tory", "Library")
+
+
+def test_pause_holds_the_next_run_and_cancel_ends_the_order() -> None:
+    a = agent()
+    a.take_order(job_order())
+    a.take_instant_actions(_instant("p1", "startPause"))
+    assert a.next_stop() is None and state(a)["paused"]
+    a.take_instant_actions(_instant("p2", "stopPause"))
+    assert a.next_stop() is not None
+    drive_to_stop(a, NOW)
+    a.take_instant_actions(_instant("c1", "cancelOrder"))
+    assert a.cancelled and not a.waiting and a.next_stop() is None
+    s = state(a)
+    assert s["nodeStates"] == [] and s["orderId"] == "req-1" and s["lastNodeId"] == PICKUP
+    by_id = {x["actionId"]: x["actionStatus"] for x in s["actionStates"]}
+    assert by_id["c1"] == "FINISHED"
+    assert sorted(v for k, v in by_id.items() if "waitForTrigger" in k) == ["FAILED", "FAILED"]
+    a.take_instant_actions(_instant("c2", "cancelOrder"))  # nothing left to cancel
+    s = state(a)
+    assert {x["actionId"]: x["actionStatus"] for x in s["actionStates"]}["c2"] == "FAILED"
+    assert s["errors"][-1]["errorType"] == "noOrderToCancel"
+    # A new order is taken after a cancel, from where the robot stands.
+    verdict = a.take_order(job_order(PICKUP, PICKUP, DESTINATION, order_id="req-2"))
+    assert verdict is not None and verdict.outcome is Outcome.ACCEPTED
+
+
+def _instant(action_id: str, action_type: str) -> bytes:
+    return encode(
+        {
+            **Headers("dispatcher").next("order", NOW),
+            "actions": [{"actionType": action_type, "actionId": action_id, "blockingType": "HARD"}],
+        }
+    )
+
+
+@pytest.mark.parametrize(
+    "payload",
+    [b"", b"{", b'{"orderId": 3}', "ü".encode("latin-1"), b"[]" * 10],
+    ids=["empty", "cut", "wrong-type", "not-utf8", "not-an-object"],
+)
+def test_an_order_that_does_not_parse_is_a_validation_error_and_changes_nothing(payload: bytes) -> None:
+    a = agent()
+    assert a.take_order(payload) is None
+    s = state(a)
+    assert s["errors"][-1]["errorType"] == "validationError"
+    assert s["orderId"] == "" and a.next_stop() is None
+
+
+def test_errors_kept_are_the_latest_ten() -> None:
+    a = agent()
+    for _ in range(50):
+        a.take_order(b"{")
+    assert len(state(a)["errors"]) == 10
+
+
+def test_an_order_while_busy_with_a_local_job_is_rejected() -> None:
+    a = agent()
+    verdict = a.take_order(job_order(), busy_with="job 4")
+    assert verdict is not None and verdict.outcome is Outcome.REJECTED
+    assert "job 4" in state(a)["errors"][-1]["errorDescription"]
+    assert a.next_stop() is None
+
+
+def test_an_unsupported_instant_action_fails_and_is_reported() -> None:
+    a = agent()
+    a.take_instant_actions(_instant("x1", "liftUp"))
+    s = state(a)
+    assert {x["actionId"]: x["actionStatus"] for x in s["actionStates"]}["x1"] == "FAILED"
+    assert s["errors"][-1]["errorType"] == "instantActionError"
+
+
+def test_a_stop_that_is_not_a_station_is_refused() -> None:
+    tmap = hallway_map()  # A and B: junctions, neither a station
+    a = agent("A", tmap)
+    message = order_from_route(
+        plan(tmap, "A", "B"), tmap, order_id="r", order_update_id=0, headers=Headers("d"), now=NOW
+    )
+    verdict = a.take_order(encode(message))
+    assert verdict is not None and verdict.outcome is Outcome.REJECTED
+    assert "not a station" in state(a)["errors"][-1]["errorDescription"]
