@@ -233,8 +233,13 @@ class ServiceConfig:
     home: str = ""
     max_speed_mps: float = 0.4
     telemetry_hz: float = 4.0
+    #: At a stop of a dispatcher's order (a ``waitForTrigger``), how long the person loading or
+    #: collecting the mail has before the robot drives on (assumed: a letter or two into a box).
+    station_dwell_s: float = 20.0
 
     def __post_init__(self) -> None:
+        if not (math.isfinite(self.station_dwell_s) and 0 <= self.station_dwell_s <= 3600):
+            raise ValueError(f"station_dwell_s: must be from 0 to 3600 seconds, not {self.station_dwell_s}")
         problem = robot_id_problem(self.robot_id)
         if problem:
             raise ValueError(f"robot_id: {problem}")

@@ -152,14 +152,19 @@ def printable(value: Any) -> Any:
     return value
 
 
+#: VDA 5050's connectionState (the robot's ``connection`` topic), as the log says it.
+CONNECTION_STATES = {
+    "ONLINE": "online",
+    "OFFLINE": "offline",
+    "CONNECTIONBROKEN": "offline (connection lost)",
+}
+
+
 def _connection(view: RobotView, payload: Mapping[str, Any], received: float) -> None:
-    online = payload["online"]
-    if not isinstance(online, bool):
-        raise TypeError("online")
+    said = CONNECTION_STATES[payload["connectionState"]]  # a KeyError (or TypeError) drops it
+    online = said == "online"
     if view.online is not None and online != view.online:
-        view.note(
-            LogLine(received, "connection", "online" if online else "offline", "good" if online else "error")
-        )
+        view.note(LogLine(received, "connection", said, "good" if online else "error"))
     view.online = online
 
 

@@ -109,7 +109,7 @@ class RecordPlayer:
 
         route = board.get("/route/plan") or {}
         if index == 0:
-            put("connection", {"robot": ROBOT, "online": True})
+            put("connection", {"serialNumber": ROBOT, "connectionState": "ONLINE"})
         if "tree" in record:
             put("tree", {"nodes": record["tree"]})
         put("tree_status", {"status": record["tree_status"], "tip": None})

@@ -23,6 +23,7 @@ from paho.mqtt.properties import Properties
 from paho.mqtt.reasoncodes import ReasonCode
 
 from mailbot.config import robot_id_problem
+from mailbot.fleet import vda5050
 from mailbot.service.credentials import BrokerAccess
 from mailbot.service.schema import TOPIC_ROOT
 from tui.model import TOPICS, Incoming
@@ -84,12 +85,34 @@ def request_ids(prefix: str) -> Callable[[], str]:
     return lambda: f"{prefix}-{next(counter)}"
 
 
-def decode(topic: str, payload: bytes, received: float) -> Incoming | None:
-    """A message on ``mailbot/v1/<robot>/<name>`` as ``Incoming``; None for anything else."""
+#: A robot's online state is VDA 5050's ``connection`` topic, the one that carries its last will
+#: (docs/mqtt.md); its other topics are the service's own.
+CONNECTION_TOPIC = f"{vda5050.INTERFACE}/{vda5050.MAJOR}/{vda5050.MANUFACTURER}/+/connection"
+
+
+def _robot_and_topic(topic: str) -> tuple[str, str] | None:
     parts = topic.split("/")
-    if len(parts) != 4 or "/".join(parts[:2]) != TOPIC_ROOT or parts[3] not in TOPICS:
+    if (
+        len(parts) == 4
+        and "/".join(parts[:2]) == TOPIC_ROOT
+        and parts[3] in TOPICS
+        and parts[3] != "connection"
+    ):
+        return parts[2], parts[3]
+    vda = (vda5050.INTERFACE, vda5050.MAJOR, vda5050.MANUFACTURER)
+    if len(parts) == 5 and tuple(parts[:3]) == vda and parts[4] == "connection":
+        return parts[3], "connection"
+    return None
+
+
+def decode(topic: str, payload: bytes, received: float) -> Incoming | None:
+    """A message on ``mailbot/v1/<robot>/<name>``, or a robot's VDA 5050 ``connection``, as
+    ``Incoming``; None for anything else."""
+    found = _robot_and_topic(topic)
+    if found is None:
         return None
-    if robot_id_problem(parts[2]):  # not a name a robot can have (config.ROBOT_ID)
+    robot, name = found
+    if robot_id_problem(robot):  # not a name a robot can have (config.ROBOT_ID)
         return None
     if len(payload) > MAX_PAYLOAD_BYTES:
         return None
@@ -99,7 +122,7 @@ def decode(topic: str, payload: bytes, received: float) -> Incoming | None:
         return None
     if not isinstance(data, dict):
         return None
-    return Incoming(parts[2], parts[3], data, received)
+    return Incoming(robot, name, data, received)
 
 
 class MqttSource:
@@ -163,7 +186,10 @@ class MqttSource:
             who = f" as {self.access.username}" if self.access.username else ""
             self._link(False, f"refused{who}: {reason_code}; check [broker] username and password_file")
             return
-        client.subscribe([(f"{TOPIC_ROOT}/+/{topic}", 1) for topic in TOPICS])
+        client.subscribe(
+            [(f"{TOPIC_ROOT}/+/{topic}", 1) for topic in TOPICS if topic != "connection"]
+            + [(CONNECTION_TOPIC, 1)]
+        )
         self._link(True, f"online: {self.access.describe()}")
 
     def _on_connect_fail(self, client: mqtt.Client, userdata: Any) -> None:

@@ -54,10 +54,13 @@ def order_from_route(
     now: float,
     released_nodes: int | None = None,
     wait_at: Iterable[str] = (),
+    wait_at_steps: Iterable[int] = (),
     first_sequence_id: int = 0,
 ) -> dict[str, Any]:
     """The ``order`` message that drives ``route`` on ``tmap`` (module docstring); ``released_nodes``
-    defaults to all of them. MailbotError, in one line, for arguments that do not fit the route."""
+    defaults to all of them. ``wait_at`` puts a waitForTrigger at every visit of those stations;
+    ``wait_at_steps`` at those positions of the route's path only (a pickup at a station the route
+    passes twice). MailbotError, in one line, for arguments that do not fit the route."""
     path = route.path
     if not (
         isinstance(order_id, str) and 1 <= len(order_id) <= MAX_ORDER_ID_CHARS and order_id.isprintable()
@@ -88,6 +91,14 @@ def order_from_route(
             raise MailbotError(f"wait_at: {station!r} is not on the route {' → '.join(path)}")
         if not tmap.junction_strict(station).station:
             raise MailbotError(f"wait_at: {station!r} is not a station")
+    steps = set(wait_at_steps)
+    for index in sorted(steps):
+        if not 0 <= index < len(path):
+            raise MailbotError(
+                f"wait_at_steps: {index} is not a position of the route's {len(path)} junctions"
+            )
+        if not tmap.junction_strict(path[index]).station:
+            raise MailbotError(f"wait_at_steps: {path[index]!r} (at {index}) is not a station")
     # A route from plan() has no step for its origin; one from replan() has a step for every junction.
     skipped = len(path) - len(route.steps)
     if skipped not in (0, 1):
@@ -114,7 +125,7 @@ def order_from_route(
                 edge["length"] = hallway.length_m
             edges.append(edge)
         actions = []
-        if junction in waits:
+        if junction in waits or i in steps:
             actions.append(
                 {
                     "actionType": WAIT_FOR_TRIGGER,

@@ -37,9 +37,11 @@ from mailbot.fleet.vda5050 import Headers, parse_instant_actions, parse_order, s
 from mapping.model import TunnelMap
 from mapping.planner import Route, route_along
 
-#: How long a person has at a stop to load or collect the mail, by default (assumed: a letter or
-#: two into a box on the robot).
+#: How long a person has at a stop to load or collect the mail, by default (``[service]
+#: station_dwell_s``).
 DWELL_S = 20.0
+#: The state is published on every change and at least this often (VDA 5050 §6.10: 30 s).
+STATE_EVERY_S = 30.0
 #: Errors kept in the state: the latest few, so a flood of bad messages cannot grow it.
 MAX_ERRORS = 10
 
@@ -83,9 +85,12 @@ class FleetAgent:
 
     # ------------------------------------------------------------------ what arrives
 
-    def take_order(self, payload: bytes, *, busy_with: str | None = None) -> Verdict | None:
-        """An ``order`` payload. ``busy_with`` says what else the robot is doing (a local job): a
-        new order is then rejected. Returns the verdict (None when it did not parse)."""
+    def take_order(self, payload: bytes, now: float, *, busy_with: str | None = None) -> Verdict | None:
+        """An ``order`` payload, at ``now``. ``busy_with`` says what else the robot is doing (a
+        local job): a new order is then rejected. A new order's first node is where the robot
+        stands, so its waitForTrigger (a pickup right here) starts at once. Returns the verdict
+        (None when it did not parse)."""
+        known = self.tracker.order_id
         self.changed = True
         try:
             order = parse_order(payload, self.tmap)
@@ -112,6 +117,8 @@ class FleetAgent:
                         action.action_id,
                         ActionState(action.action_id, ActionStatus.WAITING, action.action_type),
                     )
+            if order.order_id != known:
+                self._start_actions(order.nodes[0], now)
         elif verdict.error is not None:
             self._error(verdict.error)
         return verdict
@@ -167,6 +174,11 @@ class FleetAgent:
         )
 
     @property
+    def busy(self) -> bool:
+        """An order is under way: nodes left to traverse, or an action of it still running."""
+        return bool(self.tracker.node_states) or self.pending
+
+    @property
     def waiting(self) -> bool:
         """At a stop, waiting for the trigger."""
         return self._waiting is not None
@@ -192,14 +204,17 @@ class FleetAgent:
     def arrived(self, stop: Node, now: float) -> None:
         """The run to ``stop`` arrived: its node is reached and its waitForTrigger starts."""
         while self.tracker.node_states and self.tracker.node_states[0].sequence_id <= stop.sequence_id:
-            node = self.tracker.node_reached(self.tracker.node_states[0].node_id)
-            for action in node.actions:
-                if action.action_type == WAIT_FOR_TRIGGER:
-                    self._actions[action.action_id] = ActionState(
-                        action.action_id, ActionStatus.RUNNING, action.action_type
-                    )
-                    self._waiting = _Waiting(action.action_id, node.node_id, now + self.dwell_s)
+            self._start_actions(self.tracker.node_reached(self.tracker.node_states[0].node_id), now)
         self.changed = True
+
+    def _start_actions(self, node: Node, now: float) -> None:
+        """At ``node``: its waitForTrigger runs for the dwell."""
+        for action in node.actions:
+            if action.action_type == WAIT_FOR_TRIGGER:
+                self._actions[action.action_id] = ActionState(
+                    action.action_id, ActionStatus.RUNNING, action.action_type
+                )
+                self._waiting = _Waiting(action.action_id, node.node_id, now + self.dwell_s)
 
     def failed(self, reason: str) -> None:
         """The run to the next stop failed (timeout, lost wall): the robot stops, and says why."""

@@ -9,8 +9,10 @@ import queue
 import time
 from collections.abc import Callable
 
+from mailbot.fleet import vda5050
+from mailbot.fleet.messages import ConnectionState
 from mailbot.service import schema
-from mailbot.service.mqtt import MAX_PENDING_COMMANDS
+from mailbot.service.mqtt import MAX_PENDING_COMMANDS, MAX_PENDING_FLEET
 from mailbot.service.schema import Command, SchemaError
 
 log = logging.getLogger("mailbot.loopback")
@@ -26,13 +28,20 @@ class LoopbackLink:
         self.robot_id = robot_id
         self._deliver = deliver
         self._now = now
+        self._headers = vda5050.Headers(robot_id)
         self._commands: queue.Queue[Command] = queue.Queue(MAX_PENDING_COMMANDS)
+        self._fleet: queue.Queue[tuple[str, bytes]] = queue.Queue(MAX_PENDING_FLEET)
+        self.fleet: dict[str, bytes] = {}
 
     def start(self) -> None:
-        self._deliver("connection", schema.connection_payload(self.robot_id, True, self._now()))
+        self._deliver("connection", self._connection(ConnectionState.ONLINE))
 
     def close(self) -> None:
-        self._deliver("connection", schema.connection_payload(self.robot_id, False, self._now()))
+        self._deliver("connection", self._connection(ConnectionState.OFFLINE))
+
+    def _connection(self, state: ConnectionState) -> bytes:
+        """VDA 5050 ``connection``, as the broker link publishes it."""
+        return vda5050.encode(vda5050.connection_message(state, self._headers, self._now()))
 
     def submit(self, payload: bytes) -> None:
         """A command, as the bytes of an MQTT payload: parsed and refused as the broker link does."""
@@ -69,6 +78,23 @@ class LoopbackLink:
 
     def publish_tree_status(self, payload: bytes) -> None:
         self._deliver("tree_status", payload)
+
+    def submit_fleet(self, name: str, payload: bytes) -> None:
+        """A dispatcher's message (``order`` or ``instantActions``), as the broker link queues it."""
+        self._fleet.put_nowait((name, payload))
+
+    def fleet_messages(self) -> list[tuple[str, bytes]]:
+        taken: list[tuple[str, bytes]] = []
+        while True:
+            try:
+                taken.append(self._fleet.get_nowait())
+            except queue.Empty:
+                return taken
+
+    def publish_fleet(self, name: str, payload: bytes) -> None:
+        """VDA 5050 ``state`` and ``factsheet``: kept, the latest of each (the dashboard reads the
+        service's own topics)."""
+        self.fleet[name] = payload
 
     def _reject(self, reason: str, identity: schema.Identity) -> None:
         log.warning("command rejected: %s", reason)

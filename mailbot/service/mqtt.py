@@ -34,6 +34,8 @@ from paho.mqtt.properties import Properties
 from paho.mqtt.reasoncodes import ReasonCode
 from paho.mqtt.subscribeoptions import SubscribeOptions
 
+from mailbot.fleet import vda5050
+from mailbot.fleet.messages import ConnectionState
 from mailbot.service import schema
 from mailbot.service.credentials import BrokerAccess
 from mailbot.service.schema import Command, SchemaError, Topics
@@ -48,6 +50,11 @@ HOLD_ACKS_AT = 100
 RECEIVE_MAXIMUM = 20
 #: Commands parsed but not yet drained by the control loop; more are rejected.
 MAX_PENDING_COMMANDS = 256
+#: The dispatcher's messages (VDA 5050 order, instantActions) waiting for the control loop; more
+#: are dropped, with a warning (the dispatcher re-sends: orders are idempotent).
+MAX_PENDING_FLEET = 64
+#: The VDA 5050 subtopics the robot receives.
+FLEET_IN = ("order", "instantActions")
 #: Request ids remembered to drop a redelivered command (QoS 1 is at least once).
 SEEN_REQUEST_IDS = 512
 #: How long :meth:`MqttLink.close` waits for the offline message to reach the broker.
@@ -91,7 +98,10 @@ def _acknowledged(info: mqtt.MQTTMessageInfo) -> bool:
 
 
 class MqttLink:
-    """One robot's broker connection: commands in, state/telemetry/events out."""
+    """One robot's broker connection: the dashboard's commands in, state/telemetry/events out;
+    and VDA 5050 for the dispatcher, on the same connection: order and instantActions in, state,
+    factsheet and connection out. The one last will an MQTT connection carries is VDA 5050's
+    ``connection`` (CONNECTIONBROKEN), which the dashboard reads as well (docs/mqtt.md)."""
 
     def __init__(
         self,
@@ -103,6 +113,11 @@ class MqttLink:
         now: Callable[[], float] = time.time,
     ) -> None:
         self.topics = Topics(robot_id)  # validates the id
+        self.fleet_topics = {
+            name: vda5050.topic(vda5050.MANUFACTURER, robot_id, name) for name in vda5050.TOPIC_NAMES
+        }
+        self._fleet_in = {self.fleet_topics[name]: name for name in FLEET_IN}
+        self._connection_headers = vda5050.Headers(robot_id)
         self.robot_id = robot_id
         self.access = access
         self.session_expiry_s = session_expiry_s
@@ -116,8 +131,10 @@ class MqttLink:
         self._started = False
         self._commands: queue.Queue[Command] = queue.Queue(MAX_PENDING_COMMANDS)
         self._seen_ids: collections.deque[str] = collections.deque(maxlen=SEEN_REQUEST_IDS)
+        self._fleet: queue.Queue[tuple[str, bytes]] = queue.Queue(MAX_PENDING_FLEET)
         self._last_state: bytes | None = None
         self._last_tree: bytes | None = None
+        self._last_fleet: dict[str, bytes] = {}  # the latest VDA 5050 state and factsheet
         self._queue_full_logged = False
         self._held: collections.deque[mqtt.MQTTMessageInfo] = collections.deque()  # ours, QoS 1, unacked
         self._held_acks: collections.deque[int] = collections.deque()  # commands whose PUBACK waits
@@ -137,7 +154,12 @@ class MqttLink:
             client.tls_set_context(access.tls)
         # The cap is ours (_publish), for while offline; paho's own would drop answers online too.
         client.max_queued_messages_set(0)
-        client.will_set(self.topics.connection, self._connection(False), qos=1, retain=True)
+        client.will_set(
+            self.fleet_topics["connection"],
+            self._connection(ConnectionState.CONNECTIONBROKEN),
+            qos=1,
+            retain=True,
+        )
         client.on_pre_connect = self._on_pre_connect
         client.on_connect = self._on_connect
         client.on_connect_fail = self._on_connect_fail
@@ -190,6 +212,27 @@ class MqttLink:
             self._release_acks()  # the broker may send the commands it held back
         return drained
 
+    def fleet_messages(self) -> list[tuple[str, bytes]]:
+        """The dispatcher's messages since the last call, oldest first, as (subtopic, payload):
+        ``order`` or ``instantActions``, unparsed (``FleetAgent`` parses them)."""
+        drained: list[tuple[str, bytes]] = []
+        while True:
+            try:
+                drained.append(self._fleet.get_nowait())
+            except queue.Empty:
+                return drained
+
+    def publish_fleet(self, name: str, payload: bytes) -> None:
+        """VDA 5050 ``state`` or ``factsheet``: retained, QoS 1, the latest kept and published again
+        on reconnect (so a dispatcher that starts later, or a robot back in wifi, is current)."""
+        if name not in ("state", "factsheet"):
+            raise ValueError(f"publish_fleet: not a topic the robot publishes: {name!r}")
+        with self._lock:
+            self._last_fleet[name] = payload
+            online = bool(self._online) and not self._closing
+        if online:
+            self._publish(self.fleet_topics[name], payload, qos=1, retain=True)
+
     def publish_state(self, payload: bytes) -> None:
         """Retained, QoS 1. While offline only the latest is kept; it is published on reconnect."""
         with self._lock:
@@ -234,7 +277,9 @@ class MqttLink:
         if not started:
             return
         if online:
-            info = self._publish(self.topics.connection, self._connection(False), qos=1, retain=True)
+            info = self._publish(
+                self.fleet_topics["connection"], self._connection(ConnectionState.OFFLINE), qos=1, retain=True
+            )
             if info is not None:
                 try:
                     info.wait_for_publish(CLOSE_WAIT_S)
@@ -255,8 +300,9 @@ class MqttLink:
 
     # -- helpers ---------------------------------------------------------------------------------
 
-    def _connection(self, online: bool) -> bytes:
-        return schema.connection_payload(self.robot_id, online, self._now())
+    def _connection(self, state: ConnectionState) -> bytes:
+        """VDA 5050 ``connection``, stamped now (a will: when its connection was made)."""
+        return vda5050.encode(vda5050.connection_message(state, self._connection_headers, self._now()))
 
     def _publish(self, topic: str, payload: bytes, *, qos: int, retain: bool) -> mqtt.MQTTMessageInfo | None:
         # Offline, what is held is capped. Online it is not: a command's answer must not be lost,
@@ -294,6 +340,7 @@ class MqttLink:
         return (
             self._backlog() - acknowledging >= HOLD_ACKS_AT
             or self._commands.qsize() >= MAX_PENDING_COMMANDS - RECEIVE_MAXIMUM
+            or self._fleet.qsize() >= MAX_PENDING_FLEET - RECEIVE_MAXIMUM
         )
 
     def _acknowledge(self, mid: int) -> None:
@@ -344,7 +391,12 @@ class MqttLink:
     def _on_pre_connect(self, client: mqtt.Client, userdata: Any) -> None:
         # The will's time: when this connection was made (the broker sends it later, unchanged).
         try:
-            client.will_set(self.topics.connection, self._connection(False), qos=1, retain=True)
+            client.will_set(
+                self.fleet_topics["connection"],
+                self._connection(ConnectionState.CONNECTIONBROKEN),
+                qos=1,
+                retain=True,
+            )
         except Exception:
             log.exception("setting the last will failed")
 
@@ -365,14 +417,20 @@ class MqttLink:
                 self._was_refused = False
             # Retained commands are not replayed on subscribe: a command is meant once.
             options = SubscribeOptions(qos=1, retainHandling=SubscribeOptions.RETAIN_DO_NOT_SEND)
-            client.subscribe(self.topics.command, options=options)
-            client.publish(self.topics.connection, self._connection(True), qos=1, retain=True)
+            client.subscribe(
+                [(self.topics.command, options), *((topic, options) for topic in self._fleet_in)]
+            )
+            client.publish(
+                self.fleet_topics["connection"], self._connection(ConnectionState.ONLINE), qos=1, retain=True
+            )
             with self._lock:
-                state, tree = self._last_state, self._last_tree
+                state, tree, fleet = self._last_state, self._last_tree, dict(self._last_fleet)
             if state is not None:
                 client.publish(self.topics.state, state, qos=1, retain=True)
             if tree is not None:
                 client.publish(self.topics.tree, tree, qos=1, retain=True)
+            for name, payload in fleet.items():
+                client.publish(self.fleet_topics[name], payload, qos=1, retain=True)
             log.debug("session present: %s", flags.session_present)
             self._set_online(True)
         except Exception:
@@ -427,6 +485,13 @@ class MqttLink:
 
     def _take(self, message: mqtt.MQTTMessage) -> None:
         try:
+            name = self._fleet_in.get(message.topic)
+            if name is not None:
+                try:
+                    self._fleet.put_nowait((name, bytes(message.payload)))
+                except queue.Full:
+                    log.warning("%s dropped: %d dispatcher messages waiting already", name, MAX_PENDING_FLEET)
+                return
             if message.topic != self.topics.command:
                 return
             payload = bytes(message.payload)

@@ -35,6 +35,10 @@ class Link(Protocol):
 
     def publish_tree_status(self, payload: bytes) -> None: ...
 
+    def fleet_messages(self) -> list[tuple[str, bytes]]: ...
+
+    def publish_fleet(self, name: str, payload: bytes) -> None: ...
+
 
 class Reporter:
     """``now`` is the service's clock (rates are counted on it); every payload's ``t`` is Unix

@@ -71,10 +71,6 @@ class Topics:
         return self._topic("state")
 
     @property
-    def connection(self) -> str:
-        return self._topic("connection")
-
-    @property
     def telemetry(self) -> str:
         return self._topic("telemetry")
 
@@ -312,11 +308,6 @@ def _clean(value: Any) -> Any:
 
 def _dump(obj: dict[str, Any]) -> bytes:
     return json.dumps(obj, separators=(",", ":"), ensure_ascii=False, allow_nan=False).encode("utf-8")
-
-
-def connection_payload(robot_id: str, online: bool, t: float) -> bytes:
-    """``connection`` (retained; also the last will, with ``online`` false)."""
-    return _dump({"robot": robot_id, "online": bool(online), "t": _num(t, 3)})
 
 
 def state_payload(

@@ -13,17 +13,23 @@ from __future__ import annotations
 
 import logging
 import math
+import time
+from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
 
 from mailbot.clock import Clock, SimClock
 from mailbot.config import Config
 from mailbot.errors import MailbotError
+from mailbot.fleet.factsheet import factsheet_message
+from mailbot.fleet.messages import Node
+from mailbot.fleet.vda5050 import Headers, encode
 from mailbot.ir import IrProfile
 from mailbot.messages import STOP, OiMode, PerceptionState, SensorFrame
 from mailbot.runner import PERIOD_S, Recorder, Robot
 from mailbot.service import schema
 from mailbot.service.faults import FaultWatch
+from mailbot.service.fleet_agent import STATE_EVERY_S, FleetAgent
 from mailbot.service.jobs import Job, JobState, JobStore, station_id
 from mailbot.service.memory import Place, remember_estop, remember_place, remembered_estop
 from mailbot.service.reporting import Link, Reporter
@@ -49,6 +55,8 @@ class _Run:
     job: int | None
     deadline_t: float
     leg: int = 0
+    #: The stop of the dispatcher's order this run drives to (None: a job's run, or a dock's).
+    stop: Node | None = None
 
 
 def _from(command: schema.Command) -> str:
@@ -77,9 +85,11 @@ class Service:
         link: Link | None = None,
         ir_profile: IrProfile | None = None,
         recorder: Recorder | None = None,
+        wall: Callable[[], float] = time.time,
     ) -> None:
         """``ir_profile`` is the sensor model the robot's readings follow (default the config's);
-        ``recorder`` writes the runs' ticks (``mailbot run --record``, replayed by ``mailbot dash``)."""
+        ``recorder`` writes the runs' ticks (``mailbot run --record``, replayed by ``mailbot dash``);
+        ``wall`` gives the Unix time the messages are stamped with."""
         self.robot = robot
         self.clock = clock
         self.config = config
@@ -110,6 +120,16 @@ class Service:
             simulated=isinstance(clock, SimClock),
         )
         self._pose_known = False
+        self._wall = wall
+        #: The dispatcher's orders (VDA 5050), taken while no local job is under way.
+        self.fleet = FleetAgent(
+            tmap,
+            Headers(config.service.robot_id),
+            dwell_s=config.service.station_dwell_s,
+            last_node_id=at.station or "",
+        )
+        self._next_fleet_state_t = -math.inf
+        self._fleet_driving = False
         self._recover()
         self._tree_shown: object = None
 
@@ -119,8 +139,9 @@ class Service:
         now = self.clock.now()
         if self.frame is not None:  # not before the first reading: a job must know if it starts on a dock
             self._take_commands(now)
+            self._take_orders(now)
         run = self.run
-        if run is not None and not self.paused and not self.estop:
+        if run is not None and not self.paused and not self.estop and not (run.stop and self.fleet.paused):
             self.frame = self.runner.tick()
             self.sensed = self.runner.perception_state
             self._follow(run)
@@ -163,12 +184,43 @@ class Service:
         if now >= self._next_job_poll_t:
             self._next_job_poll_t = now + JOB_POLL_S
             self._follow_job_file()
-            if self.run is None and not self.paused and not self.estop and self.jobs.current() is None:
+            if (
+                self.run is None
+                and not self.paused
+                and not self.estop
+                and self.jobs.current() is None
+                and not self.fleet.busy
+            ):
                 # A paused job (a restart's, an operator's) holds the queue until it is resumed
                 # or cancelled: a person decides whether the mail on board goes on.
                 job = self.jobs.next_queued()
                 if job is not None:
                     self._start_job(job)
+
+    def _take_orders(self, now: float) -> None:
+        """The dispatcher's messages (VDA 5050), and the next stop of its order when one is due."""
+        for name, payload in self.link.fleet_messages() if self.link is not None else ():
+            if name == "order":
+                job = self.jobs.current()
+                busy = f"job {job.id}" if job is not None else None
+                verdict = self.fleet.take_order(payload, now, busy_with=busy)
+                if verdict is not None:
+                    log.info("order: %s: %s", verdict.outcome, verdict.reason)
+            else:
+                self.fleet.take_instant_actions(payload)
+        if self.fleet.cancelled:
+            self.fleet.cancelled = False
+            if self.run is not None and self.run.stop is not None:
+                log.info("order %s cancelled: stopping", self.fleet.tracker.order_id)
+                self._end_run()
+        self.fleet.tick(now)
+        if self.run is None and not self.paused and not self.estop and self.jobs.current() is None:
+            stop = self.fleet.next_stop()
+            if stop is not None:
+                log.info(
+                    "order %s: to %s via %s", self.fleet.tracker.order_id, stop.node.node_id, stop.route.path
+                )
+                self._start_run(stop.route, job=None, stop=stop.node)
 
     def _follow_job_file(self) -> None:
         """Take what another process (``mailbot jobs cancel|resume``) did to the current job."""
@@ -301,7 +353,7 @@ class Service:
         self._event("job", {"job": job.as_dict(), "path": list(route.path)})
         self._start_run(route, job=job.id)
 
-    def _start_run(self, route: Route, job: int | None) -> None:
+    def _start_run(self, route: Route, job: int | None, stop: Node | None = None) -> None:
         if not self._pose_known:
             self._place_pose(route)
         self.stack.start(route, self.config.service.max_speed_mps)
@@ -309,7 +361,7 @@ class Service:
             remember_place(self.jobs, Place(behind=route.path[0], ahead=route.path[1]))
         self.runner.estop = self.estop
         deadline = self.clock.now() + time_limit_s(route, self.stack.ctx.geometry)  # as simulate() allows
-        self.run = _Run(route, job, deadline)
+        self.run = _Run(route, job, deadline, stop=stop)
         self.faults.run_started()
         self._idle_mode = None
 
@@ -328,22 +380,32 @@ class Service:
 
     def _follow(self, run: _Run) -> None:
         leg = self.runner.leg
-        if run.job is not None and leg is not None and leg != run.leg:
+        if (run.job is not None or run.stop is not None) and leg is not None and leg != run.leg:
             run.leg = leg
             step = self.runner.current_leg
             passed = step.previous if step is not None else None
-            self.jobs.progress(run.job, leg, passed)
             if step is not None:  # should the service die now, the next start knows the hallway
                 remember_place(self.jobs, Place(behind=step.previous, ahead=step.junction))
-            self._event("junction", {"job": run.job, "leg": leg, "passed": passed})
+            if run.job is not None:
+                self.jobs.progress(run.job, leg, passed)
+                self._event("junction", {"job": run.job, "leg": leg, "passed": passed})
+            elif passed is not None:
+                self.fleet.passed(passed)
         outcome = self.runner.outcome
         if outcome is None and self.clock.now() > run.deadline_t:
             self._end_run()
             self._close_job(run, delivered=False, reason="timeout")
+            if run.stop is not None:
+                self.fleet.failed(f"the run to {run.stop.node_id} timed out")
             return
         if outcome is not None:
             self._end_run(arrived=outcome.delivered)
             self._close_job(run, delivered=outcome.delivered, reason=outcome.text)
+            if run.stop is not None:
+                if outcome.delivered:
+                    self.fleet.arrived(run.stop, self.clock.now())
+                else:
+                    self.fleet.failed(f"the run to {run.stop.node_id} failed: {outcome.text}")
 
     def _end_run(self, *, arrived: bool = False) -> None:
         run, self.run = self.run, None
@@ -445,6 +507,7 @@ class Service:
 
     def _publish(self, now: float) -> None:
         self.reporter.state(now, self.state())
+        self._publish_fleet(now)
         root = self.runner.tree.root
         if root is not self._tree_shown:  # each run has a tree of its own
             self._tree_shown = root
@@ -473,6 +536,33 @@ class Service:
                 "leg": self.run.leg if self.run is not None else None,
             },
         )
+
+    def _publish_fleet(self, now: float) -> None:
+        """VDA 5050 ``state`` on every change and every STATE_EVERY_S, ``factsheet`` when asked."""
+        link = self.link
+        if link is None or self.frame is None:
+            return
+        fleet = self.fleet
+        if fleet.factsheet_due:
+            fleet.factsheet_due = False
+            link.publish_fleet(
+                "factsheet",
+                encode(factsheet_message(fleet.headers, self._wall(), geometry=self.config.robot)),
+            )
+        driving = self.run is not None and not self.paused and not self.estop and not fleet.paused
+        if not (fleet.changed or now >= self._next_fleet_state_t or driving != self._fleet_driving):
+            return
+        self._fleet_driving = driving
+        self._next_fleet_state_t = now + STATE_EVERY_S
+        base = self.frame.base
+        message = fleet.state(
+            self._wall(),
+            battery_percent=100.0 * base.battery_fraction,
+            charging=base.charging_state.charging,
+            driving=driving,
+            estop=self.estop,
+        )
+        link.publish_fleet("state", encode(message))
 
     def _event(self, kind: str, detail: dict[str, Any]) -> None:
         self.reporter.event(self.clock.now(), kind, detail)

@@ -13,8 +13,13 @@ from tests.service.broker import Mosquitto
 
 REPO = Path(__file__).resolve().parents[2]
 DEPLOY = REPO / "deploy" / "mosquitto"
-#: Accounts made for the tests: the ACL file's robots and operator.
-PASSWORDS = {"robot-1": "r1-secret", "robot-2": "r2-secret", "operator": "op-secret"}
+#: Accounts made for the tests: the ACL file's robots, operator and dispatcher.
+PASSWORDS = {
+    "robot-1": "r1-secret",
+    "robot-2": "r2-secret",
+    "operator": "op-secret",
+    "dispatcher": "d-secret",
+}
 
 
 @dataclass(frozen=True)

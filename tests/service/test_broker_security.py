@@ -21,14 +21,23 @@ import pytest
 from paho.mqtt.enums import CallbackAPIVersion, MQTTProtocolVersion
 
 from mailbot.errors import MailbotError
+from mailbot.fleet import vda5050
+from mailbot.fleet.orders import order_from_route
 from mailbot.service.credentials import BrokerAccess, tls_context
 from mailbot.service.mqtt import MqttLink
 from mailbot.service.schema import Deliver, Topics
+from mapping import store
+from mapping.planner import plan
 from tests.service.broker import Mosquitto
 from tests.service.secure_broker import PASSWORDS, Pki, make_pki, secure_broker, tools_missing
 from tests.service.test_mqtt import commands_within, deliver, wait_until
 
 R1, R2 = Topics("robot-1"), Topics("robot-2")
+#: The robots' VDA 5050 topics (the dispatcher's side).
+V1, V2 = (
+    {name: vda5050.topic(vda5050.MANUFACTURER, robot, name) for name in vda5050.TOPIC_NAMES}
+    for robot in ("robot-1", "robot-2")
+)
 
 
 @pytest.fixture(scope="module")
@@ -146,9 +155,9 @@ def test_a_robot_and_an_operator_with_their_accounts_talk_over_tls(
     link = online_robot_link(secure, pki, clients)
     operator = client(secure, pki, clients, "operator")
     assert not operator.connack.is_failure
-    operator.subscribe(R1.connection)
-    wait_until(lambda: operator.on(R1.connection), 5, "robot-1's connection message")
-    assert operator.on(R1.connection)[-1]["online"] is True
+    operator.subscribe(V1["connection"])
+    wait_until(lambda: operator.on(V1["connection"]), 5, "robot-1's connection message")
+    assert operator.on(V1["connection"])[-1]["connectionState"] == "ONLINE"
     operator.publish(R1.command, deliver("op-1", to="Canal"))
     [command] = commands_within(link)
     assert isinstance(command, Deliver) and command.request_id == "op-1"
@@ -201,11 +210,11 @@ def test_an_operator_cannot_pass_itself_off_as_a_robot(
     secure: Mosquitto, pki: Pki, clients: list[Any]
 ) -> None:
     watcher = client(secure, pki, clients, "operator")
-    watcher.subscribe("mailbot/v1/+/connection")
+    watcher.subscribe("uagv/v2/mailbot/+/connection")
     fake = client(secure, pki, clients, "operator")  # a second operator session, to publish
-    fake.publish(R2.connection, json.dumps({"robot": "robot-2", "online": True, "t": 0}))
+    fake.publish(V2["connection"], json.dumps({"connectionState": "ONLINE"}))
     time.sleep(0.3)
-    assert watcher.on(R2.connection) == []
+    assert watcher.on(V2["connection"]) == []
 
 
 @pytest.mark.parametrize("user", ["robot-2", "operator"])
@@ -294,7 +303,7 @@ def test_the_service_with_its_config_takes_an_operators_command_over_tls(
     )
     operator = client(secure, pki, clients, "operator")
     operator.subscribe(R1.events)
-    operator.subscribe(R1.connection)
+    operator.subscribe(V1["connection"])
     log = tmp_path / "run.log"
     with log.open("wb") as out:
         service = subprocess.Popen(
@@ -303,7 +312,11 @@ def test_the_service_with_its_config_takes_an_operators_command_over_tls(
             stdout=out, stderr=subprocess.STDOUT, env={**os.environ, "PYTHONUNBUFFERED": "1"},
         )  # fmt: skip
     try:
-        wait_until(lambda: any(m["online"] for m in operator.on(R1.connection)), 30, "the service online")
+        wait_until(
+            lambda: any(m["connectionState"] == "ONLINE" for m in operator.on(V1["connection"])),
+            30,
+            "the service online",
+        )
         operator.publish(R1.command, json.dumps({"command": "deliver", "id": "op-9", "to": "Robertson"}))
         accepted = wait_until(
             lambda: [e for e in operator.on(R1.events) if e.get("kind") == "accepted"], 30, "accepted"
@@ -349,3 +362,79 @@ def test_the_service_refuses_bad_credential_files_in_one_line(
     [line] = result.stderr.strip().splitlines()
     assert line.startswith("[broker] ") and message in line, result.stderr
     assert not db.exists()  # refused before anything was opened
+
+
+# -- the dispatcher's role (VDA 5050) -------------------------------------------------------------
+
+
+def _order(robot: str, order_id: str) -> str:
+    tmap = store.load("carleton").require_valid()
+    message = order_from_route(
+        plan(tmap, "CTTC", "Robertson"),
+        tmap,
+        order_id=order_id,
+        order_update_id=0,
+        headers=vda5050.Headers(robot),
+        now=1_700_000_000.0,
+    )
+    return json.dumps(message)
+
+
+def fleet_within(link: MqttLink, timeout_s: float = 5.0) -> list[tuple[str, Any]]:
+    deadline = time.monotonic() + timeout_s
+    got: list[tuple[str, Any]] = []
+    while time.monotonic() < deadline and not got:
+        got = [(name, json.loads(payload)) for name, payload in link.fleet_messages()]
+        time.sleep(0.02)
+    return got
+
+
+def test_the_dispatcher_orders_any_robot_and_reads_every_state(
+    secure: Mosquitto, pki: Pki, clients: list[Any]
+) -> None:
+    robot1 = online_robot_link(secure, pki, clients)
+    robot2 = robot_link(secure, pki, clients, "robot-2")
+    wait_until(lambda: robot2.online, 5, "robot-2 online")
+    dispatcher = client(secure, pki, clients, "dispatcher")
+    assert not dispatcher.connack.is_failure
+    dispatcher.subscribe("uagv/v2/mailbot/+/state")
+    dispatcher.subscribe("uagv/v2/mailbot/+/connection")
+    dispatcher.publish(V1["order"], _order("robot-1", "for-1"))
+    dispatcher.publish(V2["order"], _order("robot-2", "for-2"))
+    assert [(n, m["orderId"]) for n, m in fleet_within(robot1)] == [("order", "for-1")]
+    assert [(n, m["orderId"]) for n, m in fleet_within(robot2)] == [("order", "for-2")]
+    for link, robot in ((robot1, "robot-1"), (robot2, "robot-2")):
+        link.publish_fleet("state", json.dumps({"serialNumber": robot, "orderId": ""}).encode())
+    wait_until(lambda: dispatcher.on(V1["state"]) and dispatcher.on(V2["state"]), 5, "both states")
+    online = {m["serialNumber"] for t, m in dispatcher.messages if t.endswith("/connection")}
+    assert online == {"robot-1", "robot-2"}
+
+
+def test_a_robot_cannot_order_another_nor_pass_itself_off_as_the_dispatcher(
+    secure: Mosquitto, pki: Pki, clients: list[Any]
+) -> None:
+    robot1 = online_robot_link(secure, pki, clients)
+    dispatcher = client(secure, pki, clients, "dispatcher")
+    dispatcher.subscribe("uagv/v2/mailbot/+/state")
+    # robot-2's account cannot log in as the dispatcher with its own password ...
+    impostor = client(secure, pki, clients, "dispatcher", password=PASSWORDS["robot-2"])
+    assert impostor.connack.is_failure
+    # ... and with its own account it may write no order, no instant action, and no other state.
+    robot2 = client(secure, pki, clients, "robot-2")
+    robot2.subscribe(V1["order"])  # nor read robot-1's orders (nothing is delivered: see the end)
+    robot2.publish(V1["order"], _order("robot-1", "from-robot-2"))
+    robot2.publish(V1["instantActions"], json.dumps({"actions": []}))
+    robot2.publish(V2["order"], _order("robot-2", "to-itself"))
+    robot2.publish(V1["state"], json.dumps({"serialNumber": "robot-1", "orderId": "fake"}))
+    # The dispatcher's order, sent after, arrives first and alone: robot-2's were dropped.
+    dispatcher.publish(V1["order"], _order("robot-1", "from-dispatcher"))
+    got = fleet_within(robot1)
+    assert [(n, m["orderId"]) for n, m in got] == [("order", "from-dispatcher")]
+    time.sleep(0.3)
+    assert robot1.fleet_messages() == []
+    assert robot2.on(V1["order"]) == []
+    assert dispatcher.on(V1["state"]) == []
+    # The dispatcher cannot use the dashboard's command topic either.
+    dispatcher.publish(R1.command, deliver("from-dispatcher"))
+    time.sleep(0.3)
+    assert robot1.commands() == []

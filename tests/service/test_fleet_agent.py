@@ -68,7 +68,7 @@ def drive_to_stop(a: FleetAgent, now: float) -> str:
 
 def test_an_order_is_driven_stop_by_stop_with_a_dwell_at_each() -> None:
     a = agent()
-    verdict = a.take_order(job_order())
+    verdict = a.take_order(job_order(), NOW)
     assert verdict is not None and verdict.outcome is Outcome.ACCEPTED
     first = a.next_stop()
     assert first is not None
@@ -101,8 +101,9 @@ def test_an_order_is_driven_stop_by_stop_with_a_dwell_at_each() -> None:
 
 def test_junctions_passed_are_reported_as_they_are_reached() -> None:
     a = agent()
-    a.take_order(job_order("Steacie", "Steacie", "Library"))
-    a.tick(NOW + 20)  # the pickup where it stands
+    a.take_order(job_order("Steacie", "Steacie", "Library"), NOW)
+    assert a.waiting and a.next_stop() is None  # the pickup where it stands starts at once
+    a.tick(NOW + 20)
     stop = a.next_stop()
     assert stop is not None and stop.route.path == ("Steacie", "UC", "Azrieli/Tory", "Library")
     a.passed("UC")
@@ -113,12 +114,12 @@ def test_junctions_passed_are_reported_as_they_are_reached() -> None:
 
 def test_a_re_sent_order_is_ignored_and_an_older_update_rejected() -> None:
     a = agent()
-    a.take_order(job_order(update=1))
+    a.take_order(job_order(update=1), NOW)
     drive_to_stop(a, NOW)
-    again = a.take_order(job_order(update=1))
+    again = a.take_order(job_order(update=1), NOW)
     assert again is not None and again.outcome is Outcome.IGNORED
     assert state(a)["lastNodeId"] == PICKUP  # progress kept
-    older = a.take_order(job_order(update=0))
+    older = a.take_order(job_order(update=0), NOW)
     assert older is not None and older.outcome is Outcome.REJECTED
     assert state(a)["errors"][-1]["errorType"] == "orderUpdateError"
 
@@ -126,9 +127,8 @@ def test_a_re_sent_order_is_ignored_and_an_older_update_rejected() -> None:
 def test_the_robot_stops_at_the_decision_point_until_an_update_releases_more() -> None:
     """Offline, or held back by traffic: it drives its released base and waits at its end."""
     a = agent()
-    a.take_order(
-        job_order("Steacie", "Steacie", "Library", released=3, wait=False)
-    )  # base: Steacie, UC, Azrieli/Tory
+    # The base: Steacie, UC, Azrieli/Tory.
+    a.take_order(job_order("Steacie", "Steacie", "Library", released=3, wait=False), NOW)
     stop = a.next_stop()
     assert stop is not None and stop.node.node_id == "Azrieli/Tory"
     drive_to_stop(a, NOW)
@@ -143,7 +143,7 @@ def test_the_robot_stops_at_the_decision_point_until_an_update_releases_more() -
         now=NOW,
         first_sequence_id=4,
     )
-    verdict = a.take_order(encode(update))
+    verdict = a.take_order(encode(update), NOW)
     assert verdict is not None and verdict.outcome is Outcome.ACCEPTED
     stop = a.next_stop()
     assert stop is not None and stop.route.path == ("Azrieli/Tory", "Library")
@@ -151,7 +151,7 @@ def test_the_robot_stops_at_the_decision_point_until_an_update_releases_more() -
 
 def test_pause_holds_the_next_run_and_cancel_ends_the_order() -> None:
     a = agent()
-    a.take_order(job_order())
+    a.take_order(job_order(), NOW)
     a.take_instant_actions(_instant("p1", "startPause"))
     assert a.next_stop() is None and state(a)["paused"]
     a.take_instant_actions(_instant("p2", "stopPause"))
@@ -169,7 +169,7 @@ def test_pause_holds_the_next_run_and_cancel_ends_the_order() -> None:
     assert {x["actionId"]: x["actionStatus"] for x in s["actionStates"]}["c2"] == "FAILED"
     assert s["errors"][-1]["errorType"] == "noOrderToCancel"
     # A new order is taken after a cancel, from where the robot stands.
-    verdict = a.take_order(job_order(PICKUP, PICKUP, DESTINATION, order_id="req-2"))
+    verdict = a.take_order(job_order(PICKUP, PICKUP, DESTINATION, order_id="req-2"), NOW)
     assert verdict is not None and verdict.outcome is Outcome.ACCEPTED
 
 
@@ -189,7 +189,7 @@ def _instant(action_id: str, action_type: str) -> bytes:
 )
 def test_an_order_that_does_not_parse_is_a_validation_error_and_changes_nothing(payload: bytes) -> None:
     a = agent()
-    assert a.take_order(payload) is None
+    assert a.take_order(payload, NOW) is None
     s = state(a)
     assert s["errors"][-1]["errorType"] == "validationError"
     assert s["orderId"] == "" and a.next_stop() is None
@@ -198,13 +198,13 @@ def test_an_order_that_does_not_parse_is_a_validation_error_and_changes_nothing(
 def test_errors_kept_are_the_latest_ten() -> None:
     a = agent()
     for _ in range(50):
-        a.take_order(b"{")
+        a.take_order(b"{", NOW)
     assert len(state(a)["errors"]) == 10
 
 
 def test_an_order_while_busy_with_a_local_job_is_rejected() -> None:
     a = agent()
-    verdict = a.take_order(job_order(), busy_with="job 4")
+    verdict = a.take_order(job_order(), NOW, busy_with="job 4")
     assert verdict is not None and verdict.outcome is Outcome.REJECTED
     assert "job 4" in state(a)["errors"][-1]["errorDescription"]
     assert a.next_stop() is None
@@ -224,6 +224,6 @@ def test_a_stop_that_is_not_a_station_is_refused() -> None:
     message = order_from_route(
         plan(tmap, "A", "B"), tmap, order_id="r", order_update_id=0, headers=Headers("d"), now=NOW
     )
-    verdict = a.take_order(encode(message))
+    verdict = a.take_order(encode(message), NOW)
     assert verdict is not None and verdict.outcome is Outcome.REJECTED
     assert "not a station" in state(a)["errors"][-1]["errorDescription"]

@@ -22,6 +22,7 @@ from paho.mqtt.enums import CallbackAPIVersion, MQTTProtocolVersion
 from paho.mqtt.packettypes import PacketTypes
 from paho.mqtt.properties import Properties
 
+from mailbot.fleet import vda5050
 from mailbot.service.credentials import BrokerAccess
 from mailbot.service.mqtt import MqttLink
 from mailbot.service.schema import (
@@ -36,12 +37,15 @@ from mailbot.service.schema import (
     tree_payload,
     tree_status_payload,
 )
+from tests.fleet.test_vda5050 import assert_valid
 from tests.polling import wait_until
 from tests.service.broker import Mosquitto, free_port
 
 REPO = Path(__file__).resolve().parents[2]
 ROBOT = "mb-test"
 TOPICS = Topics(ROBOT)
+#: The robot's connection topic: VDA 5050's, which carries the link's one last will.
+CONNECTION = vda5050.topic(vda5050.MANUFACTURER, ROBOT, "connection")
 
 
 @dataclass(frozen=True)
@@ -177,10 +181,11 @@ def test_connection_is_retained_online(broker: Mosquitto, links: Links, watchers
     link = online_link(links, broker)
     assert link.online
     # A dashboard that subscribes afterwards gets the retained message at once.
-    message = watchers(broker, [TOPICS.connection]).wait_for(TOPICS.connection)
+    message = watchers(broker, [CONNECTION]).wait_for(CONNECTION)
     assert message.retain
-    assert message.json()["online"] is True
-    assert message.json()["robot"] == ROBOT
+    assert message.json()["connectionState"] == "ONLINE"
+    assert message.json()["serialNumber"] == ROBOT
+    assert_valid("connection", message.json())
 
 
 def test_state_is_retained(broker: Mosquitto, links: Links, watchers: Watchers) -> None:
@@ -303,9 +308,10 @@ def test_close_says_offline(broker: Mosquitto, links: Links, watchers: Watchers)
     link = online_link(links, broker)
     link.close()
     assert not link.online
-    message = watchers(broker, [TOPICS.connection]).wait_for(TOPICS.connection)
+    message = watchers(broker, [CONNECTION]).wait_for(CONNECTION)
     assert message.retain
-    assert message.json()["online"] is False
+    assert message.json()["connectionState"] == "OFFLINE"
+    assert_valid("connection", message.json())
 
 
 # -- the last will and the persistent session -------------------------------------------------------
@@ -344,12 +350,12 @@ def test_a_dead_link_leaves_its_will_and_its_commands_wait(
     try:
         assert child.stdout is not None
         assert child.stdout.readline().strip() == b"online", child.stderr.read() if child.stderr else ""
-        watcher = watchers(broker, [TOPICS.connection])
-        watcher.wait_for(TOPICS.connection, lambda c: c["online"] is True)
+        watcher = watchers(broker, [CONNECTION])
+        watcher.wait_for(CONNECTION, lambda c: c["connectionState"] == "ONLINE")
         time.sleep(0.1)  # the child's SUBSCRIBE is in the session
         silenced = time.monotonic()
         child.send_signal(signal.SIGKILL if how == "killed" else signal.SIGSTOP)
-        will = watcher.wait_for(TOPICS.connection, lambda c: c["online"] is False, timeout_s=9)
+        will = watcher.wait_for(CONNECTION, lambda c: c["connectionState"] == "CONNECTIONBROKEN", timeout_s=9)
         waited = time.monotonic() - silenced
     finally:
         child.kill()
@@ -361,15 +367,18 @@ def test_a_dead_link_leaves_its_will_and_its_commands_wait(
         # Not at once: only when the keepalive runs out (1.5 × 2 s; Mosquitto 2.0 checks it coarsely,
         # so it comes 3–6 s after the last packet).
         assert waited > 1.5, f"will after {waited:.1f} s, keepalive 2 s"
-    assert will.json()["robot"] == ROBOT
-    late = watchers(broker, [TOPICS.connection]).wait_for(TOPICS.connection)
+    assert will.json()["serialNumber"] == ROBOT
+    assert_valid("connection", will.json())
+    late = watchers(broker, [CONNECTION]).wait_for(CONNECTION)
     assert late.retain
-    assert late.json()["online"] is False
+    assert late.json()["connectionState"] == "CONNECTIONBROKEN"
     # A command sent while the robot is gone waits in its session for the next link.
     watcher.publish(TOPICS.command, deliver("while-dead"))
     link = online_link(links, broker)
     assert commands_within(link, 1) == [Deliver(to="ML", from_="UC", request_id="while-dead")]
-    watcher.wait_for(TOPICS.connection, lambda c: c["online"] is True and c["t"] >= will.json()["t"])
+    watcher.wait_for(
+        CONNECTION, lambda c: c["connectionState"] == "ONLINE" and c["timestamp"] >= will.json()["timestamp"]
+    )
 
 
 @pytest.mark.parametrize("restart_broker", [False, True], ids=["closed", "closed-and-broker-restarted"])
@@ -478,10 +487,10 @@ def test_without_a_broker_the_link_waits_and_comes_online_by_itself(
     try:
         wait_until(lambda: link.online, 15, "the link to come online once the broker starts")
         assert any(r.getMessage() == f"broker 127.0.0.1:{port} online" for r in caplog.records)
-        watcher = Watcher(server, [TOPICS.state, TOPICS.connection])
+        watcher = Watcher(server, [TOPICS.state, CONNECTION])
         try:
             assert watcher.wait_for(TOPICS.state).json()["activity"] == "estop"
-            assert watcher.wait_for(TOPICS.connection).json()["online"] is True
+            assert watcher.wait_for(CONNECTION).json()["connectionState"] == "ONLINE"
         finally:
             watcher.close()
         link.close()

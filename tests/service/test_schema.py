@@ -18,7 +18,6 @@ from mailbot.service.schema import (
     SchemaError,
     Topics,
     command_identity,
-    connection_payload,
     event_payload,
     parse_command,
     state_payload,
@@ -31,7 +30,6 @@ from mailbot.service.schema import (
 def test_topics_are_per_robot() -> None:
     topics = Topics("mb-2")
     assert topics.state == "mailbot/v1/mb-2/state"
-    assert topics.connection == "mailbot/v1/mb-2/connection"
     assert topics.telemetry == "mailbot/v1/mb-2/telemetry"
     assert topics.command == "mailbot/v1/mb-2/command"
     assert topics.events == "mailbot/v1/mb-2/events"
@@ -127,15 +125,6 @@ def test_identity_of_a_bad_payload() -> None:
     assert command_identity(b'{"id": "\\u001b[2J"}') == (None, None)  # not echoed: not printable
     assert command_identity(b"[" * 100_000) == (None, None)  # too large, or nested too deeply
     assert command_identity(b'{"id": "q3", "x": ' + b"[" * 5000 + b"]" * 5000 + b"}") == (None, None)
-
-
-def test_connection_payload() -> None:
-    assert json.loads(connection_payload("mb", True, 12.34567)) == {
-        "robot": "mb",
-        "online": True,
-        "t": 12.346,
-    }
-    assert json.loads(connection_payload("mb", False, 1.0))["online"] is False
 
 
 def test_state_payload() -> None:

@@ -8,6 +8,7 @@ import math
 import time
 from collections.abc import Iterator
 from pathlib import Path
+from typing import Any
 
 import pytest
 
@@ -41,6 +42,8 @@ class RecordingLink:
         self.events: list[dict[str, object]] = []
         self.trees: list[dict[str, object]] = []
         self.tree_statuses: list[dict[str, object]] = []
+        self.fleet_in: list[tuple[str, bytes]] = []  # the dispatcher's messages, to be taken
+        self.fleet_out: list[tuple[str, dict[str, Any]]] = []  # VDA 5050 state and factsheet
 
     def commands(self) -> list[schema.Command]:
         taken, self.queued = self.queued, []
@@ -60,6 +63,13 @@ class RecordingLink:
 
     def publish_tree_status(self, payload: bytes) -> None:
         self.tree_statuses.append(json.loads(payload))
+
+    def fleet_messages(self) -> list[tuple[str, bytes]]:
+        taken, self.fleet_in = self.fleet_in, []
+        return taken
+
+    def publish_fleet(self, name: str, payload: bytes) -> None:
+        self.fleet_out.append((name, json.loads(payload)))
 
 
 @pytest.fixture(scope="module")

@@ -170,7 +170,7 @@ def event(kind: str, detail: dict[str, Any], at: float = 0.0) -> dict[str, Any]:
 
 def deliver_scene(source: FakeSource, robot: str = ROBOT) -> None:
     """``robot`` half way from Southam to the tunnel junction on its way from Loeb to Canal."""
-    source.publish(robot, "connection", {"robot": robot, "online": True, "t": T0 - 70}, at=-70)
+    source.publish(robot, "connection", {"serialNumber": robot, "connectionState": "ONLINE"}, at=-70)
     source.publish(robot, "tree", {"t": T0 - 70, "nodes": tree_nodes()}, at=-70)
     source.publish(robot, "state", state("idle", at=-65, job=None, queued=0), at=-65)
     accepted = {"id": "req-41", "command": "deliver", "job": job("queued", reason=None, leg=0)}
@@ -186,7 +186,7 @@ def deliver_scene(source: FakeSource, robot: str = ROBOT) -> None:
 def estop_scene(source: FakeSource) -> None:
     """``deliver_scene``, then a cliff fault and the e-stop; a second robot heard, then offline."""
     deliver_scene(source)
-    source.publish(OTHER, "connection", {"robot": OTHER, "online": True, "t": T0 - 50}, at=-50)
+    source.publish(OTHER, "connection", {"serialNumber": OTHER, "connectionState": "ONLINE"}, at=-50)
     source.publish(OTHER, "state", {**state("idle", job=None, queued=0), "robot": OTHER}, at=-50)
     source.publish(ROBOT, "events", event("fault", {**CLIFF, "active": True}, at=1), at=1)
     source.publish(
@@ -194,4 +194,4 @@ def estop_scene(source: FakeSource) -> None:
     )
     source.publish(ROBOT, "state", state("estop", at=2, faults=[CLIFF]), at=2)
     source.publish(ROBOT, "telemetry", telemetry(speed_mps=0.0), at=3)
-    source.publish(OTHER, "connection", {"robot": OTHER, "online": False, "t": T0 - 50}, at=4)
+    source.publish(OTHER, "connection", {"serialNumber": OTHER, "connectionState": "OFFLINE"}, at=4)

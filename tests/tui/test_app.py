@@ -169,7 +169,7 @@ def test_escape_cancels_the_deliver_dialog_and_sends_nothing(keys: tuple[str, ..
 def test_a_control_key_sends_its_command_to_the_robot_shown(key: str, command: dict[str, Any]) -> None:
     async def scenario(app: DashApp, source: FakeSource, pilot: Pilot[None]) -> None:
         scenes.deliver_scene(source)
-        source.publish(OTHER, "connection", {"robot": OTHER, "online": True})
+        source.publish(OTHER, "connection", {"serialNumber": OTHER, "connectionState": "ONLINE"})
         await settle(pilot)
         await pilot.press(key)
         await settle(pilot)
@@ -333,10 +333,10 @@ def test_release_before_any_robot_is_heard_warns_without_asking() -> None:
 
 def two_robots(source: FakeSource) -> None:
     scenes.deliver_scene(source)
-    source.publish(OTHER, "connection", {"robot": OTHER, "online": True}, at=1)
+    source.publish(OTHER, "connection", {"serialNumber": OTHER, "connectionState": "ONLINE"}, at=1)
     source.publish(OTHER, "state", {**scenes.state("charging", job=None, queued=0), "robot": OTHER}, at=1)
     source.publish(OTHER, "events", scenes.event("junction", {"passed": "UC", "leg": 0}), at=2)
-    source.publish(OTHER, "connection", {"robot": OTHER, "online": False}, at=3)
+    source.publish(OTHER, "connection", {"serialNumber": OTHER, "connectionState": "OFFLINE"}, at=3)
 
 
 def test_the_robot_bar_shows_every_robot_online_or_not() -> None:
@@ -673,7 +673,7 @@ def test_the_banner_says_the_robot_is_offline_and_what_to_do() -> None:
     async def scenario(app: DashApp, source: FakeSource, pilot: Pilot[None]) -> None:
         banner = app.query_one(Banner)
         scenes.deliver_scene(source)
-        source.publish(ROBOT, "connection", {"robot": ROBOT, "online": False}, at=5)
+        source.publish(ROBOT, "connection", {"serialNumber": ROBOT, "connectionState": "OFFLINE"}, at=5)
         await settle(pilot)
         assert visible(banner)
         text = plain(banner)
@@ -681,7 +681,7 @@ def test_the_banner_says_the_robot_is_offline_and_what_to_do() -> None:
         assert "Check it is powered and in range" in text
         assert "○" in plain(app.query_one(RobotBar))
         assert log_lines(app)[-1] == "18:00:05 offline"
-        source.publish(ROBOT, "connection", {"robot": ROBOT, "online": True}, at=9)
+        source.publish(ROBOT, "connection", {"serialNumber": ROBOT, "connectionState": "ONLINE"}, at=9)
         await settle(pilot)
         assert not visible(banner)
         assert log_lines(app)[-1] == "18:00:09 online"

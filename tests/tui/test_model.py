@@ -42,7 +42,7 @@ def texts(view: RobotView) -> list[str]:
 
 def test_first_connection_sets_online_without_a_log_line() -> None:
     fleet = Fleet()
-    view = apply(fleet, "connection", {"robot": ROBOT, "online": True})
+    view = apply(fleet, "connection", {"serialNumber": ROBOT, "connectionState": "ONLINE"})
     assert view is fleet.robots[ROBOT]
     assert view.online is True
     assert list(view.log) == [] and view.logged == 0
@@ -51,19 +51,27 @@ def test_first_connection_sets_online_without_a_log_line() -> None:
 
 def test_connection_change_logs_offline_then_online() -> None:
     fleet = Fleet()
-    apply(fleet, "connection", {"online": True})
-    view = apply(fleet, "connection", {"online": False}, at=5)
+    apply(fleet, "connection", {"connectionState": "ONLINE"})
+    view = apply(fleet, "connection", {"connectionState": "OFFLINE"}, at=5)
     assert view is not None and view.online is False
     assert list(view.log) == [LogLine(1005.0, "connection", "offline", "error")]
-    apply(fleet, "connection", {"online": True}, at=9)
+    apply(fleet, "connection", {"connectionState": "ONLINE"}, at=9)
     assert (view.online, view.log[-1]) == (True, LogLine(1009.0, "connection", "online", "good"))
     assert view.logged == 2
+
+
+def test_a_broken_connection_the_robots_last_will_logs_that_it_was_lost() -> None:
+    fleet = Fleet()
+    apply(fleet, "connection", {"connectionState": "ONLINE"})
+    view = apply(fleet, "connection", {"connectionState": "CONNECTIONBROKEN"}, at=5)
+    assert view is not None and view.online is False
+    assert list(view.log) == [LogLine(1005.0, "connection", "offline (connection lost)", "error")]
 
 
 def test_repeated_connection_without_change_logs_nothing() -> None:
     fleet = Fleet()
     for at in range(3):
-        view = apply(fleet, "connection", {"online": False}, at=at)
+        view = apply(fleet, "connection", {"connectionState": "OFFLINE"}, at=at)
     assert view is not None and view.online is False
     assert list(view.log) == []
 
@@ -104,13 +112,13 @@ def test_state_before_connection_marks_the_robot_online() -> None:
     fleet = Fleet()
     view = apply(fleet, "state", state("idle"))
     assert view is not None and view.online is True
-    apply(fleet, "connection", {"online": True})  # the late connection message is no change
+    apply(fleet, "connection", {"connectionState": "ONLINE"})  # the late connection message is no change
     assert list(view.log) == []
 
 
 def test_state_does_not_override_a_known_offline() -> None:
     fleet = Fleet()
-    apply(fleet, "connection", {"online": False})
+    apply(fleet, "connection", {"connectionState": "OFFLINE"})
     view = apply(fleet, "state", state("idle"))  # the retained state of an offline robot
     assert view is not None and view.online is False
 
@@ -328,7 +336,7 @@ def test_bad_tree_shape_is_dropped_and_the_old_tree_kept(nodes: list[Any]) -> No
 def _busy_fleet() -> Fleet:
     """A robot that has published one good message on every topic."""
     fleet = Fleet()
-    apply(fleet, "connection", {"online": True})
+    apply(fleet, "connection", {"connectionState": "ONLINE"})
     apply(fleet, "state", state("delivering", job=JOB))
     apply(fleet, "telemetry", telemetry(beacons={"CTTC": -60.0}))
     apply(fleet, "events", event("accepted", id="r1", command="deliver", job=JOB))
@@ -360,8 +368,10 @@ def _everything(view: RobotView) -> dict[str, Any]:
 
 
 HOSTILE = [
-    ("connection", {"online": "yes"}),
-    ("connection", {"online": 1}),
+    ("connection", {"connectionState": "yes"}),
+    ("connection", {"connectionState": 1}),
+    ("connection", {"connectionState": ["ONLINE"]}),
+    ("connection", {"online": True}),
     ("connection", {}),
     ("state", {"activity": 3}),
     ("state", {"activity": None, "job": {"id": 9}}),
@@ -408,7 +418,7 @@ def test_state_with_faults_not_a_list_shows_no_faults() -> None:
 
 def test_dropped_message_from_an_unknown_robot_adds_no_robot() -> None:
     fleet = Fleet()
-    assert fleet.apply(Incoming("ghost", "connection", {"online": "yes"}, 1.0)) is None
+    assert fleet.apply(Incoming("ghost", "connection", {"connectionState": "yes"}, 1.0)) is None
     assert fleet.apply(Incoming("ghost", "command", {"command": "pause"}, 1.0)) is None
     assert fleet.dropped == 2
     assert fleet.robots == {}
@@ -441,5 +451,5 @@ def test_reset_forgets_every_robot() -> None:
 def test_robots_are_kept_in_the_order_first_heard() -> None:
     fleet = Fleet()
     for robot in ("mb-3", "mb-1", "mb-2", "mb-1"):
-        fleet.apply(Incoming(robot, "connection", {"online": True}, 1.0))
+        fleet.apply(Incoming(robot, "connection", {"connectionState": "ONLINE"}, 1.0))
     assert list(fleet.robots) == ["mb-3", "mb-1", "mb-2"]

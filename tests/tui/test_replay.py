@@ -219,7 +219,7 @@ def test_first_record_is_a_robot_coming_online_with_its_tree_and_route(records: 
     assert {m.robot for m in messages} == {ROBOT}
     assert {m.received for m in messages} == {123.0}
     connection, tree, status, _, job, state = messages
-    assert connection.payload["online"] is True
+    assert connection.payload["connectionState"] == "ONLINE"
     assert tree.payload["nodes"] == records[0]["tree"]
     assert status.payload["status"] == records[0]["tree_status"]
     assert job.payload["kind"] == "job"

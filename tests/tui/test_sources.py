@@ -30,10 +30,20 @@ def test_decode_reads_a_robots_state() -> None:
     assert message == Incoming("robot-1", "state", STATE, 12.5)
 
 
-@pytest.mark.parametrize("name", ["connection", "state", "telemetry", "events", "tree", "tree_status"])
+@pytest.mark.parametrize("name", ["state", "telemetry", "events", "tree", "tree_status"])
 def test_decode_reads_every_topic_the_robots_publish(name: str) -> None:
     message = decode(f"mailbot/v1/mb-2/{name}", b'{"t": 1}', 0.0)
     assert message == Incoming("mb-2", name, {"t": 1}, 0.0)
+
+
+def test_a_robots_online_state_is_its_vda5050_connection() -> None:
+    """The topic that carries the robot's last will (docs/mqtt.md); the service's own is gone."""
+    payload = b'{"serialNumber": "mb-2", "connectionState": "CONNECTIONBROKEN"}'
+    message = decode("uagv/v2/mailbot/mb-2/connection", payload, 0.0)
+    assert message == Incoming("mb-2", "connection", json.loads(payload), 0.0)
+    assert decode("mailbot/v1/mb-2/connection", payload, 0.0) is None
+    assert decode("uagv/v2/mailbot/mb-2/state", payload, 0.0) is None  # the dispatcher's, not ours
+    assert decode("uagv/v2/other/mb-2/connection", payload, 0.0) is None
 
 
 @pytest.mark.parametrize(
