@@ -164,6 +164,8 @@ class Assignment(Base):
     order_id: Mapped[str] = mapped_column(Text, unique=True)
     order_update_id: Mapped[int]
     state: Mapped[AssignmentState] = mapped_column(_state_type(AssignmentState, "assignment_state"))
+    #: The order sent, as its VDA 5050 JSON: sent again as it was when the robot has not taken it.
+    order_json: Mapped[str] = mapped_column(Text, server_default="{}")
     created_t: Mapped[dt.datetime] = mapped_column(UTCDateTime)
     updated_t: Mapped[dt.datetime] = mapped_column(UTCDateTime)
 

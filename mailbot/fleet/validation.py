@@ -104,6 +104,23 @@ LIMITS: dict[str, dict[str, Any]] = {
         "$comment": _LIMITS_COMMENT,
         "properties": {**_HEADER, "actions": _ACTIONS},
     },
+    # What robots send, as the dispatcher reads it.
+    "state": {
+        "$schema": "https://json-schema.org/draft/2020-12/schema",
+        "$comment": _LIMITS_COMMENT,
+        "properties": {
+            **_HEADER,
+            "orderId": {"maxLength": MAX_ID_CHARS, "format": "printable"},
+            "orderUpdateId": _UINT32,
+            "lastNodeId": {"maxLength": MAX_ID_CHARS, "format": "printable"},
+            "actionStates": {"items": {"properties": {"actionId": _ID}}},
+        },
+    },
+    "connection": {
+        "$schema": "https://json-schema.org/draft/2020-12/schema",
+        "$comment": _LIMITS_COMMENT,
+        "properties": _HEADER,
+    },
 }
 
 
@@ -128,7 +145,8 @@ def _validators(topic_name: str) -> tuple[Draft202012Validator, Draft202012Valid
 
 def validate(topic_name: str, message: object) -> None:
     """Raise MessageError unless ``message`` (parsed JSON) follows the official schema of
-    ``topic_name`` (``order`` or ``instantActions``) and then :data:`LIMITS`."""
+    ``topic_name`` (``order``, ``instantActions``, ``state`` or ``connection``) and then
+    :data:`LIMITS`."""
     for validator in _validators(topic_name):
         try:
             error = best_match(validator.iter_errors(message))

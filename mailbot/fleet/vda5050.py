@@ -29,6 +29,7 @@ from mailbot.errors import MailbotError
 from mailbot.fleet.messages import (
     Action,
     ActionState,
+    ActionStatus,
     BlockingType,
     ConnectionState,
     Edge,
@@ -292,6 +293,59 @@ def parse_instant_actions(payload: bytes) -> list[InstantAction]:
     except _Refusal as refusal:
         raise MessageError(f"instantActions: {refusal}") from None
     return [InstantAction(**_action_fields(a)) for a in obj["actions"]]
+
+
+@dataclass(frozen=True, slots=True)
+class Report:
+    """What the dispatcher keeps of a robot's ``state``: where it is in which order, what its
+    actions are doing (actionId → status), its charge (0–1) and the types of its errors."""
+
+    serial_number: str
+    order_id: str
+    order_update_id: int
+    last_node_id: str
+    nodes_left: int
+    actions: Mapping[str, ActionStatus]
+    battery_fraction: float
+    charging: bool
+    driving: bool
+    errors: tuple[tuple[str, str, str], ...]  # (errorType, errorDescription, the orderId it names)
+
+
+def parse_state(payload: bytes) -> Report:
+    """A robot's ``state`` payload, or MessageError (size, JSON, the official schema, the limits)."""
+    obj = _load("state", payload)
+    _check_sendable("state", obj)
+    validate("state", obj)
+    return Report(
+        serial_number=obj["serialNumber"],
+        order_id=obj["orderId"],
+        order_update_id=int(obj["orderUpdateId"]),
+        last_node_id=obj["lastNodeId"],
+        nodes_left=len(obj["nodeStates"]),
+        actions={a["actionId"]: ActionStatus(a["actionStatus"]) for a in obj["actionStates"]},
+        battery_fraction=min(max(float(obj["batteryState"]["batteryCharge"]) / 100.0, 0.0), 1.0),
+        charging=bool(obj["batteryState"]["charging"]),
+        driving=bool(obj["driving"]),
+        errors=tuple(
+            (e["errorType"], e.get("errorDescription", ""), _reference(e, "orderId")) for e in obj["errors"]
+        ),
+    )
+
+
+def _reference(error: Mapping[str, Any], key: str) -> str:
+    """The value an error's references give ``key`` ("" when none does)."""
+    return next(
+        (r["referenceValue"] for r in error.get("errorReferences", []) if r["referenceKey"] == key), ""
+    )
+
+
+def parse_connection(payload: bytes) -> tuple[str, ConnectionState]:
+    """A robot's ``connection`` payload as (serial number, state), or MessageError."""
+    obj = _load("connection", payload)
+    _check_sendable("connection", obj)
+    validate("connection", obj)
+    return obj["serialNumber"], ConnectionState(obj["connectionState"])
 
 
 # -- what a robot sends -------------------------------------------------------------------------------

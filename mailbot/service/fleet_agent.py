@@ -218,7 +218,7 @@ class FleetAgent:
 
     def failed(self, reason: str) -> None:
         """The run to the next stop failed (timeout, lost wall): the robot stops, and says why."""
-        self._error(StateError("runFailed", reason[:200]))
+        self._error(StateError("runFailed", reason[:200], references=(("orderId", self.tracker.order_id),)))
         self.changed = True
 
     def tick(self, now: float) -> None:

@@ -123,7 +123,7 @@ def test_a_reopened_database_keeps_its_rows_and_is_not_migrated_again(
     monkeypatch.setattr(database_module.command, "upgrade", no_upgrade)
     with open_database(db_url) as db, db.transaction() as session:
         assert [r.sender for r in session.scalars(select(Request))] == ["carol"]
-    assert _revisions(db_url) == ["0001"]
+    assert _revisions(db_url) == ["0002"]
 
 
 def test_a_database_at_an_older_revision_is_upgraded(db_url: str) -> None:
@@ -135,7 +135,7 @@ def test_a_database_at_an_older_revision_is_upgraded(db_url: str) -> None:
     engine.dispose()
     with open_database(db_url) as db, db.engine.connect() as conn:
         assert set(inspect(conn).get_table_names()) == TABLES | {"alembic_version"}
-    assert _revisions(db_url) == ["0001"]
+    assert _revisions(db_url) == ["0002"]
 
 
 def test_a_database_from_a_newer_mailbot_is_refused_and_left_alone(db_url: str) -> None:
@@ -149,7 +149,7 @@ def test_a_database_from_a_newer_mailbot_is_refused_and_left_alone(db_url: str) 
         open_database(db_url)
     assert len(refused.value.lines) == 1
     line = refused.value.lines[0]
-    assert "revision 0042, which this mailbot does not know (its newest is 0001)" in line
+    assert "revision 0042, which this mailbot does not know (its newest is 0002)" in line
     assert "dispatch-test-secret" not in line and line.startswith(("sqlite:///", "postgresql://"))
     assert _revisions(db_url) == ["0042"]
     engine = raw_engine(db_url)
@@ -186,7 +186,7 @@ def test_processes_opening_a_new_database_at_once_migrate_in_turn(db_url: str) -
     for thread in threads:
         thread.join(120)
     assert failures == []
-    assert _revisions(db_url) == ["0001"]
+    assert _revisions(db_url) == ["0002"]
 
 
 def test_sqlite_runs_with_wal_and_foreign_keys(tmp_path: Path) -> None:

@@ -1,0 +1,427 @@
+"""The dispatcher's logic: queued requests to robots, VDA 5050 orders out, the robots' reports in,
+every request followed to its end in the database (docs/dispatch.md).
+
+No broker here: the service hands in what arrived (:meth:`Dispatcher.on_state`,
+:meth:`Dispatcher.on_connection`), calls :meth:`Dispatcher.step` a few times a second, and
+``send(serial, subtopic, payload)`` carries the orders out. Time is ``now()``, Unix seconds.
+
+- **Assigning.** Each queued request, oldest first, goes to the robot :func:`choose_robot` picks
+  (online, free, charge for the trip, soonest at the origin). Its order drives from where the robot
+  stands to the origin and on to the destination, with a ``waitForTrigger`` at both (the sender
+  loads, the recipient collects). With no robot able, the request waits; why is audited once for
+  each change of reasons.
+- **Following.** The pickup's wait FINISHED: the request is under way. The drop-off's FINISHED
+  with no node left: delivered. A ``runFailed`` error while the order is live: failed, with the
+  robot's reason. The order rejected (an error naming its orderId): the request is queued again
+  for any robot.
+- **Cancelling.** A request cancelled while a robot carries it (``mailbot request cancel``) gets
+  a ``cancelOrder`` instant action, once.
+- **Sending again.** An order a robot does not report after ``RESEND_S`` (lost, or the dispatcher
+  died between writing the assignment and sending it) is sent again as stored: orders are
+  idempotent by (orderId, orderUpdateId).
+
+Every change is written with its audit row in one transaction, before anything is sent.
+"""
+
+from __future__ import annotations
+
+import datetime as dt
+import json
+import logging
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+
+from sqlalchemy import func, select
+from sqlalchemy.orm import Session
+
+from mailbot.dispatch.assign import Candidate, choose_robot
+from mailbot.dispatch.database import Database
+from mailbot.dispatch.models import Assignment as AssignmentRow
+from mailbot.dispatch.models import AssignmentState, AuditEvent, Request, RequestState
+from mailbot.dispatch.models import Robot as RobotRow
+from mailbot.fleet.messages import WAIT_FOR_TRIGGER, ActionStatus, ConnectionState
+from mailbot.fleet.orders import order_from_route
+from mailbot.fleet.validation import MessageError
+from mailbot.fleet.vda5050 import Headers, Report, encode, parse_connection, parse_state
+from mapping.model import TunnelMap
+from mapping.planner import plan, route_along
+
+log = logging.getLogger("mailbot.dispatch")
+
+ACTOR = "dispatcher"
+#: An order its robot has not reported after this long is sent again (seconds).
+RESEND_S = 30.0
+#: A robot that rejected a request's order is not offered that request again for this long.
+REJECTED_HOLD_S = 120.0
+#: A full battery, when the robots say nothing else: the Create 2's 2068 mAh.
+CAPACITY_AH = 2.068
+LIVE = (AssignmentState.ASSIGNED, AssignmentState.UNDERWAY)
+
+Send = Callable[[str, str, bytes], None]
+
+
+@dataclass(slots=True)
+class RobotView:
+    """A robot as its latest messages left it."""
+
+    serial: str
+    online: bool = False
+    report: Report | None = None
+
+
+@dataclass(slots=True)
+class _Sent:
+    order_id: str
+    at: float
+
+
+@dataclass
+class Dispatcher:
+    db: Database
+    tmap: TunnelMap
+    send: Send
+    now: Callable[[], float] = time.time
+    capacity_ah: float = CAPACITY_AH
+    robots: dict[str, RobotView] = field(default_factory=dict)
+    #: Messages refused (did not parse, or named another robot than their topic).
+    refused: int = 0
+    _waiting: dict[int, tuple[str, ...]] = field(default_factory=dict)
+    _sent: dict[int, _Sent] = field(default_factory=dict)  # assignment id → last send
+    _headers: dict[str, Headers] = field(default_factory=dict)
+    _rejected: dict[tuple[int, str], float] = field(default_factory=dict)  # (request, robot) → when
+    _cancel_sent: set[int] = field(default_factory=set)  # cancelled assignments told to their robot
+
+    # ------------------------------------------------------------------ what robots say
+
+    def on_connection(self, serial: str, payload: bytes) -> None:
+        try:
+            said, state = parse_connection(payload)
+        except MessageError as err:
+            self._refuse(serial, str(err))
+            return
+        if said != serial:
+            self._refuse(serial, f"connection: serialNumber {said!r} on robot {serial!r}'s topic")
+            return
+        view = self.robots.setdefault(serial, RobotView(serial))
+        online = state is ConnectionState.ONLINE
+        if online != view.online:
+            log.info("robot %s %s", serial, "online" if online else str(state).lower())
+        view.online = online
+        with self.db.transaction() as session:
+            row = self._robot_row(session, serial)
+            row.online = online
+            row.last_seen_t = self._utc()
+
+    def on_state(self, serial: str, payload: bytes) -> None:
+        try:
+            report = parse_state(payload)
+        except MessageError as err:
+            self._refuse(serial, str(err))
+            return
+        if report.serial_number != serial:
+            self._refuse(serial, f"state: serialNumber {report.serial_number!r} on robot {serial!r}'s topic")
+            return
+        view = self.robots.setdefault(serial, RobotView(serial))
+        view.report = report
+        view.online = True  # it speaks, so it is up (its connection message may come later)
+        with self.db.transaction() as session:
+            row = self._robot_row(session, serial)
+            row.online = True
+            row.battery_fraction = report.battery_fraction
+            row.last_node = report.last_node_id or None
+            row.last_seen_t = self._utc()
+            live = self._live(session, serial)
+            if live is not None:
+                self._follow(session, live, report)
+
+    def _follow(self, session: Session, live: AssignmentRow, report: Report) -> None:
+        request = session.get(Request, live.request_id)
+        assert request is not None
+        if report.order_id != live.order_id:
+            rejected = next(
+                (
+                    d
+                    for kind, d, order in report.errors
+                    if kind.startswith("order") and order == live.order_id
+                ),
+                None,
+            )
+            if rejected is not None:
+                self._rejected[(request.id, live.robot_serial)] = self.now()
+                reason = f"rejected: {rejected}"
+                self._end(
+                    session,
+                    live,
+                    request,
+                    ended=AssignmentState.FAILED,
+                    state=RequestState.QUEUED,
+                    reason=reason,
+                )
+            return
+        self._sent.pop(live.id, None)  # the robot has it
+        pickup, dropoff = _waits(live.order_json)
+        if live.state is AssignmentState.ASSIGNED and report.actions.get(pickup) is ActionStatus.FINISHED:
+            live.state = AssignmentState.UNDERWAY
+            if request.state is RequestState.ASSIGNED:
+                self._set(
+                    session, request, RequestState.UNDERWAY, "request.pickup", {"robot": live.robot_serial}
+                )
+        if report.actions.get(dropoff) is ActionStatus.FINISHED and report.nodes_left == 0:
+            self._end(
+                session, live, request, ended=AssignmentState.DONE, state=RequestState.DELIVERED, reason=None
+            )
+            return
+        failed = next(
+            (d for kind, d, order in report.errors if kind == "runFailed" and order == live.order_id), None
+        )
+        if failed is not None and request.state in (RequestState.ASSIGNED, RequestState.UNDERWAY):
+            self._end(
+                session, live, request, ended=AssignmentState.FAILED, state=RequestState.FAILED, reason=failed
+            )
+
+    # ------------------------------------------------------------------ the loop's step
+
+    def step(self) -> None:
+        """Assign what can be assigned, cancel what was cancelled, send again what was lost."""
+        out: list[tuple[str, str, bytes]] = []
+        with self.db.transaction() as session:
+            self._cancel(session, out)
+            self._assign(session, out)
+            self._resend(session, out)
+        for serial, name, payload in out:
+            self.send(serial, name, payload)
+
+    def _assign(self, session: Session, out: list[tuple[str, str, bytes]]) -> None:
+        queued = session.scalars(
+            select(Request).where(Request.state == RequestState.QUEUED).order_by(Request.id)
+        ).all()
+        if not queued:
+            return
+        busy = {
+            a.robot_serial
+            for a in session.scalars(select(AssignmentRow).where(AssignmentRow.state.in_(LIVE)))
+        }
+        now = self.now()
+        for request in queued:
+            held = {
+                serial
+                for (rid, serial), at in self._rejected.items()
+                if rid == request.id and now - at < REJECTED_HOLD_S
+            }
+            candidates = [
+                Candidate(
+                    r.serial,
+                    r.online,
+                    # Its own order, or a local job under way (driving with no order of ours).
+                    r.serial in busy
+                    or (r.report is not None and (r.report.nodes_left > 0 or r.report.driving)),
+                    (r.report.last_node_id or None) if r.report is not None else None,
+                    r.report.battery_fraction if r.report is not None else None,
+                )
+                for r in self.robots.values()
+                if r.serial not in held
+            ]
+            choice, passed = choose_robot(
+                self.tmap, request.origin, request.destination, candidates, capacity_ah=self.capacity_ah
+            )
+            if choice is None:
+                reasons = tuple(
+                    [f"{serial}: rejected it" for serial in sorted(held)]
+                    + [f"{p.serial}: {p.reason}" for p in passed]
+                ) or ("no robot has been heard from",)
+                if self._waiting.get(request.id) != reasons:
+                    self._waiting[request.id] = reasons
+                    self._audit(session, request, "request.wait", {"reasons": list(reasons)})
+                continue
+            self._waiting.pop(request.id, None)
+            view = self.robots[choice.serial]
+            assert view.report is not None
+            attempt = 1 + (
+                session.scalar(
+                    select(func.count())
+                    .select_from(AssignmentRow)
+                    .where(AssignmentRow.request_id == request.id)
+                )
+                or 0
+            )
+            order_id = f"request-{request.id}-{attempt}"
+            message = self._order(choice.serial, view.report.last_node_id, request, order_id)
+            assignment = AssignmentRow(
+                request_id=request.id,
+                robot_serial=choice.serial,
+                order_id=order_id,
+                order_update_id=0,
+                state=AssignmentState.ASSIGNED,
+                created_t=self._utc(),
+                updated_t=self._utc(),
+                order_json=encode(message).decode("utf-8"),
+            )
+            self._robot_row(session, choice.serial)
+            session.add(assignment)
+            session.flush()
+            detail = {
+                "robot": choice.serial,
+                "order": order_id,
+                "to_origin_m": round(choice.to_origin_m, 1),
+                "trip_m": round(choice.trip_m, 1),
+                "passed": [f"{p.serial}: {p.reason}" for p in passed],
+            }
+            self._set(session, request, RequestState.ASSIGNED, "request.assign", detail)
+            busy.add(choice.serial)
+            self._sent[assignment.id] = _Sent(order_id, self.now())
+            out.append((choice.serial, "order", encode(message)))
+            log.info("request %d → %s (%s)", request.id, choice.serial, order_id)
+
+    def _order(self, serial: str, at: str, request: Request, order_id: str) -> dict[str, object]:
+        to_origin = [at] if at == request.origin else list(plan(self.tmap, at, request.origin).path)
+        path = [*to_origin, *plan(self.tmap, request.origin, request.destination).path[1:]]
+        return order_from_route(
+            route_along(self.tmap, path),
+            self.tmap,
+            order_id=order_id,
+            order_update_id=0,
+            headers=self._headers.setdefault(serial, Headers(serial)),
+            now=self.now(),
+            wait_at_steps=(len(to_origin) - 1, len(path) - 1),
+        )
+
+    def _cancel(self, session: Session, out: list[tuple[str, str, bytes]]) -> None:
+        """A cancelled assignment (``mailbot request cancel``) whose robot still carries its order
+        gets one ``cancelOrder``."""
+        carried = {
+            r.report.order_id: r.serial
+            for r in self.robots.values()
+            if r.report is not None and r.report.order_id and (r.report.nodes_left or _pending(r.report))
+        }
+        if not carried:
+            return
+        rows = session.scalars(
+            select(AssignmentRow).where(
+                AssignmentRow.state == AssignmentState.CANCELLED, AssignmentRow.order_id.in_(list(carried))
+            )
+        ).all()
+        for cancelled in rows:
+            if cancelled.id in self._cancel_sent or carried[cancelled.order_id] != cancelled.robot_serial:
+                continue
+            self._cancel_sent.add(cancelled.id)
+            self._sent.pop(cancelled.id, None)
+            serial = cancelled.robot_serial
+            headers = self._headers.setdefault(serial, Headers(serial))
+            action = {
+                "actionType": "cancelOrder",
+                "actionId": f"cancel-{cancelled.order_id}",
+                "blockingType": "HARD",
+            }
+            message = {**headers.next("instantActions", self.now()), "actions": [action]}
+            out.append((serial, "instantActions", encode(message)))
+            request = session.get(Request, cancelled.request_id)
+            assert request is not None
+            self._audit(session, request, "order.cancel", {"robot": serial, "order": cancelled.order_id})
+            log.info("order %s of %s cancelled", cancelled.order_id, serial)
+
+    def _resend(self, session: Session, out: list[tuple[str, str, bytes]]) -> None:
+        now = self.now()
+        for live in session.scalars(
+            select(AssignmentRow).where(AssignmentRow.state == AssignmentState.ASSIGNED)
+        ):
+            view = self.robots.get(live.robot_serial)
+            if view is not None and view.report is not None and view.report.order_id == live.order_id:
+                continue
+            sent = self._sent.get(live.id)
+            if sent is not None and now - sent.at < RESEND_S:
+                continue
+            self._sent[live.id] = _Sent(live.order_id, now)
+            out.append((live.robot_serial, "order", live.order_json.encode()))
+            log.info("order %s sent again to %s", live.order_id, live.robot_serial)
+
+    # ------------------------------------------------------------------ helpers
+
+    def _live(self, session: Session, serial: str) -> AssignmentRow | None:
+        return session.scalars(
+            select(AssignmentRow)
+            .where(AssignmentRow.robot_serial == serial, AssignmentRow.state.in_(LIVE))
+            .order_by(AssignmentRow.id.desc())
+        ).first()
+
+    def _end(
+        self,
+        session: Session,
+        live: AssignmentRow,
+        request: Request,
+        *,
+        ended: AssignmentState,
+        state: RequestState,
+        reason: str | None,
+    ) -> None:
+        live.state = ended
+        live.updated_t = self._utc()
+        self._sent.pop(live.id, None)
+        if request.state in (RequestState.CANCELLED, RequestState.DELIVERED, RequestState.FAILED):
+            return
+        request.reason = reason
+        action = {
+            RequestState.DELIVERED: "request.delivered",
+            RequestState.FAILED: "request.failed",
+            RequestState.QUEUED: "request.requeue",
+        }[state]
+        self._set(
+            session,
+            request,
+            state,
+            action,
+            {"robot": live.robot_serial, "order": live.order_id, "reason": reason},
+        )
+        log.info(
+            "request %d %s by %s%s", request.id, state, live.robot_serial, f": {reason}" if reason else ""
+        )
+
+    def _set(
+        self, session: Session, request: Request, state: RequestState, action: str, detail: dict[str, object]
+    ) -> None:
+        request.state = state
+        request.updated_t = self._utc()
+        self._audit(session, request, action, detail)
+
+    def _audit(self, session: Session, request: Request, action: str, detail: dict[str, object]) -> None:
+        session.add(
+            AuditEvent(
+                t=self._utc(),
+                actor=ACTOR,
+                action=action,
+                request_id=request.id,
+                detail=json.dumps(detail, sort_keys=True),
+            )
+        )
+
+    def _robot_row(self, session: Session, serial: str) -> RobotRow:
+        row = session.get(RobotRow, serial)
+        if row is None:
+            row = RobotRow(
+                serial=serial, online=False, battery_fraction=None, last_node=None, last_seen_t=None
+            )
+            session.add(row)
+        return row
+
+    def _refuse(self, serial: str, reason: str) -> None:
+        self.refused += 1
+        log.warning("robot %s: message refused: %s", serial, reason)
+
+    def _utc(self) -> dt.datetime:
+        return dt.datetime.fromtimestamp(self.now(), dt.UTC)
+
+
+def _waits(order_json: str) -> tuple[str, str]:
+    """The actionIds of an order's first and last waitForTrigger: the pickup and the drop-off."""
+    try:
+        nodes = json.loads(order_json)["nodes"]
+    except (ValueError, KeyError, TypeError):
+        return "", ""
+    ids = [
+        a["actionId"] for n in nodes for a in n.get("actions", []) if a.get("actionType") == WAIT_FOR_TRIGGER
+    ]
+    return (ids[0], ids[-1]) if ids else ("", "")
+
+
+def _pending(report: Report) -> bool:
+    return any(status in (ActionStatus.WAITING, ActionStatus.RUNNING) for status in report.actions.values())
