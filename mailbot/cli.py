@@ -12,7 +12,7 @@ import sys
 from collections.abc import Sequence
 
 from mailbot import __version__
-from mailbot.commands import bench, calibrate, dash, emulate, jobs, probe, request, run, sim, tune
+from mailbot.commands import bench, calibrate, dash, dispatch, emulate, jobs, probe, request, run, sim, tune
 from mapping.errors import run_verb
 
 
@@ -30,6 +30,7 @@ def build_parser() -> argparse.ArgumentParser:
     run.register(verbs)
     jobs.register(verbs)
     request.register(verbs)
+    dispatch.register(verbs)
     dash.register(verbs)
     return parser
 

@@ -38,8 +38,10 @@ from sqlalchemy.orm import Session
 from mailbot.dispatch.assign import Candidate, choose_robot
 from mailbot.dispatch.database import Database
 from mailbot.dispatch.models import Assignment as AssignmentRow
-from mailbot.dispatch.models import AssignmentState, AuditEvent, Request, RequestState
+from mailbot.dispatch.models import AssignmentState, AuditEvent, Request, RequestSource, RequestState
 from mailbot.dispatch.models import Robot as RobotRow
+from mailbot.dispatch.requests import add_request, checked_request
+from mailbot.errors import MailbotError
 from mailbot.fleet.messages import WAIT_FOR_TRIGGER, ActionStatus, ConnectionState
 from mailbot.fleet.orders import order_from_route
 from mailbot.fleet.validation import MessageError
@@ -179,6 +181,39 @@ class Dispatcher:
             self._end(
                 session, live, request, ended=AssignmentState.FAILED, state=RequestState.FAILED, reason=failed
             )
+
+    def on_request(self, who: str, payload: bytes) -> bytes:
+        """A delivery request from account ``who`` (MQTT): ``{"id", "from", "to", "sender",
+        "recipient"}``. Added as a queued request, audited as ``mqtt:<who>``; the answer says which
+        request it became, or why it was refused, in one line."""
+        request_id: str | None = None
+        try:
+            fields = _request_fields(payload)
+            request_id = fields.get("id")
+            ask = checked_request(
+                self.tmap,
+                fields["from"],
+                fields["to"],
+                sender=fields["sender"],
+                recipient=fields["recipient"],
+            )
+            with self.db.transaction() as session:
+                request = add_request(
+                    session,
+                    self.tmap,
+                    ask.origin,
+                    ask.destination,
+                    sender=ask.sender,
+                    recipient=ask.recipient,
+                    actor=f"mqtt:{who}",
+                    source=RequestSource.MQTT,
+                    now=self._utc(),
+                )
+                answer: dict[str, object] = {"id": request_id, "accepted": True, "request": request.as_dict()}
+        except MailbotError as err:
+            log.warning("request from %s refused: %s", who, err)
+            answer = {"id": request_id, "accepted": False, "reason": str(err)}
+        return json.dumps(answer, separators=(",", ":")).encode("utf-8")
 
     # ------------------------------------------------------------------ the loop's step
 
@@ -425,3 +460,36 @@ def _waits(order_json: str) -> tuple[str, str]:
 
 def _pending(report: Report) -> bool:
     return any(status in (ActionStatus.WAITING, ActionStatus.RUNNING) for status in report.actions.values())
+
+
+#: A request's fields: each a string of printable text, at most this long.
+REQUEST_FIELDS = {"id": False, "from": True, "to": True, "sender": True, "recipient": True}
+MAX_FIELD_CHARS = 200
+MAX_REQUEST_BYTES = 4096
+
+
+def _request_fields(payload: bytes) -> dict[str, str]:
+    """A request's fields, or MailbotError in one line: a JSON object of at most 4 KiB whose
+    members are the known fields, each printable text."""
+    if len(payload) > MAX_REQUEST_BYTES:
+        raise MailbotError(f"request: {len(payload)} bytes is over the {MAX_REQUEST_BYTES}-byte limit")
+    try:
+        obj = json.loads(payload.decode("utf-8"))
+    except (UnicodeDecodeError, ValueError, RecursionError):
+        raise MailbotError("request: not a JSON object in UTF-8") from None
+    if not isinstance(obj, dict):
+        raise MailbotError("request: not a JSON object")
+    unknown = sorted(set(obj) - set(REQUEST_FIELDS))
+    if unknown:
+        raise MailbotError(f"request: unknown field {unknown[0][:40]!r}")
+    fields: dict[str, str] = {}
+    for name, required in REQUEST_FIELDS.items():
+        value = obj.get(name)
+        if value is None:
+            if required:
+                raise MailbotError(f"request: {name!r} is missing")
+            continue
+        if not (isinstance(value, str) and 0 < len(value) <= MAX_FIELD_CHARS and value.isprintable()):
+            raise MailbotError(f"request: {name!r} must be 1–{MAX_FIELD_CHARS} printable characters")
+        fields[name] = value
+    return fields

@@ -82,6 +82,9 @@ class FleetAgent:
         self.factsheet_due = True
         #: The run under way must stop: the order was cancelled.
         self.cancelled = False
+        #: A run of the order failed: the robot drives it no further until the dispatcher cancels
+        #: it or sends another order (driving the same stop again would fail the same way).
+        self.stuck = False
 
     # ------------------------------------------------------------------ what arrives
 
@@ -110,7 +113,7 @@ class FleetAgent:
         if verdict.outcome is Outcome.ACCEPTED:
             if order.order_update_id == 0 or self.tracker.order_id != order.order_id:
                 self.errors.clear()
-            self.cancelled = False
+            self.cancelled = self.stuck = False
             for node in order.nodes:
                 for action in node.actions:
                     self._actions.setdefault(
@@ -147,7 +150,7 @@ class FleetAgent:
                     status, result = ActionStatus.FAILED, refused.description
                 else:
                     self._cancel_actions()
-                    self.cancelled = True
+                    self.cancelled, self.stuck = True, False
             elif kind is InstantActionType.START_PAUSE:
                 self.paused = True
             elif kind is InstantActionType.STOP_PAUSE:
@@ -186,7 +189,7 @@ class FleetAgent:
     def next_stop(self) -> Stop | None:
         """The run now due, or None: nothing released is left, or the robot waits at a stop, or
         is paused."""
-        if self._waiting is not None or self.paused:
+        if self._waiting is not None or self.paused or self.stuck:
             return None
         remaining = [n for n in self.tracker.node_states if n.released]
         if not remaining:
@@ -219,6 +222,7 @@ class FleetAgent:
     def failed(self, reason: str) -> None:
         """The run to the next stop failed (timeout, lost wall): the robot stops, and says why."""
         self._error(StateError("runFailed", reason[:200], references=(("orderId", self.tracker.order_id),)))
+        self.stuck = True
         self.changed = True
 
     def tick(self, now: float) -> None:

@@ -227,3 +227,19 @@ def test_a_stop_that_is_not_a_station_is_refused() -> None:
     verdict = a.take_order(encode(message), NOW)
     assert verdict is not None and verdict.outcome is Outcome.REJECTED
     assert "not a station" in state(a)["errors"][-1]["errorDescription"]
+
+
+def test_a_failed_run_is_not_driven_again_until_the_dispatcher_says() -> None:
+    a = agent()
+    a.take_order(job_order(), NOW)
+    assert a.next_stop() is not None
+    a.failed("the run to UC failed: lost the wall")
+    s = state(a)
+    assert a.next_stop() is None and a.busy  # stopped, the order still unfinished
+    assert s["errors"][-1]["errorType"] == "runFailed"
+    assert s["errors"][-1]["errorReferences"] == [{"referenceKey": "orderId", "referenceValue": "req-1"}]
+    a.take_instant_actions(_instant("c1", "cancelOrder"))
+    assert not a.busy
+    verdict = a.take_order(job_order(order_id="req-2"), NOW)  # from where it stands: Steacie still
+    assert verdict is not None and verdict.outcome is Outcome.ACCEPTED
+    assert a.next_stop() is not None
