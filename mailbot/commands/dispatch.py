@@ -13,6 +13,7 @@ import time
 from types import FrameType
 
 from mailbot.commands.args import DEFAULT_MAP
+from mailbot.commands.request import add_database_option
 from mailbot.commands.run import broker_access, load_config
 
 log = logging.getLogger("mailbot.dispatch")
@@ -32,12 +33,7 @@ def register(verbs: argparse._SubParsersAction[argparse.ArgumentParser]) -> None
         "and from operators over MQTT.",
     )
     dispatch.add_argument("--config", metavar="FILE", help="a TOML config whose [broker] is the dispatcher's")
-    dispatch.add_argument(
-        "--db",
-        metavar="URL",
-        help="sqlite:///FILE or postgresql://USER:PASSWORD@HOST/DATABASE (default: $MAILBOT_DISPATCH_DB, "
-        "else ~/.local/share/mailbot/dispatch.sqlite3)",
-    )
+    add_database_option(dispatch)
     dispatch.add_argument("--map", default=DEFAULT_MAP, help=f"the tunnels' map (default {DEFAULT_MAP})")
     dispatch.add_argument("--broker", metavar="HOST[:PORT]", help="the MQTT broker (default: the config's)")
     dispatch.add_argument("-v", "--verbose", action="store_true", help="log debug messages too")

@@ -31,7 +31,7 @@ def register(verbs: argparse._SubParsersAction[argparse.ArgumentParser]) -> None
     add.add_argument("--sender", required=True, help="who sends it (1–100 printable characters)")
     add.add_argument("--recipient", required=True, help="who receives it (1–100 printable characters)")
     add.add_argument("--map", default=DEFAULT_MAP, help=f"the stations' map (default {DEFAULT_MAP})")
-    _add_database_option(add)
+    add_database_option(add)
     add.add_argument("--json", action="store_true", help="the request as one JSON object")
     add.set_defaults(handler=_add)
     listing = actions.add_parser("list", help="the requests, oldest first", description="The requests.")
@@ -41,7 +41,7 @@ def register(verbs: argparse._SubParsersAction[argparse.ArgumentParser]) -> None
         metavar="STATE",
         help="only those queued, assigned, underway, delivered, failed or cancelled",
     )
-    _add_database_option(listing)
+    add_database_option(listing)
     listing.add_argument("--json", action="store_true", help="one JSON object per line")
     listing.set_defaults(handler=_list)
     cancel = actions.add_parser(
@@ -51,11 +51,12 @@ def register(verbs: argparse._SubParsersAction[argparse.ArgumentParser]) -> None
     )
     cancel.add_argument("request", type=positive_int, metavar="N", help="the request's number")
     cancel.add_argument("--reason", metavar="TEXT", help="why (kept with the request)")
-    _add_database_option(cancel)
+    add_database_option(cancel)
     cancel.set_defaults(handler=_cancel)
 
 
-def _add_database_option(parser: argparse.ArgumentParser) -> None:
+def add_database_option(parser: argparse.ArgumentParser) -> None:
+    """``--db URL``: the dispatcher's database (``mailbot request`` and ``mailbot dispatch``)."""
     parser.add_argument(
         "--db",
         metavar="URL",

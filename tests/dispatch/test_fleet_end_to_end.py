@@ -183,6 +183,8 @@ class Wifi:
             listener, self._listener = self._listener, None
             pairs, self._pairs = self._pairs, []
         if listener is not None:
+            with contextlib.suppress(OSError):
+                listener.shutdown(socket.SHUT_RDWR)  # wakes the thread in accept(): close alone may not
             listener.close()
         for sock in pairs:
             with contextlib.suppress(OSError):
@@ -269,7 +271,10 @@ def test_a_robot_out_of_wifi_finishes_its_order_and_takes_the_next_when_back(
         )
         wifi.cut()
         # Out of wifi: it drives its released order to the end, alone.
-        _until(lambda: _remembered(jobs) == {"station": "Nicol"}, 300, "the robot at Nicol", tmp_path)
+        at_nicol = {"station": "Nicol", "behind": None, "ahead": None}
+        _until(lambda: _remembered(jobs) == at_nicol, 300, "the robot at Nicol", tmp_path)
+        # It was out of wifi all along: the dispatcher has not heard it deliver.
+        assert _request_states(database) == ["underway"]
         # A request made while it is away waits for it (the dispatcher heard its last will) ...
         _add(db, "Nicol", "CTTC")
         time.sleep(3.0)

@@ -401,6 +401,29 @@ def test_commands_sent_while_closed_arrive_on_the_next_connect(
     ]
 
 
+def test_a_dispatchers_order_sent_while_the_robot_is_away_arrives_when_it_is_back(
+    broker: Mosquitto, links: Links, watchers: Watchers
+) -> None:
+    """Out of wifi, or restarting: the broker keeps the order (QoS 1, the robot's persistent
+    session) and the robot takes it on its next connect; its VDA 5050 state, kept meanwhile, is
+    published then, retained."""
+    first = online_link(links, broker)
+    first.close()
+    order_topic = vda5050.topic(vda5050.MANUFACTURER, ROBOT, "order")
+    dispatcher = watchers(broker)
+    dispatcher.publish(order_topic, '{"orderId": "while-away"}')
+    dispatcher.close()
+    second = links(broker.port)
+    second.publish_fleet("state", b'{"orderId": "", "kept": true}')  # kept, and published once online
+    wait_until(lambda: second.online, 5, "the link to come online")
+    taken: list[tuple[str, bytes]] = []
+    wait_until(lambda: taken.extend(second.fleet_messages()) or bool(taken), 5, "the order")
+    assert taken == [("order", b'{"orderId": "while-away"}')]
+    state_topic = vda5050.topic(vda5050.MANUFACTURER, ROBOT, "state")
+    late = watchers(broker, [state_topic]).wait_for(state_topic)
+    assert late.retain and late.json() == {"orderId": "", "kept": True}
+
+
 @pytest.mark.slow
 def test_the_link_reconnects_after_the_broker_restarts(
     broker: Mosquitto, links: Links, watchers: Watchers, caplog: pytest.LogCaptureFixture
