@@ -86,10 +86,12 @@ class Service:
         ir_profile: IrProfile | None = None,
         recorder: Recorder | None = None,
         wall: Callable[[], float] = time.time,
+        namespace: str = "",
     ) -> None:
         """``ir_profile`` is the sensor model the robot's readings follow (default the config's);
         ``recorder`` writes the runs' ticks (``mailbot run --record``, replayed by ``mailbot dash``);
-        ``wall`` gives the Unix time the messages are stamped with."""
+        ``wall`` gives the Unix time the messages are stamped with; ``namespace`` keeps this
+        robot's blackboard apart from other services' in the process (``build_stack``)."""
         self.robot = robot
         self.clock = clock
         self.config = config
@@ -99,7 +101,13 @@ class Service:
         self.place = at
         remember_place(jobs, at)
         self.stack = build_stack(
-            robot, clock, tree_context(tmap, config), config, ir_profile=ir_profile, recorder=recorder
+            robot,
+            clock,
+            tree_context(tmap, config),
+            config,
+            ir_profile=ir_profile,
+            recorder=recorder,
+            namespace=namespace,
         )
         self.runner = self.stack.runner
         self.perception = self.stack.perception
@@ -132,6 +140,8 @@ class Service:
         self._fleet_driving = False
         self._recover()
         self._tree_shown: object = None
+        self._status_of: tuple[object, int] = (None, -1)  # the tree and tick the statuses are of
+        self._status: tuple[str, str | None] = ("", None)
 
     # ------------------------------------------------------------------ the tick
 
@@ -512,7 +522,12 @@ class Service:
         if root is not self._tree_shown:  # each run has a tree of its own
             self._tree_shown = root
             self.reporter.tree(now, snapshot.shape(root))
-        self.reporter.tree_status(now, snapshot.statuses(root), snapshot.tip_name(root))
+        if root is not self._status_of[0] or self.runner.ticks != self._status_of[1]:
+            # Statuses change only when the tree ticks: between runs it stands still, and walking
+            # it every 15 ms for the same string was a quarter of an idle robot's time.
+            self._status_of = (root, self.runner.ticks)
+            self._status = (snapshot.statuses(root), snapshot.tip_name(root))
+        self.reporter.tree_status(now, *self._status)
         if not self.reporter.telemetry_due(now):
             return
         pose = self.localiser.pose

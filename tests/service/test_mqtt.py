@@ -180,6 +180,7 @@ def deliver(request_id: str, to: str = "ML") -> str:
 def test_connection_is_retained_online(broker: Mosquitto, links: Links, watchers: Watchers) -> None:
     link = online_link(links, broker)
     assert link.online
+    watchers(broker, [CONNECTION]).wait_for(CONNECTION)  # it has reached the broker (live or retained)
     # A dashboard that subscribes afterwards gets the retained message at once.
     message = watchers(broker, [CONNECTION]).wait_for(CONNECTION)
     assert message.retain

@@ -1,0 +1,42 @@
+"""``mailbot bench shift`` (mailbot/bench/shift.py): the day's requests come from the seed, and a
+short day with two robots under the dispatcher delivers what it is asked."""
+
+from __future__ import annotations
+
+import pytest
+
+from mailbot.bench.shift import ShiftPlan, arrivals, run_shift
+from mapping import store
+
+STATIONS = ["A", "B", "C", "D"]
+
+
+def test_requests_arrive_as_a_poisson_process_from_the_seed() -> None:
+    plan = ShiftPlan(robots=1, hours=100.0, requests_per_hour=10.0, seed=3)
+    day = arrivals(plan, STATIONS)
+    assert day == arrivals(plan, STATIONS)
+    assert day != arrivals(ShiftPlan(robots=1, hours=100.0, requests_per_hour=10.0, seed=4), STATIONS)
+    assert 1000 - 3 * 32 < len(day) < 1000 + 3 * 32  # mean 1000, sd √1000
+    times = [t for t, _, _ in day]
+    assert times == sorted(times) and times[0] > 0 and times[-1] < 100 * 3600
+    assert all(a != b and {a, b} <= set(STATIONS) for _, a, b in day)
+    assert arrivals(ShiftPlan(robots=1, hours=8.0, requests_per_hour=0.0), STATIONS) == []
+
+
+@pytest.mark.slow
+def test_a_short_day_with_two_robots_delivers_every_request() -> None:
+    """The robots start on the first two docks (Canal, Mackenzie/Minto); short hops near them, so
+    that the day is a few simulated minutes. The second request comes while the first robot is
+    busy: the other takes it."""
+    tmap = store.load("carleton").require_valid()
+    plan = ShiftPlan(robots=2, hours=0.05, requests_per_hour=0.0, seed=2, dwell_s=5.0)
+    report = run_shift(tmap, plan, requests=[(1.0, "Canal", "UC"), (20.0, "Nicol", "Canal")])
+    assert report["requests"] == 2
+    assert report["states"] == {"delivered": report["requests"]}
+    assert report["robot_contacts"] == 0 and report["collisions"] == 0
+    assert report["robots_stranded"] == 0
+    assert (
+        report["delivery_s"]["p50"] is not None and report["delivery_s"]["max"] >= report["delivery_s"]["p50"]
+    )
+    assert [r["delivered"] for r in report["per_robot"]] == [1, 1]
+    assert all(0.0 <= r["utilisation"] <= 1.0 for r in report["per_robot"])
