@@ -167,6 +167,11 @@ def _run(args: argparse.Namespace) -> int:
     if args.sim and remembered is not None and remembered.station is None:
         remembered = Place(station=remembered.behind)  # a simulated robot starts at a station
     place = remembered or Place(station=home)
+    if args.sim and place.station is not None and not tmap.junctions[place.station].dock:
+        # The simulated robot stands down the station's first hallway: the service must know which.
+        from mailbot.sim.station import station_facing
+
+        place = Place(station=place.station, facing=station_facing(tmap, place.station))
     clock = SimClock() if args.fast else MonotonicClock()
     robot: Robot
     closers = []

@@ -24,17 +24,24 @@ PLACE_KEY = "place"
 
 @dataclass(frozen=True, slots=True)
 class Place:
-    """Where the robot is between runs: at a station, or in a hallway facing ``ahead``."""
+    """Where the robot is between runs: at a station, or in a hallway facing ``ahead``. At a
+    station with no dock, ``facing`` is the neighbour whose hallway's lane it stands in, facing
+    down it, when that is known (a simulated robot put there); None: in the lane of its first
+    run's first hallway, as a person puts it."""
 
     station: str | None = None
     behind: str | None = None
     ahead: str | None = None
+    facing: str | None = None
 
     def describe(self) -> str:
-        return self.station or f"between {self.behind} and {self.ahead}"
+        if self.station is not None:
+            return self.station + (f" (facing {self.facing})" if self.facing else "")
+        return f"between {self.behind} and {self.ahead}"
 
     def to_json(self) -> dict[str, str | None]:
-        return {"station": self.station, "behind": self.behind, "ahead": self.ahead}
+        saved = {"station": self.station, "behind": self.behind, "ahead": self.ahead}
+        return saved | ({"facing": self.facing} if self.facing else {})
 
     @classmethod
     def from_json(cls, value: Any, tmap: TunnelMap) -> Place | None:
@@ -43,7 +50,9 @@ class Place:
             return None
         station, behind, ahead = (value.get(k) for k in ("station", "behind", "ahead"))
         if isinstance(station, str) and station in tmap.junctions:
-            return cls(station=station)
+            facing = value.get("facing")
+            known = isinstance(facing, str) and tmap.junctions[station].side_towards(facing) is not None
+            return cls(station=station, facing=facing if known else None)
         if (
             isinstance(behind, str)
             and isinstance(ahead, str)

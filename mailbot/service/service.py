@@ -377,11 +377,14 @@ class Service:
 
     def _place_pose(self, route: Route) -> None:
         """The map pose at the start of the first run: on the station's dock when the robot is on
-        its contacts, else in the lane of the route's first hallway."""
+        its contacts, else in the lane of the hallway it was said to face (``Place.facing``), else
+        of the route's first hallway."""
         ctx = self.stack.ctx
         docked = self.frame is not None and self.frame.base.home_base
+        place = self.place
+        ahead = place.facing if place.station == route.path[0] and place.facing else route.path[1]
         pose = (dock_start(ctx.map, ctx.geometry, route.path[0]) if docked else None) or (
-            ctx.geometry.station_start(route.path[0], route.path[1], ctx.lane_offset_m)
+            ctx.geometry.station_start(route.path[0], ahead, ctx.lane_offset_m)
         )
         self.stack.place(pose)
         self._pose_known = True

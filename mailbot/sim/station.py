@@ -37,12 +37,17 @@ def robot_at_station(
     world = World(tmap)
     start = dock_start(tmap, world.geometry, junction.id)
     if start is None:
-        towards = next(
-            (n for _, n in junction.neighbours() if tmap.junctions[n].position is not None),
-            None,
-        )
-        if towards is None:
-            raise MailbotError(f"junction {junction.id!r} has no placed neighbour to start towards")
+        towards = station_facing(tmap, junction.id)
         ctx = tree_context(tmap, config or Config(), world.geometry)
         start = world.geometry.station_start(junction.id, towards, ctx.lane_offset_m)
     return SimRobot(world, clock, np.random.default_rng(seed), start=start, noise=noise, config=config)
+
+
+def station_facing(tmap: TunnelMap, station: str) -> str:
+    """The neighbour down whose hallway :func:`robot_at_station` faces a robot at a station
+    without a dock (the first placed one): what the service must be told (``Place.facing``)."""
+    junction = tmap.junction_strict(station)
+    towards = next((n for _, n in junction.neighbours() if tmap.junctions[n].position is not None), None)
+    if towards is None:
+        raise MailbotError(f"junction {junction.id!r} has no placed neighbour to start towards")
+    return towards

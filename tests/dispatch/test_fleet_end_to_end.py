@@ -89,8 +89,7 @@ def test_ten_requests_across_two_robots_through_the_broker_are_all_delivered(
     tmp_path: Path, secure: Mosquitto, pki: Pki, processes: list[subprocess.Popen[bytes]]
 ) -> None:
     db = f"sqlite:///{tmp_path / 'dispatch.sqlite3'}"
-    # Robertson has one hallway and Canal a dock: a robot started there stands where the service
-    # takes it to be (a station with several hallways is ambiguous: see docs/service.md).
+    # A dead end and a dock: the first orders start the robots from there.
     for robot, at in (("robot-1", "Robertson"), ("robot-2", "Canal")):
         service = f'[service]\nrobot_id = "{robot}"\nstation_dwell_s = 5.0\n'
         config = _config(tmp_path, secure, pki, robot, service)

@@ -457,3 +457,36 @@ def test_a_person_in_the_way_shows_as_blocked_until_they_leave(tmap: TunnelMap, 
     sim.world.populate(Standing([]))
     run_until(service, lambda: service.activity is Activity.DELIVERING, 5)
     assert link.states[-1]["activity"] == "delivering"
+
+
+def test_a_place_facing_a_hallway_survives_a_restart_and_a_stale_one_is_dropped(
+    tmap: TunnelMap, jobs: JobStore
+) -> None:
+    from mailbot.service.memory import remember_place, remembered_place
+
+    remember_place(jobs, Place(station="Nicol", facing="Mackenzie/Minto"))
+    assert remembered_place(jobs, tmap) == Place(station="Nicol", facing="Mackenzie/Minto")
+    remember_place(jobs, Place(station="Nicol", facing="Loeb"))  # not a neighbour: not trusted
+    assert remembered_place(jobs, tmap) == Place(station="Nicol")
+    assert Place(station="Nicol").to_json() == {"station": "Nicol", "behind": None, "ahead": None}
+
+
+@pytest.mark.slow
+def test_a_robot_standing_down_another_hallway_of_its_station_still_delivers(
+    tmap: TunnelMap, jobs: JobStore
+) -> None:
+    """At Nicol (three hallways, no dock) the simulated robot stands down the first, towards
+    Mackenzie/Minto; its first job leaves towards Canal. Told which way it faces, the service
+    places its pose there, and the run turns out to the right lane (before, it took the robot to
+    be in Canal's lane and the run failed: could not dock)."""
+    from mailbot.sim.station import station_facing
+
+    assert station_facing(tmap, "Nicol") == "Mackenzie/Minto"
+    clock = SimClock()
+    sim = robot_at_station(tmap, "Nicol", seed=2, clock=clock, noise=SensorNoise.NOMINAL)
+    at = Place(station="Nicol", facing=station_facing(tmap, "Nicol"))
+    service = Service(sim, clock, Config(), tmap, jobs, at=at, link=RecordingLink())
+    job = jobs.add("Canal")
+    run_until(service, lambda: jobs.get(job.id).state in (JobState.DELIVERED, JobState.FAILED), 600)
+    assert jobs.get(job.id).state is JobState.DELIVERED
+    assert sim.collisions == 0
