@@ -93,6 +93,7 @@ class Dispatcher:
     _headers: dict[str, Headers] = field(default_factory=dict)
     _rejected: dict[tuple[int, str], float] = field(default_factory=dict)  # (request, robot) → when
     _cancel_sent: set[int] = field(default_factory=set)  # cancelled assignments told to their robot
+    _pending_out: list[tuple[str, str, bytes]] = field(default_factory=list)  # sent after the commit
 
     # ------------------------------------------------------------------ what robots say
 
@@ -136,6 +137,9 @@ class Dispatcher:
             live = self._live(session, serial)
             if live is not None:
                 self._follow(session, live, report)
+        out, self._pending_out = self._pending_out, []
+        for message in out:
+            self.send(*message)
 
     def _follow(self, session: Session, live: AssignmentRow, report: Report) -> None:
         request = session.get(Request, live.request_id)
@@ -149,6 +153,9 @@ class Dispatcher:
                 ),
                 None,
             )
+            if rejected is None and live.state is AssignmentState.UNDERWAY and _forgot(report):
+                self._carry_on(session, live, request, report)
+                return
             if rejected is not None:
                 self._rejected[(request.id, live.robot_serial)] = self.now()
                 reason = f"rejected: {rejected}"
@@ -307,6 +314,53 @@ class Dispatcher:
             self._sent[assignment.id] = _Sent(order_id, self.now())
             out.append((choice.serial, "order", encode(message)))
             log.info("request %d → %s (%s)", request.id, choice.serial, order_id)
+
+    def _carry_on(self, session: Session, live: AssignmentRow, request: Request, report: Report) -> None:
+        """The robot restarted with the mail on board and lost its order: a new one, from where it
+        stands to the destination, waiting there for the recipient."""
+        at = report.last_node_id
+        order_id = f"{live.order_id}r"
+        if at == request.destination:  # it had arrived: the mail is there for the recipient
+            reason = "the robot restarted at the destination"
+            self._end(
+                session,
+                live,
+                request,
+                ended=AssignmentState.DONE,
+                state=RequestState.DELIVERED,
+                reason=reason,
+            )
+            return
+        path = list(plan(self.tmap, at, request.destination).path)
+        message = order_from_route(
+            route_along(self.tmap, path),
+            self.tmap,
+            order_id=order_id,
+            order_update_id=0,
+            headers=self._headers.setdefault(live.robot_serial, Headers(live.robot_serial)),
+            now=self.now(),
+            wait_at_steps=(len(path) - 1,),
+        )
+        previous = live.order_id
+        live.order_id, live.order_json, live.updated_t = (
+            order_id,
+            encode(message).decode("utf-8"),
+            self._utc(),
+        )
+        self._audit(
+            session,
+            request,
+            "order.resend",
+            {"robot": live.robot_serial, "was": previous, "order": order_id, "from": at},
+        )
+        self._pending_out.append((live.robot_serial, "order", encode(message)))
+        log.info(
+            "robot %s lost order %s with the mail on board: %s from %s",
+            live.robot_serial,
+            previous,
+            order_id,
+            at,
+        )
 
     def _order(self, serial: str, at: str, request: Request, order_id: str) -> dict[str, object]:
         to_origin = [at] if at == request.origin else list(plan(self.tmap, at, request.origin).path)
@@ -493,3 +547,8 @@ def _request_fields(payload: bytes) -> dict[str, str]:
             raise MailbotError(f"request: {name!r} must be 1–{MAX_FIELD_CHARS} printable characters")
         fields[name] = value
     return fields
+
+
+def _forgot(report: Report) -> bool:
+    """The robot holds no order at all: it restarted (the service forgets its order)."""
+    return report.order_id == "" and report.nodes_left == 0 and not _pending(report)

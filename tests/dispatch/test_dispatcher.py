@@ -263,3 +263,32 @@ def test_a_state_on_another_robots_topic_is_refused(database: Database, tmap: Tu
     fleet = Fleet(database, tmap, [robot])
     fleet.dispatcher.on_state("mb-2", robot.state(fleet.t))
     assert fleet.dispatcher.refused == 1 and fleet.dispatcher.robots == {}
+
+
+def test_a_robot_that_restarts_with_the_mail_on_board_gets_what_is_left_of_its_order(
+    database: Database, tmap: TunnelMap
+) -> None:
+    robot = Robot(tmap, "mb-1", "UC")
+    fleet = Fleet(database, tmap, [robot])
+    fleet.report()
+    rid = fleet.request("UC", "Nicol")  # picked up where it stands, via Canal
+    fleet.tick()
+    fleet.tick(20.0)
+    assert fleet.request_state(rid) is RequestState.UNDERWAY
+    stop = robot.agent.next_stop()
+    assert stop is not None and stop.route.path == ("UC", "Canal", "Nicol")
+    robot.agent.passed("Canal")
+    # The service restarts there: it remembers where it is, not its order.
+    robot.agent = FleetAgent(tmap, Headers("mb-1"), dwell_s=20.0, last_node_id="Canal")
+    fleet.tick()
+    resent = json.loads(fleet.sent[-1][2])
+    assert resent["orderId"] == f"request-{rid}-1r"
+    assert [n["nodeId"] for n in resent["nodes"]] == ["Canal", "Nicol"]
+    assert [bool(n["actions"]) for n in resent["nodes"]] == [False, True]  # the recipient's wait only
+    assert robot.drive_to_next_stop(fleet.t) == "Nicol"
+    fleet.tick()
+    fleet.tick(20.0)
+    assert fleet.request_state(rid) is RequestState.DELIVERED
+    assert fleet.actions(rid) == [
+        "request.add", "request.assign", "request.pickup", "order.resend", "request.delivered",
+    ]  # fmt: skip
