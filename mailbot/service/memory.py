@@ -35,9 +35,7 @@ class Place:
     facing: str | None = None
 
     def describe(self) -> str:
-        if self.station is not None:
-            return self.station + (f" (facing {self.facing})" if self.facing else "")
-        return f"between {self.behind} and {self.ahead}"
+        return self.station or f"between {self.behind} and {self.ahead}"
 
     def to_json(self) -> dict[str, str | None]:
         saved = {"station": self.station, "behind": self.behind, "ahead": self.ahead}

@@ -224,9 +224,9 @@ class Service:
                 log.info("order %s cancelled: stopping", self.fleet.tracker.order_id)
                 self._end_run()
         self.fleet.tick(now)
-        if self.run is None and not self.paused and not self.estop and self.jobs.current() is None:
-            stop = self.fleet.next_stop()
-            if stop is not None:
+        if self.run is None and not self.paused and not self.estop:
+            stop = self.fleet.next_stop()  # (cheap; the job file is asked only when a stop is due)
+            if stop is not None and self.jobs.current() is None:
                 log.info(
                     "order %s: to %s via %s", self.fleet.tracker.order_id, stop.node.node_id, stop.route.path
                 )

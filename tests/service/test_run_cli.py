@@ -182,13 +182,15 @@ def test_a_command_sent_while_the_service_was_away_arrives_when_it_reconnects(
     watcher = mqtt.Client(mqtt.CallbackAPIVersion.VERSION2, client_id="watcher")
     watcher.on_message = lambda c, u, m: states.append({"topic": m.topic, **json.loads(m.payload)})
     watcher.connect("127.0.0.1", broker.port)
-    watcher.subscribe("mailbot/v1/robot-1/#", qos=1)
+    watcher.subscribe([("mailbot/v1/robot-1/#", 1), ("uagv/v2/mailbot/robot-1/connection", 1)])
     watcher.loop_start()
     try:
         first = start(args, env, tmp_path / "first.log")
         processes.append(first)
         wait_for(
-            lambda: any(s["topic"].endswith("/connection") and s.get("online") for s in states),
+            lambda: any(
+                s["topic"].endswith("/connection") and s.get("connectionState") == "ONLINE" for s in states
+            ),
             30,
             "the service's connection",
         )
