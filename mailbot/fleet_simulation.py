@@ -35,6 +35,12 @@ from mapping.planner import Route
 from trees.keys import Outcome, OutcomeReason
 
 
+def robot_rng(seed: int, index: int) -> np.random.Generator:
+    """Robot ``index``'s sensor noise in a run of ``seed``: the first robot's is ``simulate()``'s,
+    so a fleet of one drives as a lone robot does."""
+    return np.random.default_rng(seed if index == 0 else [seed, index])
+
+
 @dataclass(slots=True)
 class Member:
     """One robot of the fleet, its stack, and the run it is on (None between runs)."""
@@ -85,7 +91,7 @@ class FleetSimulation:
             robot = SimRobot(
                 self.world,
                 clock,
-                np.random.default_rng(seed if i == 0 else [seed, i]),
+                robot_rng(seed, i),
                 start=start,
                 config=config,
                 noise=noise,

@@ -33,6 +33,7 @@ from mailbot.dispatch.database import open_database
 from mailbot.dispatch.dispatcher import Dispatcher
 from mailbot.dispatch.models import Assignment, AuditEvent, Request, RequestSource, RequestState
 from mailbot.dispatch.requests import add_request
+from mailbot.fleet_simulation import robot_rng
 from mailbot.messages import ChargingState
 from mailbot.runner import PERIOD_S
 from mailbot.service import schema
@@ -192,7 +193,7 @@ def run_shift(
                 robot = SimRobot(
                     world,
                     robot_clock,
-                    np.random.default_rng(plan.seed if i == 0 else [plan.seed, i]),
+                    robot_rng(plan.seed, i),
                     start=start,
                     config=cfg,
                     noise=plan.noise,

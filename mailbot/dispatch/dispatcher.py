@@ -26,6 +26,7 @@ Every change is written with its audit row in one transaction, before anything i
 from __future__ import annotations
 
 import datetime as dt
+import functools
 import json
 import logging
 import time
@@ -500,8 +501,10 @@ class Dispatcher:
         return dt.datetime.fromtimestamp(self.now(), dt.UTC)
 
 
+@functools.lru_cache(maxsize=256)
 def _waits(order_json: str) -> tuple[str, str]:
-    """The actionIds of an order's first and last waitForTrigger: the pickup and the drop-off."""
+    """The actionIds of an order's first and last waitForTrigger: the pickup and the drop-off
+    (asked on every state a robot sends, so each order is parsed once)."""
     try:
         nodes = json.loads(order_json)["nodes"]
     except (ValueError, KeyError, TypeError):
