@@ -62,7 +62,14 @@ class Mosquitto:
         """Use ``text`` as the broker's config, with logging to stdout added (and, as root, the
         current user: mosquitto would switch to the user "mosquitto", who cannot write under tmp)."""
         user = f"user {getpass.getuser()}\n" if os.geteuid() == 0 else ""
+        self.config = text
         self.conf_path.write_text(text + "log_dest stdout\nlog_type all\n" + user)
+
+    def restart_with(self, lines: str) -> None:
+        """Stop, add ``lines`` to the config and start again (sessions kept by persistence)."""
+        self.stop()
+        self.write_config(self.config + lines)
+        self.start()
 
     @property
     def running(self) -> bool:

@@ -25,8 +25,21 @@ from mapping import store
 from tests.service.broker import Mosquitto
 from tests.service.test_mqtt import ROBOT, TOPICS, Watcher, wait_until
 
-#: More commands than the link holds answers for, or parses ahead of the control loop.
-BURST = 2 * MAX_QUEUED_MESSAGES + MAX_PENDING_COMMANDS
+DEPLOYED_BROKER = Path(__file__).parents[2] / "deploy" / "mosquitto" / "mailbot.conf"
+
+
+def broker_queue() -> int:
+    """The shipped broker's ``max_queued_messages``: what it keeps for one client past those in
+    flight. It drops the rest of a burst, and the sender is not told."""
+    for line in DEPLOYED_BROKER.read_text().splitlines():
+        if line.startswith("max_queued_messages "):
+            return int(line.split()[1])
+    raise AssertionError(f"{DEPLOYED_BROKER} no longer sets max_queued_messages")
+
+
+#: More commands than the link holds answers for offline, or parses ahead of the control loop;
+#: fewer than the broker queues for the robot.
+BURST = MAX_QUEUED_MESSAGES + MAX_PENDING_COMMANDS
 
 
 def payload(i: int) -> str:
@@ -45,7 +58,8 @@ def test_every_command_of_a_burst_gets_exactly_one_answer(
     tmp_path: Path, broker: Mosquitto, caplog: pytest.LogCaptureFixture
 ) -> None:
     caplog.set_level(logging.WARNING, logger="mailbot.mqtt")
-    assert BURST > MAX_QUEUED_MESSAGES > HOLD_ACKS_AT
+    assert broker_queue() > BURST > MAX_QUEUED_MESSAGES > HOLD_ACKS_AT
+    broker.restart_with(f"max_queued_messages {broker_queue()}\n")
     tmap = store.load("carleton").require_valid()
     clock = SimClock()
     sim = robot_at_station(tmap, "CTTC", seed=4, clock=clock, noise=SensorNoise.NOMINAL)
