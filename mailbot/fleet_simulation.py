@@ -103,10 +103,11 @@ class FleetSimulation:
             stack.place(start)
             self.members.append(Member(name, robot, stack))
 
-    def start(self, i: int, route: Route, max_speed_mps: float = 0.45) -> None:
-        """Send robot ``i`` along ``route``: a fresh tree, and a time limit from the route."""
+    def start(self, i: int, route: Route, max_speed_mps: float = 0.45, *, dock_at_end: bool = True) -> None:
+        """Send robot ``i`` along ``route``: a fresh tree, and a time limit from the route
+        (``dock_at_end``: ``Runner.start``)."""
         member = self.members[i]
-        member.stack.start(route, max_speed_mps)
+        member.stack.start(route, max_speed_mps, dock_at_end=dock_at_end)
         member.route = route
         member.deadline_t = self.clock.now() + time_limit_s(route, self.world.geometry)
         member._idle_mode = None

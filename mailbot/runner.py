@@ -204,13 +204,14 @@ class Runner:
             self._bb = keys.client("runner", read=READS, write=WRITES)
         self._beacon_junction = self.tmap.beacon_junctions()
 
-    def start(self, route: Route, max_speed: float) -> None:
-        """Begin a run of ``self.tree`` along ``route``: every key at its start (``keys.reset``).
+    def start(self, route: Route, max_speed: float, *, dock_at_end: bool = True) -> None:
+        """Begin a run of ``self.tree`` along ``route``: every key at its start (``keys.reset``);
+        ``dock_at_end`` false ends it at the station even where that has a dock.
         A new tree after a cleared blackboard needs the runner's client registered again, so it
         is, every start."""
         with keys.namespace(self.namespace):
             self._bb = keys.client("runner", read=READS, write=WRITES)
-            keys.reset(route, max_speed)
+            keys.reset(route, max_speed, dock_at_end=dock_at_end)
         self._bumped = False
         self._mode = None
         self.ticks = 0

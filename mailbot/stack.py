@@ -57,10 +57,11 @@ class Stack:
     localiser: Localiser
     runner: Runner
 
-    def start(self, route: Route, max_speed_mps: float) -> None:
-        """Begin a run along ``route``: a new tree, and this stack's blackboard reset for it."""
+    def start(self, route: Route, max_speed_mps: float, *, dock_at_end: bool = True) -> None:
+        """Begin a run along ``route``: a new tree, and this stack's blackboard reset for it
+        (``dock_at_end``: ``Runner.start``)."""
         self.runner.tree = fresh_tree(self.ctx, self.runner.namespace)
-        self.runner.start(route, max_speed_mps)
+        self.runner.start(route, max_speed_mps, dock_at_end=dock_at_end)
 
     def place(self, pose: Placement) -> None:
         """Put the map pose at ``pose`` (where the robot is known to stand)."""

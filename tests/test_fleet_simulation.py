@@ -12,7 +12,7 @@ from mailbot.messages import OiMode
 from mailbot.simulation import simulate
 from mailbot.stack import tree_context
 from mapping import store
-from mapping.geometry import Placement, build_geometry
+from mapping.geometry import Placement, build_geometry, dock_start
 from mapping.model import TunnelMap
 from mapping.planner import Route, plan
 from trees.keys import OutcomeReason
@@ -61,6 +61,28 @@ def test_two_robots_meeting_in_a_hallway_pass_each_other_and_both_deliver() -> N
         assert member.robot.collisions == 0
     assert fleet.world.robot_contacts == 0
     assert 0.5 < fleet.world.min_robot_clearance_m < 2.0  # they did pass each other, lanes apart
+
+
+@pytest.mark.slow
+def test_a_robot_delivering_to_a_station_whose_dock_another_robot_holds_stops_short_of_it() -> None:
+    """Robot 1 on Canal's dock, robot 2 Nicol → Canal. Told to dock there, robot 2 failed, 'could
+    not dock', after three attempts against robot 1 (the fleet's case before startCharging). Told
+    not to, as a delivery order's stop is, it arrives at the station and touches nobody. (It comes
+    within 0.07 m: robot 1 stands in the square, in its way, and it stops for it and says excuse
+    me before it counts as arrived.)"""
+    tmap = carleton()
+    ctx = tree_context(tmap, Config(), build_geometry(tmap))
+    on_dock = dock_start(tmap, ctx.geometry, "Canal")
+    route = plan(tmap, "Nicol", "Canal")
+    assert on_dock is not None
+    fleet = FleetSimulation(tmap, [on_dock, ctx.start_placement(route.path)], seed=3)
+    fleet.start(1, route, dock_at_end=False)
+    assert fleet.run_until_idle(300.0)
+    assert [o.reason for o in fleet.members[1].outcomes] == [OutcomeReason.DELIVERED]
+    assert fleet.world.robot_contacts == 0
+    assert fleet.members[1].robot.collisions == 0
+    assert fleet.world.min_robot_clearance_m > 0.0
+    assert fleet.members[0].robot.truth == on_dock  # not pushed off its dock
 
 
 def _ticked(fleet: FleetSimulation, ticks: int) -> list[Placement]:

@@ -134,7 +134,7 @@ class CheckBattery(py_trees.behaviour.Behaviour):
         self.bb = keys.attach(
             self,
             read=(keys.FRAME, keys.POSE, keys.NOW, *watched),
-            write=_MISSION_KEYS,
+            write=(*_MISSION_KEYS, keys.DOCK_AT_END),
         )
 
     def update(self) -> Status:
@@ -172,8 +172,11 @@ class CheckBattery(py_trees.behaviour.Behaviour):
                 self.feedback_message += f": charging here, at {here}"
             return Status.FAILURE
         detour = route_to_nearest_dock(self.ctx, route, leg, pose)
-        if detour is None or detour.destination == route.destination:
-            return Status.FAILURE  # no dock, or the destination is the nearest: it charges there
+        if detour is None:
+            return Status.FAILURE
+        if detour.destination == route.destination:  # the nearest: it docks there, to charge
+            keys.put(self.bb, keys.DOCK_AT_END, True)
+            return Status.FAILURE
         keys.put(self.bb, keys.DESTINATION, route.destination)
         keys.put(self.bb, keys.BATTERY_STOP, detour.destination)
         keys.put(self.bb, keys.ROUTE, detour)

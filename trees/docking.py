@@ -180,16 +180,21 @@ def _destination(bb: Client) -> str | None:
 
 
 class IsDockDestination(py_trees.behaviour.Behaviour):
-    """Does the route end at a dock? (A dock junction the map gives no dock pose arrives plainly.)"""
+    """Does the route end on a dock? It does where its end has a dock and the run docks there
+    (``DOCK_AT_END``), or the end is a charge stop. (A dock junction the map gives no dock pose
+    arrives plainly.)"""
 
     def __init__(self, ctx: TreeContext, name: str = "IsDockDestination?") -> None:
         super().__init__(name)
         self.ctx = ctx
-        self.bb = keys.attach(self, read=(keys.ROUTE,))
+        self.bb = keys.attach(self, read=(keys.ROUTE, keys.DOCK_AT_END, keys.BATTERY_STOP))
 
     def update(self) -> Status:
         destination = _destination(self.bb)
-        return Status.SUCCESS if destination is not None and destination in self.ctx.docks else Status.FAILURE
+        if destination is None or destination not in self.ctx.docks:
+            return Status.FAILURE
+        docks = keys.get(self.bb, keys.DOCK_AT_END) or keys.get(self.bb, keys.BATTERY_STOP) == destination
+        return Status.SUCCESS if docks else Status.FAILURE
 
 
 class BeginDocking(py_trees.behaviour.Behaviour):

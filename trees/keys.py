@@ -113,6 +113,13 @@ DESTINATION: Key[str | None] = Key(
     ("battery",),
     "where the mail goes, kept while a charge stop has the route",
 )
+DOCK_AT_END: Key[bool] = Key(
+    "/mission/dock_at_end",
+    "bool",
+    ("battery",),
+    "whether a route ending at a dock ends on it (a fleet order's stop that does not charge, "
+    "or another robot's dock, ends at the station)",
+)
 CHARGE_CHECKED: Key[float | None] = Key(
     "/battery/checked_t", "float | None", ("battery",), "when the charge was last held against the route"
 )
@@ -204,6 +211,7 @@ ALL: tuple[Key[Any], ...] = (
     OUTCOME,
     BATTERY_STOP,
     DESTINATION,
+    DOCK_AT_END,
     CHARGE_CHECKED,
     DOCKING,
     UNDOCK,
@@ -371,9 +379,10 @@ def _start(key: Key[T], value: T) -> None:
     Blackboard.set(stored_at(key, _NAMESPACE.get()), value)
 
 
-def reset(route: Route | None, max_speed: float) -> None:
+def reset(route: Route | None, max_speed: float, *, dock_at_end: bool = True) -> None:
     """Every key's start-of-run value, for a run along ``route`` (None: no mission, the tree
-    idles) at ``max_speed``: nothing under way, nothing reported, Full mode, a stop command.
+    idles) at ``max_speed``, docking at its end where that is a dock unless ``dock_at_end`` is
+    false: nothing under way, nothing reported, Full mode, a stop command.
 
     Written through no client (a start is nobody's write), in the current :func:`namespace`:
     ``writers`` are who writes a key during the run. The runner's per-tick inputs (``FRAME`` to
@@ -386,6 +395,7 @@ def reset(route: Route | None, max_speed: float) -> None:
     _start(OUTCOME, None)
     _start(BATTERY_STOP, None)
     _start(DESTINATION, None)
+    _start(DOCK_AT_END, dock_at_end)
     _start(CHARGE_CHECKED, None)
     _start(DOCKING, None)
     _start(UNDOCK, None)

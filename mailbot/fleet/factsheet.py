@@ -7,7 +7,7 @@ import math
 from typing import Any
 
 from mailbot.config import RobotGeometry
-from mailbot.fleet.messages import WAIT_FOR_TRIGGER, InstantActionType
+from mailbot.fleet.messages import START_CHARGING, WAIT_FOR_TRIGGER, InstantActionType
 from mailbot.fleet.validation import MAX_ID_CHARS
 from mailbot.fleet.vda5050 import MAX_PAYLOAD_BYTES, Headers
 
@@ -92,6 +92,12 @@ def factsheet_message(
                 {
                     "actionType": WAIT_FOR_TRIGGER,
                     "actionDescription": "wait at a station while the sender loads or the recipient collects",
+                    "actionScopes": ["NODE"],
+                },
+                {
+                    "actionType": START_CHARGING,
+                    "actionDescription": "dock at a station that has a dock, and charge there; without it a "
+                    "stop at such a station ends in front of the dock",
                     "actionScopes": ["NODE"],
                 },
                 *instant,

@@ -29,6 +29,9 @@ class InstantActionType(StrEnum):
 
 #: The one action this robot performs on a node: wait there for the sender or the recipient.
 WAIT_FOR_TRIGGER = "waitForTrigger"
+#: On a node with a dock: dock there, to charge (VDA 5050's predefined action). Without it a stop
+#: at a station with a dock ends at the station: the dock may be another robot's.
+START_CHARGING = "startCharging"
 
 
 class ErrorLevel(StrEnum):

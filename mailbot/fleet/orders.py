@@ -34,12 +34,14 @@ from itertools import pairwise
 from typing import Any
 
 from mailbot.errors import MailbotError
-from mailbot.fleet.messages import WAIT_FOR_TRIGGER, Edge, Node, Order, StateError
+from mailbot.fleet.messages import START_CHARGING, WAIT_FOR_TRIGGER, Edge, Node, Order, StateError
 from mailbot.fleet.validation import MAX_ID_CHARS, UINT32_MAX
 from mailbot.fleet.vda5050 import Headers, check_order
 from mapping.model import TunnelMap
 from mapping.planner import Route
 
+#: The node actions this robot performs.
+NODE_ACTIONS = (WAIT_FOR_TRIGGER, START_CHARGING)
 #: An order id leaves room in :data:`MAX_ID_CHARS` for the action ids built from it.
 MAX_ORDER_ID_CHARS = MAX_ID_CHARS - len(f"/{WAIT_FOR_TRIGGER}@{UINT32_MAX}")
 
@@ -55,12 +57,15 @@ def order_from_route(
     released_nodes: int | None = None,
     wait_at: Iterable[str] = (),
     wait_at_steps: Iterable[int] = (),
+    charge_at_end: bool = False,
     first_sequence_id: int = 0,
 ) -> dict[str, Any]:
     """The ``order`` message that drives ``route`` on ``tmap`` (module docstring); ``released_nodes``
     defaults to all of them. ``wait_at`` puts a waitForTrigger at every visit of those stations;
     ``wait_at_steps`` at those positions of the route's path only (a pickup at a station the route
-    passes twice). MailbotError, in one line, for arguments that do not fit the route."""
+    passes twice). ``charge_at_end`` puts a startCharging at the last node, which must have a dock:
+    the robot docks there (without it, a stop at a station with a dock ends at the station).
+    MailbotError, in one line, for arguments that do not fit the route."""
     path = route.path
     if not (
         isinstance(order_id, str) and 1 <= len(order_id) <= MAX_ORDER_ID_CHARS and order_id.isprintable()
@@ -91,6 +96,8 @@ def order_from_route(
             raise MailbotError(f"wait_at: {station!r} is not on the route {' → '.join(path)}")
         if not tmap.junction_strict(station).station:
             raise MailbotError(f"wait_at: {station!r} is not a station")
+    if charge_at_end and not tmap.junction_strict(path[-1]).dock:
+        raise MailbotError(f"charge_at_end: {path[-1]!r} has no dock")
     steps = set(wait_at_steps)
     for index in sorted(steps):
         if not 0 <= index < len(path):
@@ -130,6 +137,14 @@ def order_from_route(
                 {
                     "actionType": WAIT_FOR_TRIGGER,
                     "actionId": f"{order_id}/{WAIT_FOR_TRIGGER}@{sequence_id}",
+                    "blockingType": "HARD",
+                }
+            )
+        if charge_at_end and i == len(path) - 1:
+            actions.append(
+                {
+                    "actionType": START_CHARGING,
+                    "actionId": f"{order_id}/{START_CHARGING}@{sequence_id}",
                     "blockingType": "HARD",
                 }
             )
@@ -182,11 +197,11 @@ def _unperformable(order: Order, nodes: Iterable[Node], edges: Iterable[Edge]) -
     """A rejection for the first action this robot cannot perform (VDA 5050 §6.6.4.2), or None."""
     for node in nodes:
         for action in node.actions:
-            if action.action_type != WAIT_FOR_TRIGGER:
+            if action.action_type not in NODE_ACTIONS:
                 return _rejected(
                     "orderError",
                     f"node {node.node_id!r} asks for {action.action_type!r:.40}; "
-                    f"the only node action of this robot is {WAIT_FOR_TRIGGER}",
+                    f"this robot's node actions are {' and '.join(NODE_ACTIONS)}",
                     order,
                     ("actionId", action.action_id),
                 )

@@ -21,6 +21,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 from mailbot.fleet.messages import (
+    START_CHARGING,
     WAIT_FOR_TRIGGER,
     ActionState,
     ActionStatus,
@@ -55,10 +56,15 @@ class _Waiting:
 
 @dataclass(frozen=True, slots=True)
 class Stop:
-    """Where the run now due ends, and the order's nodes it drives."""
+    """Where the run now due ends, the order's nodes it drives, and whether it docks there (the
+    node carries ``startCharging``)."""
 
     node: Node
     route: Route
+
+    @property
+    def dock(self) -> bool:
+        return any(a.action_type == START_CHARGING for a in self.node.actions)
 
 
 class FleetAgent:
@@ -121,7 +127,7 @@ class FleetAgent:
                         ActionState(action.action_id, ActionStatus.WAITING, action.action_type),
                     )
             if order.order_id != known:
-                self._start_actions(order.nodes[0], now)
+                self._start_actions(order.nodes[0], now, docked=False)  # (not driven there)
         elif verdict.error is not None:
             self._error(verdict.error)
         return verdict
@@ -194,7 +200,7 @@ class FleetAgent:
         remaining = [n for n in self.tracker.node_states if n.released]
         if not remaining:
             return None
-        stop = next((n for n in remaining if _waits(n)), remaining[-1])
+        stop = next((n for n in remaining if _is_stop(n)), remaining[-1])
         path = [self.tracker.last_node_id, *(n.node_id for n in remaining[: remaining.index(stop) + 1])]
         return Stop(stop, route_along(self.tmap, path))
 
@@ -204,20 +210,27 @@ class FleetAgent:
             self.tracker.node_reached(junction)
             self.changed = True
 
-    def arrived(self, stop: Node, now: float) -> None:
-        """The run to ``stop`` arrived: its node is reached and its waitForTrigger starts."""
+    def arrived(self, stop: Node, now: float, *, docked: bool = False) -> None:
+        """The run to ``stop`` arrived (``docked``: on the dock's contacts): its node is reached,
+        its waitForTrigger starts, and its startCharging is FINISHED, or FAILED off the dock."""
         while self.tracker.node_states and self.tracker.node_states[0].sequence_id <= stop.sequence_id:
-            self._start_actions(self.tracker.node_reached(self.tracker.node_states[0].node_id), now)
+            self._start_actions(self.tracker.node_reached(self.tracker.node_states[0].node_id), now, docked)
         self.changed = True
 
-    def _start_actions(self, node: Node, now: float) -> None:
-        """At ``node``: its waitForTrigger runs for the dwell."""
+    def _start_actions(self, node: Node, now: float, docked: bool) -> None:
+        """At ``node``: its waitForTrigger runs for the dwell; its startCharging is done or not."""
         for action in node.actions:
             if action.action_type == WAIT_FOR_TRIGGER:
                 self._actions[action.action_id] = ActionState(
                     action.action_id, ActionStatus.RUNNING, action.action_type
                 )
                 self._waiting = _Waiting(action.action_id, node.node_id, now + self.dwell_s)
+            elif action.action_type == START_CHARGING:
+                status = ActionStatus.FINISHED if docked else ActionStatus.FAILED
+                result = "on the dock" if docked else "could not dock"
+                self._actions[action.action_id] = ActionState(
+                    action.action_id, status, action.action_type, result
+                )
 
     def failed(self, reason: str) -> None:
         """The run to the next stop failed (timeout, lost wall): the robot stops, and says why."""
@@ -278,7 +291,20 @@ class FleetAgent:
                 )
 
     def _stops_at_stations(self, order: Order) -> Verdict | None:
-        for node in (order.decision_point, *(n for n in order.nodes if _waits(n))):
+        for node in order.nodes:
+            junction = self.tmap.junctions.get(node.node_id)
+            charges = any(a.action_type == START_CHARGING for a in node.actions)
+            if charges and (junction is None or not junction.dock):
+                return Verdict(
+                    Outcome.REJECTED,
+                    f"order {order.order_id!r}: node {node.node_id!r} asks for startCharging but has no dock",
+                    StateError(
+                        "orderError",
+                        f"node {node.node_id!r} has no dock to charge on",
+                        references=(("orderId", order.order_id), ("nodeId", node.node_id)),
+                    ),
+                )
+        for node in (order.decision_point, *(n for n in order.nodes if _is_stop(n))):
             junction = self.tmap.junctions.get(node.node_id)
             if junction is None or not junction.station:
                 return Verdict(
@@ -293,5 +319,6 @@ class FleetAgent:
         return None
 
 
-def _waits(node: Node) -> bool:
-    return any(a.action_type == WAIT_FOR_TRIGGER for a in node.actions)
+def _is_stop(node: Node) -> bool:
+    """A run ends at a node that waits for the trigger or charges."""
+    return any(a.action_type in (WAIT_FOR_TRIGGER, START_CHARGING) for a in node.actions)

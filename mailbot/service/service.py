@@ -40,6 +40,7 @@ from mapping.geometry import dock_start
 from mapping.model import TunnelMap
 from mapping.planner import Route, plan, plan_from_hallway
 from trees import snapshot
+from trees.keys import OutcomeReason
 
 log = logging.getLogger("mailbot.service")
 
@@ -230,7 +231,7 @@ class Service:
                 log.info(
                     "order %s: to %s via %s", self.fleet.tracker.order_id, stop.node.node_id, stop.route.path
                 )
-                self._start_run(stop.route, job=None, stop=stop.node)
+                self._start_run(stop.route, job=None, stop=stop.node, dock_at_end=stop.dock)
 
     def _follow_job_file(self) -> None:
         """Take what another process (``mailbot jobs cancel|resume``) did to the current job."""
@@ -363,10 +364,12 @@ class Service:
         self._event("job", {"job": job.as_dict(), "path": list(route.path)})
         self._start_run(route, job=job.id)
 
-    def _start_run(self, route: Route, job: int | None, stop: Node | None = None) -> None:
+    def _start_run(
+        self, route: Route, job: int | None, stop: Node | None = None, *, dock_at_end: bool = True
+    ) -> None:
         if not self._pose_known:
             self._place_pose(route)
-        self.stack.start(route, self.config.service.max_speed_mps)
+        self.stack.start(route, self.config.service.max_speed_mps, dock_at_end=dock_at_end)
         if len(route.path) > 1:  # the robot leaves its station: a restart would find it in this hallway
             remember_place(self.jobs, Place(behind=route.path[0], ahead=route.path[1]))
         self.runner.estop = self.estop
@@ -416,7 +419,8 @@ class Service:
             self._close_job(run, delivered=outcome.delivered, reason=outcome.text)
             if run.stop is not None:
                 if outcome.delivered:
-                    self.fleet.arrived(run.stop, self.clock.now())
+                    docked = outcome.reason is OutcomeReason.DOCKED
+                    self.fleet.arrived(run.stop, self.clock.now(), docked=docked)
                 else:
                     self.fleet.failed(f"the run to {run.stop.node_id} failed: {outcome.text}")
 

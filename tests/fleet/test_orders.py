@@ -110,6 +110,21 @@ def test_a_station_to_wait_at_gets_a_hard_wait_for_trigger_with_a_unique_id() ->
     assert build(route(), wait_at=("Library", "Steacie")) == message  # built again: the same ids
 
 
+def test_a_charge_at_the_end_is_a_hard_start_charging_on_the_last_node_after_its_wait() -> None:
+    to_dock = plan(carleton(), "Nicol", "Canal")  # Canal has a dock
+    message = build(to_dock, wait_at=("Canal",), charge_at_end=True)
+    assert_valid("order", message)
+    last = message["nodes"][-1]
+    assert [a["actionType"] for a in last["actions"]] == ["waitForTrigger", "startCharging"]
+    assert last["actions"][1] == {
+        "actionType": "startCharging",
+        "actionId": f"job-7/startCharging@{last['sequenceId']}",
+        "blockingType": "HARD",
+    }
+    assert all(a["actionType"] != "startCharging" for n in message["nodes"][:-1] for a in n["actions"])
+    assert parsed(message).nodes[-1].actions[1].action_type == "startCharging"  # the robot takes it
+
+
 @pytest.mark.parametrize(
     ("options", "expected"),
     [
@@ -124,6 +139,7 @@ def test_a_station_to_wait_at_gets_a_hard_wait_for_trigger_with_a_unique_id() ->
         ({"order_id": "a\nb"}, "order_id: must be 1–"),
         ({"order_update_id": -1}, "order_update_id: must be from 0 to 4294967295"),
         ({"first_sequence_id": 2**32 - 2}, "first_sequence_id"),
+        ({"charge_at_end": True}, "charge_at_end: 'Library' has no dock"),
     ],
 )
 def test_arguments_that_do_not_fit_the_route_are_one_line(options: dict[str, Any], expected: str) -> None:
@@ -288,7 +304,8 @@ def test_another_order_after_this_one_is_taken_from_where_the_robot_is() -> None
 
 
 @pytest.mark.parametrize(
-    ("where", "expected"), [("nodes", "the only node action"), ("edges", "no edge actions")]
+    ("where", "expected"),
+    [("nodes", "node actions are waitForTrigger and startCharging"), ("edges", "no edge actions")],
 )
 def test_an_order_asking_for_an_action_this_robot_lacks_is_an_order_error(where: str, expected: str) -> None:
     message = build(route())

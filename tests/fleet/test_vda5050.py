@@ -560,5 +560,9 @@ def test_the_factsheet_validates_and_describes_a_create_2() -> None:
     points = factsheet["agvGeometry"]["envelopes2d"][0]["polygonPoints"]
     assert len(points) >= 8 and min(math.hypot(p["x"], p["y"]) for p in points) > 0.17  # around the disc
     actions = {a["actionType"]: a["actionScopes"] for a in factsheet["protocolFeatures"]["agvActions"]}
-    assert actions == {"waitForTrigger": ["NODE"], **{str(kind): ["INSTANT"] for kind in InstantActionType}}
+    assert actions == {
+        "waitForTrigger": ["NODE"],
+        "startCharging": ["NODE"],
+        **{str(kind): ["INSTANT"] for kind in InstantActionType},
+    }
     assert factsheet["protocolLimits"]["maxStringLens"]["msgLen"] == MAX_PAYLOAD_BYTES

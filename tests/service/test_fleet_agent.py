@@ -30,6 +30,7 @@ def job_order(
     released: int | None = None,
     tmap: TunnelMap | None = None,
     wait: bool = True,
+    charge: bool = False,
 ) -> bytes:
     tmap = tmap or carleton()
     path = [*plan(tmap, start, origin).path, *plan(tmap, origin, destination).path[1:]]
@@ -42,6 +43,7 @@ def job_order(
         now=NOW,
         released_nodes=released,
         wait_at=(origin, destination) if wait else (),
+        charge_at_end=charge,
     )
     return encode(message)
 
@@ -243,3 +245,43 @@ def test_a_failed_run_is_not_driven_again_until_the_dispatcher_says() -> None:
     verdict = a.take_order(job_order(order_id="req-2"), NOW)  # from where it stands: Steacie still
     assert verdict is not None and verdict.outcome is Outcome.ACCEPTED
     assert a.next_stop() is not None
+
+
+@pytest.mark.parametrize("docked", [True, False])
+def test_a_start_charging_node_is_a_stop_that_docks_and_says_whether_it_did(docked: bool) -> None:
+    a = agent("Nicol")
+    verdict = a.take_order(job_order("Nicol", "Nicol", "Canal", charge=True, wait=False), NOW)
+    assert verdict is not None and verdict.outcome is Outcome.ACCEPTED
+    stop = a.next_stop()
+    assert stop is not None and stop.node.node_id == "Canal" and stop.dock
+    a.arrived(stop.node, NOW + 100, docked=docked)
+    [charging] = state(a, NOW + 100)["actionStates"]
+    assert charging["actionType"] == "startCharging"
+    assert charging["actionStatus"] == ("FINISHED" if docked else "FAILED")
+    assert not a.pending and a.next_stop() is None
+
+
+def test_a_delivery_to_a_station_with_a_dock_does_not_dock_there() -> None:
+    a = agent("Nicol")
+    a.take_order(job_order("Nicol", "Nicol", "Canal"), NOW)
+    a.tick(NOW + 20.0)  # the pickup's dwell, where it stands
+    stop = a.next_stop()
+    assert stop is not None and stop.node.node_id == "Canal" and not stop.dock  # the dock may be taken
+
+
+def test_start_charging_where_there_is_no_dock_is_refused() -> None:
+    message = order_from_route(
+        plan(carleton(), "Steacie", "UC"),
+        carleton(),
+        order_id="c-1",
+        order_update_id=0,
+        headers=Headers("dispatcher"),
+        now=NOW,
+        charge_at_end=True,
+    )
+    message["nodes"][0]["actions"] = [dict(message["nodes"][-1]["actions"][0], actionId="c-1/x")]
+    a = agent()
+    verdict = a.take_order(encode(message), NOW)
+    assert verdict is not None and verdict.outcome is Outcome.REJECTED
+    assert "'Steacie' asks for startCharging but has no dock" in verdict.reason
+    assert state(a)["errors"][0]["errorType"] == "orderError"

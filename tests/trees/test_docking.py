@@ -402,6 +402,45 @@ def test_a_destination_without_a_dock_arrives_at_the_station(ctx: TreeContext) -
     assert keys.get(rig.bb, keys.DOCKING) is None
 
 
+def test_a_run_told_not_to_dock_arrives_at_a_dock_stations_square_and_stops(ctx: TreeContext) -> None:
+    """A fleet order's stop at a station with a dock, whose dock is not the robot's to take
+    (``dock_at_end`` false): it stops at the station like any other, and never seeks the dock."""
+    rig = Rig(ctx, create_root(ctx), *hallway_pose(ctx, "J", "E", 3.0))
+    keys.reset(plan(ctx.map, "J", "E"), 0.35, dock_at_end=False)
+    arriving = False
+    for tick in range(3000):
+        cmd = rig.tick()
+        assert keys.get(rig.bb, keys.DOCKING) is None, tick
+        assert not rig.on_contacts(), tick
+        outcome = keys.get(rig.bb, keys.OUTCOME)
+        if outcome is not None:
+            break
+        statuses = {node.name: node.status for node in rig.tree.iterate()}
+        assert statuses["ArriveAtDock"] in (Status.INVALID, Status.FAILURE), tick
+        assert statuses["Docking"] is Status.INVALID, tick
+        arriving = arriving or statuses["ArriveAtStation"] is Status.RUNNING
+    else:
+        raise AssertionError("never arrived")
+    assert arriving  # by the station's own path
+    assert outcome == keys.Outcome(True, keys.OutcomeReason.DELIVERED)
+    assert cmd == ZERO
+    assert keys.get(rig.bb, keys.MODE) is OiMode.FULL
+    assert math.hypot(rig.x - 6.0, rig.y - 0.0) < 1.0  # in E's square, short of the dock at (6, 1)
+
+
+def test_a_charge_stop_docks_even_where_the_run_was_told_not_to(ctx: TreeContext) -> None:
+    rig = Rig(ctx, create_root(ctx), *hallway_pose(ctx, "J", "E", 3.0))
+    keys.reset(plan(ctx.map, "J", "E"), 0.35, dock_at_end=False)
+    keys.put(rig.bb, keys.BATTERY_STOP, "E")
+    keys.put(rig.bb, keys.DESTINATION, "S")
+    for _ in range(3000):
+        rig.tick()
+        if keys.get(rig.bb, keys.DOCKING) is not None:
+            break
+        assert keys.get(rig.bb, keys.OUTCOME) is None
+    assert_statuses(rig.tree, ArriveAtDock=Status.RUNNING, BeginDocking=Status.SUCCESS)
+
+
 def test_the_docking_subtree_alone_plans_staging_by_the_lane(ctx: TreeContext) -> None:
     rig = Rig(ctx, create_docking(ctx), *hallway_pose(ctx, "J", "E", 3.6))
     keys.reset(plan(ctx.map, "J", "E"), 0.35)

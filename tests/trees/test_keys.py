@@ -125,6 +125,7 @@ def test_reset_starts_every_key_but_the_per_tick_inputs(ctx: TreeContext) -> Non
         keys.ROUTE: route,
         keys.LEG: 0,
         keys.MAX_SPEED: 0.3,
+        keys.DOCK_AT_END: True,
         keys.MODE: OiMode.FULL,
         keys.COMMAND: DriveCommand(),
         keys.JUNCTIONS: [],
