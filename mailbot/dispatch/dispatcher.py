@@ -16,6 +16,8 @@ No broker here: the service hands in what arrived (:meth:`Dispatcher.on_state`,
   for any robot.
 - **Cancelling.** A request cancelled while a robot carries it (``mailbot request cancel``) gets
   a ``cancelOrder`` instant action, once.
+- **Charging.** An idle robot low on charge is sent to the nearest free dock, with an order that
+  ends in ``startCharging`` (``mailbot.dispatch.charging``).
 - **Sending again.** An order a robot does not report after ``RESEND_S`` (lost, or the dispatcher
   died between writing the assignment and sending it) is sent again as stored: orders are
   idempotent by (orderId, orderUpdateId).
@@ -36,7 +38,9 @@ from dataclasses import dataclass, field
 from sqlalchemy import func, select
 from sqlalchemy.orm import Session
 
+from mailbot.dispatch import charging
 from mailbot.dispatch.assign import Candidate, choose_robot
+from mailbot.dispatch.charging import ChargeTrip
 from mailbot.dispatch.database import Database
 from mailbot.dispatch.models import Assignment as AssignmentRow
 from mailbot.dispatch.models import AssignmentState, AuditEvent, Request, RequestSource, RequestState
@@ -86,7 +90,11 @@ class Dispatcher:
     send: Send
     now: Callable[[], float] = time.time
     capacity_ah: float = CAPACITY_AH
+    #: An idle robot below this share of a full battery goes to charge (``charging``).
+    charge_below: float = charging.CHARGE_BELOW
     robots: dict[str, RobotView] = field(default_factory=dict)
+    #: Robots on their way to a dock, by serial.
+    trips: dict[str, ChargeTrip] = field(default_factory=dict)
     #: Messages refused (did not parse, or named another robot than their topic).
     refused: int = 0
     _waiting: dict[int, tuple[str, ...]] = field(default_factory=dict)
@@ -95,6 +103,7 @@ class Dispatcher:
     _rejected: dict[tuple[int, str], float] = field(default_factory=dict)  # (request, robot) → when
     _cancel_sent: set[int] = field(default_factory=set)  # cancelled assignments told to their robot
     _pending_out: list[tuple[str, str, bytes]] = field(default_factory=list)  # sent after the commit
+    _dock_failed: dict[tuple[str, str], float] = field(default_factory=dict)  # (robot, dock) → when
 
     # ------------------------------------------------------------------ what robots say
 
@@ -129,6 +138,7 @@ class Dispatcher:
         view = self.robots.setdefault(serial, RobotView(serial))
         view.report = report
         view.online = True  # it speaks, so it is up (its connection message may come later)
+        self._follow_trip(serial, report)
         with self.db.transaction() as session:
             row = self._robot_row(session, serial)
             row.online = True
@@ -232,6 +242,7 @@ class Dispatcher:
             self._cancel(session, out)
             self._assign(session, out)
             self._resend(session, out)
+            self._send_to_charge(session, out)
         for serial, name, payload in out:
             self.send(serial, name, payload)
 
@@ -258,6 +269,7 @@ class Dispatcher:
                     r.online,
                     # Its own order, or a local job under way (driving with no order of ours).
                     r.serial in busy
+                    or r.serial in self.trips
                     or (r.report is not None and (r.report.nodes_left > 0 or r.report.driving)),
                     (r.report.last_node_id or None) if r.report is not None else None,
                     r.report.battery_fraction if r.report is not None else None,
@@ -424,6 +436,75 @@ class Dispatcher:
             self._sent[live.id] = _Sent(live.order_id, now)
             out.append((live.robot_serial, "order", live.order_json.encode()))
             log.info("order %s sent again to %s", live.order_id, live.robot_serial)
+
+    # ------------------------------------------------------------------ charging
+
+    def _send_to_charge(self, session: Session, out: list[tuple[str, str, bytes]]) -> None:
+        """Every idle robot low on charge to the nearest free dock (``charging``)."""
+        busy = {
+            a.robot_serial
+            for a in session.scalars(select(AssignmentRow).where(AssignmentRow.state.in_(LIVE)))
+        }
+        now = self.now()
+        reports = {s: v.report for s, v in self.robots.items() if v.report is not None}
+        docks = charging.docks(self.tmap)
+        for serial, report in sorted(reports.items()):
+            view = self.robots[serial]
+            lost = self.trips.get(serial)
+            if lost is not None and report.order_id != lost.order_id and now - lost.sent_t >= RESEND_S:
+                del self.trips[serial]  # never reported: planned again below if still wanted
+            if not view.online or serial in self.trips:
+                continue
+            if not charging.wants_charge(
+                report, busy=serial in busy, charge_below=self.charge_below, docks_=docks
+            ):
+                continue
+            taken = charging.taken_docks(self.tmap, reports, self.trips.values())
+            free = [
+                d
+                for d in docks
+                if d not in taken
+                and now - self._dock_failed.get((serial, d), -1e18) >= charging.FAILED_HOLD_S
+            ]
+            route = charging.nearest_free_dock(self.tmap, report.last_node_id, free)
+            if route is None:
+                continue
+            order_id = f"charge-{serial}-{now:.0f}"
+            message = order_from_route(
+                route,
+                self.tmap,
+                order_id=order_id,
+                order_update_id=0,
+                headers=self._headers.setdefault(serial, Headers(serial)),
+                now=now,
+                charge_at_end=True,
+            )
+            self.trips[serial] = ChargeTrip(serial, route.destination, order_id, now)
+            out.append((serial, "order", encode(message)))
+            log.info(
+                "robot %s at %.0f %% to charge at %s (%s)",
+                serial,
+                100 * report.battery_fraction,
+                route.destination,
+                order_id,
+            )
+
+    def _follow_trip(self, serial: str, report: Report) -> None:
+        trip = self.trips.get(serial)
+        if trip is None:
+            return
+        rejected = any(
+            kind.startswith("order") and order == trip.order_id for kind, _, order in report.errors
+        )
+        failed = any(kind == "runFailed" and order == trip.order_id for kind, _, order in report.errors)
+        outcome = charging.trip_outcome(trip, report)
+        if outcome is ActionStatus.FINISHED:
+            del self.trips[serial]
+            log.info("robot %s charging at %s", serial, trip.dock)
+        elif outcome is ActionStatus.FAILED or rejected or failed:
+            del self.trips[serial]
+            self._dock_failed[(serial, trip.dock)] = self.now()
+            log.warning("robot %s could not charge at %s", serial, trip.dock)
 
     # ------------------------------------------------------------------ helpers
 

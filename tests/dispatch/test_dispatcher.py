@@ -37,6 +37,7 @@ class Robot:
         self.serial = serial
         self.agent = FleetAgent(tmap, Headers(serial), dwell_s=20.0, last_node_id=at)
         self.battery = battery
+        self.charging = False
         self.orders: list[dict[str, Any]] = []
 
     def take(self, name: str, payload: bytes, now: float) -> None:
@@ -50,17 +51,20 @@ class Robot:
 
     def state(self, now: float) -> bytes:
         message = self.agent.state(
-            now, battery_percent=self.battery, charging=False, driving=False, estop=False
+            now, battery_percent=self.battery, charging=self.charging, driving=False, estop=False
         )
         assert_valid("state", message)
         return encode(message)
 
-    def drive_to_next_stop(self, now: float) -> str:
+    def drive_to_next_stop(self, now: float, *, docked: bool = True) -> str:
+        """Drive the stop now due; where it asks to dock, dock (``docked``) or fail to."""
         stop = self.agent.next_stop()
         assert stop is not None
         for junction in stop.route.path[1:-1]:
             self.agent.passed(junction)
-        self.agent.arrived(stop.node, now)
+        on_dock = stop.dock and docked
+        self.agent.arrived(stop.node, now, docked=on_dock)
+        self.charging = on_dock
         return stop.node.node_id
 
 
@@ -157,6 +161,7 @@ def test_a_request_goes_to_the_nearest_free_robot_and_is_followed_to_delivery(
 
 def test_with_no_robot_able_a_request_waits_and_says_why_once(database: Database, tmap: TunnelMap) -> None:
     flat = Robot(tmap, "mb-1", "UC", battery=5.0)
+    flat.charging = True  # on UC's dock (off it, it would be sent to one)
     fleet = Fleet(database, tmap, [flat])
     rid = fleet.request("Canal", "Nicol")
     for _ in range(5):

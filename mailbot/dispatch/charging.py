@@ -1,0 +1,99 @@
+"""Which robot goes to charge, and at which dock: the dispatcher's charging rule (issue 15).
+
+A robot is sent to charge when it is *idle* (online, heard from, no request's order, nothing left
+to drive, not driving, no charge trip under way) and its charge is below ``charge_below`` of a full
+battery, and it is not on a dock already. It goes to the nearest *free* dock by the map's hallways,
+with an order whose last node carries ``startCharging`` (docs/fleet.md): the robot docks there. It
+stays on the dock, charging, until a request needs it; ``choose_robot`` takes it once its charge
+covers the trip (it undocks as its next run starts).
+
+A dock is taken while a robot stands at its junction charging, and while a charge trip is on its
+way to it. A dock whose docking failed for a robot is not offered to that robot again for
+``FAILED_HOLD_S``. Without a free dock the robot waits where it is and is offered one as soon as a
+dock frees. Ties between docks go to the one first in the map's order, so the choice is a function
+of its inputs.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterable, Mapping
+from dataclasses import dataclass
+
+from mailbot.fleet.messages import START_CHARGING, ActionStatus
+from mailbot.fleet.vda5050 import Report
+from mapping.errors import MapError
+from mapping.model import TunnelMap
+from mapping.planner import Route, plan
+from trees.battery import path_m
+
+#: An idle robot below this share of a full battery goes to a dock.
+CHARGE_BELOW = 0.6
+#: A dock a robot failed to dock at is not offered to it again for this long (seconds).
+FAILED_HOLD_S = 600.0
+
+
+@dataclass(frozen=True, slots=True)
+class ChargeTrip:
+    """A robot sent to a dock: the order that takes it there, and when it was sent."""
+
+    serial: str
+    dock: str
+    order_id: str
+    sent_t: float
+
+    @property
+    def action_id(self) -> str:
+        """The startCharging's actionId prefix (``order_from_route`` names it by the order)."""
+        return f"{self.order_id}/{START_CHARGING}@"
+
+
+def docks(tmap: TunnelMap) -> tuple[str, ...]:
+    """The map's junctions with a dock, in the map's order."""
+    return tuple(j for j, junction in tmap.junctions.items() if junction.dock)
+
+
+def wants_charge(report: Report, *, busy: bool, charge_below: float, docks_: Iterable[str]) -> bool:
+    """Idle, below ``charge_below``, and not charging on a dock."""
+    if busy or report.nodes_left > 0 or report.driving or not report.last_node_id:
+        return False
+    if report.charging and report.last_node_id in set(docks_):
+        return False
+    return report.battery_fraction < charge_below
+
+
+def taken_docks(
+    tmap: TunnelMap, reports: Mapping[str, Report], trips: Iterable[ChargeTrip]
+) -> frozenset[str]:
+    """Docks a robot charges at, or a charge trip is on its way to."""
+    at_docks = set(docks(tmap))
+    held = {r.last_node_id for r in reports.values() if r.charging and r.last_node_id in at_docks}
+    return frozenset(held | {t.dock for t in trips})
+
+
+def nearest_free_dock(tmap: TunnelMap, at: str, free: Iterable[str]) -> Route | None:
+    """The route from ``at`` to the nearest of ``free`` by the map's hallways (None: none can be
+    reached). A dock at ``at`` itself is left out: an order's first node is where the robot
+    stands, so it cannot be driven to (and a robot there off the dock gets the next nearest)."""
+    best: tuple[float, int, Route] | None = None
+    order = {j: i for i, j in enumerate(tmap.junctions)}
+    for dock in free:
+        if dock == at:
+            continue
+        try:
+            route = plan(tmap, at, dock)
+        except MapError:
+            continue
+        key = (path_m(tmap, route.path), order[dock], route)
+        if best is None or key[:2] < best[:2]:
+            best = key
+    return best[2] if best is not None else None
+
+
+def trip_outcome(trip: ChargeTrip, report: Report) -> ActionStatus | None:
+    """FINISHED once the robot is on the dock, FAILED if its docking failed; None while under way."""
+    if report.order_id != trip.order_id:
+        return None
+    for action_id, status in report.actions.items():
+        if action_id.startswith(trip.action_id) and status in (ActionStatus.FINISHED, ActionStatus.FAILED):
+            return status
+    return None
