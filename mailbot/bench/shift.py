@@ -65,6 +65,8 @@ class ShiftPlan:
     seed: int = 0
     noise: SensorNoise = SensorNoise.NOMINAL
     dwell_s: float = 20.0
+    #: Each robot's charge at the start of the day (a share of a full battery).
+    charge_fraction: float = 1.0
 
 
 class _Link:
@@ -197,6 +199,7 @@ def run_shift(
                     start=start,
                     config=cfg,
                     noise=plan.noise,
+                    charge_fraction=plan.charge_fraction,
                 )
                 jobs = JobStore.open(Path(tmp) / f"{serial}.sqlite", now=wall)
                 stores.append(jobs)
@@ -318,6 +321,7 @@ def _report(
                 "utilisation": round(m.busy_s / day_s, 3) if day_s > 0 else None,
                 "charging_s": round(m.charging_s, 1),
                 "battery_fraction": round(charge, 3) if charge is not None else None,
+                "on_dock": bool(on_dock),
                 "stranded": bool(stranded),
                 "collisions": m.robot.collisions,
                 "person_contacts": m.robot.person_contacts,

@@ -1,11 +1,12 @@
 """Which robot goes to charge, and at which dock: the dispatcher's charging rule (issue 15).
 
-A robot is sent to charge when it is *idle* (online, heard from, no request's order, nothing left
-to drive, not driving, no charge trip under way) and its charge is below ``charge_below`` of a full
-battery, and it is not on a dock already. It goes to the nearest *free* dock by the map's hallways,
-with an order whose last node carries ``startCharging`` (docs/fleet.md): the robot docks there. It
-stays on the dock, charging, until a request needs it; ``choose_robot`` takes it once its charge
-covers the trip (it undocks as its next run starts).
+A robot is sent to charge when it has been *idle* (online, heard from, no request's order, nothing
+left to drive, not driving, no charge trip under way), below ``charge_below`` of a full battery and
+not charging on a dock, for ``IDLE_BEFORE_S``: a request that comes meanwhile takes it as it is,
+and a robot that has just started on its dock has time to say it charges. It goes to the nearest
+*free* dock by the map's hallways, with an order whose last node carries ``startCharging``
+(docs/fleet.md): the robot docks there. It stays on the dock, charging, until a request needs
+it; ``choose_robot`` takes it once its charge covers the trip (it undocks as its next run starts).
 
 A dock is taken while a robot stands at its junction charging, and while a charge trip is on its
 way to it. A dock whose docking failed for a robot is not offered to that robot again for
@@ -28,6 +29,8 @@ from trees.battery import path_m
 
 #: An idle robot below this share of a full battery goes to a dock.
 CHARGE_BELOW = 0.6
+#: How long a robot must have wanted charge, idle, before it is sent (seconds).
+IDLE_BEFORE_S = 30.0
 #: A dock a robot failed to dock at is not offered to it again for this long (seconds).
 FAILED_HOLD_S = 600.0
 

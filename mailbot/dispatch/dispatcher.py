@@ -104,6 +104,7 @@ class Dispatcher:
     _cancel_sent: set[int] = field(default_factory=set)  # cancelled assignments told to their robot
     _pending_out: list[tuple[str, str, bytes]] = field(default_factory=list)  # sent after the commit
     _dock_failed: dict[tuple[str, str], float] = field(default_factory=dict)  # (robot, dock) → when
+    _low_since: dict[str, float] = field(default_factory=dict)  # robot → idle and low since when
 
     # ------------------------------------------------------------------ what robots say
 
@@ -458,6 +459,9 @@ class Dispatcher:
             if not charging.wants_charge(
                 report, busy=serial in busy, charge_below=self.charge_below, docks_=docks
             ):
+                self._low_since.pop(serial, None)
+                continue
+            if now - self._low_since.setdefault(serial, now) < charging.IDLE_BEFORE_S:
                 continue
             taken = charging.taken_docks(self.tmap, reports, self.trips.values())
             free = [
@@ -480,6 +484,7 @@ class Dispatcher:
                 charge_at_end=True,
             )
             self.trips[serial] = ChargeTrip(serial, route.destination, order_id, now)
+            self._low_since.pop(serial, None)
             out.append((serial, "order", encode(message)))
             log.info(
                 "robot %s at %.0f %% to charge at %s (%s)",

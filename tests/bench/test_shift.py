@@ -40,3 +40,21 @@ def test_a_short_day_with_two_robots_delivers_every_request() -> None:
     )
     assert [r["delivered"] for r in report["per_robot"]] == [1, 1]
     assert all(0.0 <= r["utilisation"] <= 1.0 for r in report["per_robot"])
+
+
+@pytest.mark.slow
+def test_a_robot_low_after_a_delivery_is_sent_to_a_dock_and_charges_there() -> None:
+    """One robot on Canal's dock at half charge takes Canal → Nicol (the trip needs less). At
+    Nicol, idle below 60 %, the dispatcher sends it to the nearest free dock, Canal again, with a
+    startCharging: it docks and takes charge before the day ends."""
+    tmap = store.load("carleton").require_valid()
+    plan = ShiftPlan(robots=1, hours=0.3, requests_per_hour=0.0, seed=2, dwell_s=5.0, charge_fraction=0.5)
+    report = run_shift(tmap, plan, requests=[(1.0, "Canal", "Nicol")])
+    assert report["states"] == {"delivered": 1}
+    [robot] = report["per_robot"]
+    assert robot["on_dock"] and robot["charging_s"] > 0
+    orders = [(a, b) for a, b, what in robot["spans"] if what == "order"]
+    charges = [(a, b) for a, b, what in robot["spans"] if what == "charging"]
+    assert len(orders) == 2  # the request's order, then the trip to the dock
+    assert charges and charges[-1][0] >= orders[-1][0]  # charging after it reached the dock
+    assert report["robot_contacts"] == 0 and report["collisions"] == 0 and report["robots_stranded"] == 0

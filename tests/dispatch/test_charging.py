@@ -19,6 +19,12 @@ def orders_to(fleet: Fleet, serial: str) -> list[dict[str, object]]:
     return [json.loads(p) for s, name, p in fleet.sent if s == serial and name == "order"]
 
 
+def idle_a_while(fleet: Fleet) -> None:
+    """Long enough idle and low to be sent: the first state, then IDLE_BEFORE_S later."""
+    fleet.tick()
+    fleet.tick(charging.IDLE_BEFORE_S)
+
+
 def last_node(order: dict[str, object]) -> dict[str, object]:
     nodes = order["nodes"]
     assert isinstance(nodes, list)
@@ -41,7 +47,7 @@ def test_an_idle_robot_low_on_charge_docks_at_the_nearest_free_dock_and_stays_un
 ) -> None:
     low = Robot(tmap, "mb-1", "Nicol", battery=40.0)
     fleet = Fleet(database, tmap, [low])
-    fleet.tick()
+    idle_a_while(fleet)
     [order] = orders_to(fleet, "mb-1")
     assert [n["nodeId"] for n in order["nodes"]] == ["Nicol", "Canal"]  # type: ignore[index]
     assert [a["actionType"] for a in last_node(order)["actions"]] == ["startCharging"]  # type: ignore[index]
@@ -68,7 +74,7 @@ def test_a_dock_another_robot_charges_at_or_is_sent_to_is_not_offered(
     docked.charging = True  # on Canal's dock: not sent anywhere
     low = Robot(tmap, "mb-2", "Nicol", battery=30.0)
     fleet = Fleet(database, tmap, [docked, low])
-    fleet.tick()
+    idle_a_while(fleet)
     assert orders_to(fleet, "mb-1") == []
     [order] = orders_to(fleet, "mb-2")
     assert last_node(order)["nodeId"] not in ("Canal",)
@@ -78,7 +84,7 @@ def test_a_dock_another_robot_charges_at_or_is_sent_to_is_not_offered(
 def test_two_low_robots_are_not_sent_to_one_dock(database: Database, tmap: TunnelMap) -> None:
     a, b = Robot(tmap, "mb-1", "Nicol", battery=30.0), Robot(tmap, "mb-2", "Nicol", battery=30.0)
     fleet = Fleet(database, tmap, [a, b])
-    fleet.tick()
+    idle_a_while(fleet)
     docks = [last_node(orders_to(fleet, s)[0])["nodeId"] for s in ("mb-1", "mb-2")]
     assert docks[0] == "Canal" and docks[1] != "Canal"
 
@@ -100,9 +106,23 @@ def test_a_failed_docking_is_not_tried_at_that_dock_again_by_that_robot(
 ) -> None:
     low = Robot(tmap, "mb-1", "Nicol", battery=40.0)
     fleet = Fleet(database, tmap, [low])
-    fleet.tick()
+    idle_a_while(fleet)
     assert low.drive_to_next_stop(fleet.t, docked=False) == "Canal"
-    fleet.tick()
+    idle_a_while(fleet)
     orders = orders_to(fleet, "mb-1")
     assert len(orders) == 2 and last_node(orders[1])["nodeId"] != "Canal"
     assert orders[1]["nodes"][0]["nodeId"] == "Canal"  # type: ignore[index]
+
+
+def test_a_robot_just_low_waits_a_while_and_a_request_meanwhile_takes_it(
+    database: Database, tmap: TunnelMap
+) -> None:
+    low = Robot(tmap, "mb-1", "Nicol", battery=50.0)
+    fleet = Fleet(database, tmap, [low])
+    fleet.tick()
+    fleet.tick(charging.IDLE_BEFORE_S - 1.0)
+    assert orders_to(fleet, "mb-1") == []  # not yet
+    rid = fleet.request("Nicol", "CTTC")  # a short trip its charge covers
+    fleet.tick()
+    assert fleet.request_state(rid) is RequestState.ASSIGNED
+    assert [str(o["orderId"]) for o in orders_to(fleet, "mb-1")] == [f"request-{rid}-1"]
