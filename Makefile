@@ -24,15 +24,17 @@ sim: $(STAMP)
 dash: $(STAMP)
 	$(BIN)/mailbot dash --sim
 
-# pytest exits 5 when it collects nothing; that must fail loudly, not look like a pass.
+# pytest exits 5 when it collects nothing; that must fail loudly, not look like a pass. The suite
+# runs on every core (pytest-xdist), a test file to a worker (module fixtures are set up once),
+# and names its slowest tests at the end.
 test: $(STAMP)
-	@$(BIN)/python -m pytest -q; status=$$?; \
+	@$(BIN)/python -m pytest -q -n auto --dist loadfile --durations=15; status=$$?; \
 	if [ $$status -eq 5 ]; then echo "make test: pytest collected no tests" >&2; fi; \
 	exit $$status
 
 # The inner loop: everything except tests marked slow (pyproject.toml). `make test` and CI run all.
 test-fast: $(STAMP)
-	@MAILBOT_FUZZ_EXAMPLES=100 $(BIN)/python -m pytest -q -m "not slow"; status=$$?; \
+	@MAILBOT_FUZZ_EXAMPLES=100 $(BIN)/python -m pytest -q -n auto --dist loadfile -m "not slow"; status=$$?; \
 	if [ $$status -eq 5 ]; then echo "make test-fast: pytest collected no tests" >&2; fi; \
 	exit $$status
 

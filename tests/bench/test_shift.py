@@ -25,12 +25,12 @@ def test_requests_arrive_as_a_poisson_process_from_the_seed() -> None:
 
 @pytest.mark.slow
 def test_a_short_day_with_two_robots_delivers_every_request() -> None:
-    """The robots start on the first two docks (Canal, Mackenzie/Minto); short hops near them, so
+    """The robots start on the first two docks (Canal, Mackenzie/Minto); one hallway from each, so
     that the day is a few simulated minutes. The second request comes while the first robot is
     busy: the other takes it."""
     tmap = store.load("carleton").require_valid()
     plan = ShiftPlan(robots=2, hours=0.05, requests_per_hour=0.0, seed=2, dwell_s=5.0)
-    report = run_shift(tmap, plan, requests=[(1.0, "Canal", "UC"), (20.0, "Nicol", "Canal")])
+    report = run_shift(tmap, plan, requests=[(1.0, "Canal", "UC"), (20.0, "Mackenzie/Minto", "Frontenac")])
     assert report["requests"] == 2
     assert report["states"] == {"delivered": report["requests"]}
     assert report["robot_contacts"] == 0 and report["collisions"] == 0
@@ -48,7 +48,7 @@ def test_a_robot_low_after_a_delivery_is_sent_to_a_dock_and_charges_there() -> N
     Nicol, idle below 60 %, the dispatcher sends it to the nearest free dock, Canal again, with a
     startCharging: it docks and takes charge before the day ends."""
     tmap = store.load("carleton").require_valid()
-    plan = ShiftPlan(robots=1, hours=0.3, requests_per_hour=0.0, seed=2, dwell_s=5.0, charge_fraction=0.5)
+    plan = ShiftPlan(robots=1, hours=0.2, requests_per_hour=0.0, seed=2, dwell_s=5.0, charge_fraction=0.5)
     report = run_shift(tmap, plan, requests=[(1.0, "Canal", "Nicol")])
     assert report["states"] == {"delivered": 1}
     [robot] = report["per_robot"]

@@ -39,7 +39,18 @@ def test_bench_stack_reports_the_real_time_factor_and_where_time_goes(
     tmp_path: Path, capsys: pytest.CaptureFixture[str], monkeypatch: pytest.MonkeyPatch
 ) -> None:
     monkeypatch.setenv(config.CONFIG_ENV, str(tmp_path / "absent.toml"))
-    argv = ["bench", "stack", "--from", "UC", "--to", "Canal", "--pedestrians", "0", "--profile", "--json"]
+    argv = [
+        "bench",
+        "stack",
+        "--from",
+        "Steacie",
+        "--to",
+        "Richcraft",
+        "--pedestrians",
+        "0",
+        "--profile",
+        "--json",
+    ]
     assert main(argv) == 0
     report = json.loads(capsys.readouterr().out)
     assert report["outcome"] == "delivered" and report["pedestrians"] == 0
