@@ -16,6 +16,9 @@ No broker here: the service hands in what arrived (:meth:`Dispatcher.on_state`,
   for any robot.
 - **Cancelling.** A request cancelled while a robot carries it (``mailbot request cancel``) gets
   a ``cancelOrder`` instant action, once.
+- **Traffic.** Every order is released only as far as the narrow hallways on its way are free
+  the way it drives them, back to a station to wait at; an update releases the rest once they
+  are (``mailbot.dispatch.traffic``).
 - **Charging.** An idle robot low on charge is sent to the nearest free dock, with an order that
   ends in ``startCharging`` (``mailbot.dispatch.charging``).
 - **Sending again.** An order a robot does not report after ``RESEND_S`` (lost, or the dispatcher
@@ -32,12 +35,14 @@ import functools
 import json
 import logging
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
+from itertools import pairwise
 
 from sqlalchemy import func, select
 from sqlalchemy.orm import Session
 
+from mailbot.config import Config
 from mailbot.dispatch import charging
 from mailbot.dispatch.assign import Candidate, choose_robot
 from mailbot.dispatch.charging import ChargeTrip
@@ -46,6 +51,7 @@ from mailbot.dispatch.models import Assignment as AssignmentRow
 from mailbot.dispatch.models import AssignmentState, AuditEvent, Request, RequestSource, RequestState
 from mailbot.dispatch.models import Robot as RobotRow
 from mailbot.dispatch.requests import add_request, checked_request
+from mailbot.dispatch.traffic import Reservations, narrow_for, release_point
 from mailbot.errors import MailbotError
 from mailbot.fleet.messages import WAIT_FOR_TRIGGER, ActionStatus, ConnectionState
 from mailbot.fleet.orders import order_from_route
@@ -83,6 +89,19 @@ class _Sent:
     at: float
 
 
+@dataclass(slots=True)
+class _Drive:
+    """An order as traffic follows it: its whole path, how much of it is released, the update
+    that released it, and what its nodes ask for (to build the next update alike)."""
+
+    order_id: str
+    path: tuple[str, ...]
+    released: int
+    update_id: int
+    waits: tuple[int, ...]
+    charge: bool
+
+
 @dataclass
 class Dispatcher:
     db: Database
@@ -95,6 +114,10 @@ class Dispatcher:
     robots: dict[str, RobotView] = field(default_factory=dict)
     #: Robots on their way to a dock, by serial.
     trips: dict[str, ChargeTrip] = field(default_factory=dict)
+    #: The hallways too narrow to pass in (None: from the map and the robots' default config).
+    narrow: frozenset[frozenset[str]] | None = None
+    traffic: Reservations = field(init=False)
+    drives: dict[str, _Drive] = field(default_factory=dict)  # robot → the order it drives
     #: Messages refused (did not parse, or named another robot than their topic).
     refused: int = 0
     _waiting: dict[int, tuple[str, ...]] = field(default_factory=dict)
@@ -105,6 +128,11 @@ class Dispatcher:
     _pending_out: list[tuple[str, str, bytes]] = field(default_factory=list)  # sent after the commit
     _dock_failed: dict[tuple[str, str], float] = field(default_factory=dict)  # (robot, dock) → when
     _low_since: dict[str, float] = field(default_factory=dict)  # robot → idle and low since when
+
+    def __post_init__(self) -> None:
+        self.traffic = Reservations(
+            self.narrow if self.narrow is not None else narrow_for(self.tmap, Config())
+        )
 
     # ------------------------------------------------------------------ what robots say
 
@@ -140,6 +168,7 @@ class Dispatcher:
         view.report = report
         view.online = True  # it speaks, so it is up (its connection message may come later)
         self._follow_trip(serial, report)
+        self._follow_drive(serial, report)
         with self.db.transaction() as session:
             row = self._robot_row(session, serial)
             row.online = True
@@ -244,6 +273,7 @@ class Dispatcher:
             self._assign(session, out)
             self._resend(session, out)
             self._send_to_charge(session, out)
+            self._release_more(out)
         for serial, name, payload in out:
             self.send(serial, name, payload)
 
@@ -346,15 +376,7 @@ class Dispatcher:
             )
             return
         path = list(plan(self.tmap, at, request.destination).path)
-        message = order_from_route(
-            route_along(self.tmap, path),
-            self.tmap,
-            order_id=order_id,
-            order_update_id=0,
-            headers=self._headers.setdefault(live.robot_serial, Headers(live.robot_serial)),
-            now=self.now(),
-            wait_at_steps=(len(path) - 1,),
-        )
+        message = self._drive(live.robot_serial, order_id, path, waits=(len(path) - 1,))
         previous = live.order_id
         live.order_id, live.order_json, live.updated_t = (
             order_id,
@@ -379,6 +401,24 @@ class Dispatcher:
     def _order(self, serial: str, at: str, request: Request, order_id: str) -> dict[str, object]:
         to_origin = [at] if at == request.origin else list(plan(self.tmap, at, request.origin).path)
         path = [*to_origin, *plan(self.tmap, request.origin, request.destination).path[1:]]
+        return self._drive(serial, order_id, path, waits=(len(to_origin) - 1, len(path) - 1))
+
+    # ------------------------------------------------------------------ traffic
+
+    def _drive(
+        self,
+        serial: str,
+        order_id: str,
+        path: list[str],
+        *,
+        waits: tuple[int, ...] = (),
+        charge: bool = False,
+    ) -> dict[str, object]:
+        """A new order along ``path`` for ``serial``, released as far as traffic lets it
+        (``traffic``: up to the last station before a narrow hallway held the other way)."""
+        self.traffic.release_all(serial)  # whatever it held for an order before
+        released = self._reserve(serial, path)
+        self.drives[serial] = _Drive(order_id, tuple(path), released, 0, waits, charge)
         return order_from_route(
             route_along(self.tmap, path),
             self.tmap,
@@ -386,8 +426,66 @@ class Dispatcher:
             order_update_id=0,
             headers=self._headers.setdefault(serial, Headers(serial)),
             now=self.now(),
-            wait_at_steps=(len(to_origin) - 1, len(path) - 1),
+            released_nodes=released,
+            wait_at_steps=waits,
+            charge_at_end=charge,
         )
+
+    def _reserve(self, serial: str, path: Sequence[str]) -> int:
+        """Reserve ``path``'s narrow hallways as far as may be released, and how far that is."""
+        free = self.traffic.reserve(serial, path)
+        released = release_point(self.tmap, path, free)
+        for a, b in pairwise(path[released - 1 : free]):
+            self.traffic.release(serial, a, b)  # reserved, but the robot stops before them
+        return released
+
+    def _follow_drive(self, serial: str, report: Report) -> None:
+        """The hallways behind the robot are freed; a drive that has ended frees all it held."""
+        drive = self.drives.get(serial)
+        if drive is None or report.order_id != drive.order_id:
+            return
+        reached = len(drive.path) - 1 - report.nodes_left
+        for a, b in pairwise(drive.path[: reached + 1]):
+            self.traffic.release(serial, a, b)
+        if report.nodes_left == 0:
+            del self.drives[serial]
+            self.traffic.release_all(serial)
+
+    def _release_more(self, out: list[tuple[str, str, bytes]]) -> None:
+        """A robot held short of a narrow hallway: once the way is free, an update releases more."""
+        for serial, drive in sorted(self.drives.items()):
+            if drive.released >= len(drive.path):
+                continue
+            view = self.robots.get(serial)
+            if view is None or view.report is None or view.report.order_id != drive.order_id:
+                continue
+            first = drive.released - 1  # the decision point: the update stitches there
+            rest = drive.path[first:]
+            more = self._reserve(serial, rest)
+            if more <= 1:
+                continue
+            drive.update_id += 1
+            drive.released = first + more
+            message = order_from_route(
+                route_along(self.tmap, list(rest)),
+                self.tmap,
+                order_id=drive.order_id,
+                order_update_id=drive.update_id,
+                headers=self._headers.setdefault(serial, Headers(serial)),
+                now=self.now(),
+                released_nodes=more,
+                wait_at_steps=tuple(w - first for w in drive.waits if w >= first),
+                charge_at_end=drive.charge,
+                first_sequence_id=2 * first,
+            )
+            out.append((serial, "order", encode(message)))
+            log.info(
+                "order %s of %s: update %d releases to %s",
+                drive.order_id,
+                serial,
+                drive.update_id,
+                rest[more - 1],
+            )
 
     def _cancel(self, session: Session, out: list[tuple[str, str, bytes]]) -> None:
         """A cancelled assignment (``mailbot request cancel``) whose robot still carries its order
@@ -474,15 +572,7 @@ class Dispatcher:
             if route is None:
                 continue
             order_id = f"charge-{serial}-{now:.0f}"
-            message = order_from_route(
-                route,
-                self.tmap,
-                order_id=order_id,
-                order_update_id=0,
-                headers=self._headers.setdefault(serial, Headers(serial)),
-                now=now,
-                charge_at_end=True,
-            )
+            message = self._drive(serial, order_id, list(route.path), charge=True)
             self.trips[serial] = ChargeTrip(serial, route.destination, order_id, now)
             self._low_since.pop(serial, None)
             out.append((serial, "order", encode(message)))

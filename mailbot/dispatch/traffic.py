@@ -28,6 +28,7 @@ from collections.abc import Iterable, Sequence
 from dataclasses import dataclass, field
 from itertools import pairwise
 
+from mailbot.config import Config
 from mapping.model import TunnelMap
 
 #: Room left between two robots passing each other (and for the people between them).
@@ -43,6 +44,23 @@ def narrow_hallways(
     return frozenset(
         frozenset((h.a, h.b)) for h in tmap.hallways.values() if h.width_m is None or h.width_m < needed
     )
+
+
+def narrow_for(tmap: TunnelMap, config: Config) -> frozenset[frozenset[str]]:
+    """:func:`narrow_hallways` for robots built as ``config`` says: the lane the wall follower
+    holds (the body's radius plus its setpoint from the wall) and the body."""
+    radius = config.robot.body_radius_m
+    return narrow_hallways(tmap, lane_offset_m=radius + config.wall_follow.setpoint_m, radius_m=radius)
+
+
+def release_point(tmap: TunnelMap, path: Sequence[str], free: int) -> int:
+    """How many of ``path``'s nodes to release when ``free`` of them may be: up to the last
+    station among them, where the robot can stop and wait (the tree arrives only at stations).
+    1 (only where the robot stands) when none of the others is a station."""
+    for n in range(free, 1, -1):
+        if tmap.junction_strict(path[n - 1]).station:
+            return n
+    return 1
 
 
 @dataclass(slots=True)

@@ -8,9 +8,12 @@ from functools import cache
 
 import pytest
 
+from mailbot.dispatch.database import Database
+from mailbot.dispatch.models import RequestState
 from mailbot.dispatch.traffic import Meeting, Reservations, narrow_hallways, who_backs_off
 from mapping import store
 from mapping.model import Junction, Side, TunnelMap
+from tests.dispatch.test_dispatcher import Fleet, Robot
 from trees.context import TreeContext
 
 LANE_M, RADIUS_M = 0.32, 0.17  # the robot's lane from the right wall, and its body
@@ -89,3 +92,54 @@ def test_of_two_robots_that_meet_the_one_nearer_its_last_junction_backs_off() ->
     assert who_backs_off([Meeting("mb-2", 3.0), Meeting("mb-10", 3.0)]) == "mb-2"  # as text: "mb-2" > "mb-10"
     with pytest.raises(ValueError, match="two robots"):
         who_backs_off([Meeting("mb-1", 1.0)])
+
+
+# -- the dispatcher's side: orders released as traffic allows, message by message -----------------
+
+
+def _released(order: dict[str, object]) -> list[str]:
+    nodes = order["nodes"]
+    assert isinstance(nodes, list)
+    return [n["nodeId"] for n in nodes if n["released"]]
+
+
+def test_the_dispatcher_holds_a_robot_at_the_last_station_before_a_hallway_held_the_other_way(
+    database: Database,
+) -> None:
+    """mb-1 takes A → D through the 1 m hallway B–C. mb-2's D → A would meet it head on there: its
+    order is released only at D, the last station before (C and B are no stations to wait at).
+    Once mb-1 has passed C, an update releases the rest, and mb-2 drives."""
+    tmap = corridor()
+    one, two = Robot(tmap, "mb-1", "A"), Robot(tmap, "mb-2", "D")
+    fleet = Fleet(database, tmap, [one, two])
+    fleet.report()
+    first = fleet.request("A", "D")
+    fleet.tick()
+    [order_1] = one.orders
+    assert _released(order_1) == ["A", "B", "C", "D"]
+    second = fleet.request("D", "A")
+    fleet.tick()
+    [order_2] = two.orders
+    assert [n["nodeId"] for n in order_2["nodes"]] == ["D", "C", "B", "A"]  # the whole way, in the horizon
+    assert _released(order_2) == ["D"]
+    fleet.tick(20.0)  # both pickups' dwell
+    assert two.agent.next_stop() is None  # mb-2 waits at D
+    one.agent.passed("B")
+    fleet.tick()
+    assert len(two.orders) == 1  # B–C still mb-1's
+    one.agent.passed("C")
+    fleet.tick()
+    assert len(two.orders) == 2
+    update = two.orders[1]
+    assert (update["orderId"], update["orderUpdateId"]) == (order_2["orderId"], 1)
+    assert _released(update) == ["D", "C", "B", "A"] and update["nodes"][0]["sequenceId"] == 0
+    stop = two.agent.next_stop()
+    assert stop is not None and stop.route.path == ("D", "C", "B", "A")
+    # Both deliver.
+    assert one.drive_to_next_stop(fleet.t) == "D"
+    assert two.drive_to_next_stop(fleet.t) == "A"
+    fleet.tick(20.0)
+    fleet.tick()
+    assert fleet.request_state(first) is RequestState.DELIVERED
+    assert fleet.request_state(second) is RequestState.DELIVERED
+    assert fleet.dispatcher.traffic.holders("B", "C") == set()
