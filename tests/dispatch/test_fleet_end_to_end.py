@@ -30,18 +30,19 @@ from tests.service.test_broker_security import Client, access, pki, secure
 __all__ = ["pki", "secure"]  # the fixtures, shared with test_broker_security
 
 REPO = Path(__file__).resolve().parents[2]
-#: Short hops between neighbouring stations: CTTC–Robertson, CTTC–Nicol, Nicol–Canal.
+#: Short hops in the triangle Library, TunnelJunction, Azrieli/Tory (50.6, 50.6 and 87.6 m), so
+#: that whichever robot is free is never far from the next pickup.
 REQUESTS = [
-    ("CTTC", "Robertson"),
-    ("Nicol", "Canal"),
-    ("Robertson", "CTTC"),
-    ("Canal", "Nicol"),
-    ("CTTC", "Nicol"),
-    ("Nicol", "CTTC"),
-    ("Robertson", "CTTC"),
-    ("Canal", "Nicol"),
-    ("CTTC", "Robertson"),
-    ("Nicol", "Canal"),
+    ("Library", "TunnelJunction"),
+    ("Azrieli/Tory", "TunnelJunction"),
+    ("TunnelJunction", "Library"),
+    ("TunnelJunction", "Azrieli/Tory"),
+    ("Library", "TunnelJunction"),
+    ("Azrieli/Tory", "TunnelJunction"),
+    ("TunnelJunction", "Library"),
+    ("TunnelJunction", "Azrieli/Tory"),
+    ("Library", "Azrieli/Tory"),
+    ("Azrieli/Tory", "TunnelJunction"),
 ]
 
 
@@ -89,8 +90,8 @@ def test_ten_requests_across_two_robots_through_the_broker_are_all_delivered(
     tmp_path: Path, secure: Mosquitto, pki: Pki, processes: list[subprocess.Popen[bytes]]
 ) -> None:
     db = f"sqlite:///{tmp_path / 'dispatch.sqlite3'}"
-    # A dead end and a dock: the first orders start the robots from there.
-    for robot, at in (("robot-1", "Robertson"), ("robot-2", "Canal")):
+    # Two corners of the triangle (leaving a dock is tested in tests/bench/test_shift.py).
+    for robot, at in (("robot-1", "Library"), ("robot-2", "Azrieli/Tory")):
         service = f'[service]\nrobot_id = "{robot}"\nstation_dwell_s = 5.0\n'
         config = _config(tmp_path, secure, pki, robot, service)
         _start(
@@ -126,7 +127,7 @@ def test_ten_requests_across_two_robots_through_the_broker_are_all_delivered(
         operator.publish("mailbot/v1/dispatch/request/operator", json.dumps(bad))
     finally:
         pass
-    deadline = time.monotonic() + 900
+    deadline = time.monotonic() + 1200  # wall time: a guard for a loaded machine, not a target
     states: dict[str, int] = {}
     with open_database(db) as database:
         while time.monotonic() < deadline:
