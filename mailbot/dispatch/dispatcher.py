@@ -100,6 +100,9 @@ class _Drive:
     update_id: int
     waits: tuple[int, ...]
     charge: bool
+    #: The latest update sent and when (sent again, as it was, until the robot holds it).
+    update: bytes = b""
+    update_t: float = 0.0
 
 
 @dataclass
@@ -454,10 +457,16 @@ class Dispatcher:
     def _release_more(self, out: list[tuple[str, str, bytes]]) -> None:
         """A robot held short of a narrow hallway: once the way is free, an update releases more."""
         for serial, drive in sorted(self.drives.items()):
-            if drive.released >= len(drive.path):
-                continue
             view = self.robots.get(serial)
             if view is None or view.report is None or view.report.order_id != drive.order_id:
+                continue
+            if view.report.order_update_id < drive.update_id:  # the last update not held yet
+                if self.now() - drive.update_t >= RESEND_S:
+                    drive.update_t = self.now()
+                    out.append((serial, "order", drive.update))
+                    log.info("order %s update %d sent again to %s", drive.order_id, drive.update_id, serial)
+                continue
+            if drive.released >= len(drive.path):
                 continue
             first = drive.released - 1  # the decision point: the update stitches there
             rest = drive.path[first:]
@@ -478,7 +487,8 @@ class Dispatcher:
                 charge_at_end=drive.charge,
                 first_sequence_id=2 * first,
             )
-            out.append((serial, "order", encode(message)))
+            drive.update, drive.update_t = encode(message), self.now()
+            out.append((serial, "order", drive.update))
             log.info(
                 "order %s of %s: update %d releases to %s",
                 drive.order_id,

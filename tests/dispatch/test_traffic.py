@@ -9,6 +9,7 @@ from functools import cache
 import pytest
 
 from mailbot.dispatch.database import Database
+from mailbot.dispatch.dispatcher import RESEND_S
 from mailbot.dispatch.models import RequestState
 from mailbot.dispatch.traffic import Meeting, Reservations, narrow_hallways, who_backs_off
 from mapping import store
@@ -143,3 +144,30 @@ def test_the_dispatcher_holds_a_robot_at_the_last_station_before_a_hallway_held_
     assert fleet.request_state(first) is RequestState.DELIVERED
     assert fleet.request_state(second) is RequestState.DELIVERED
     assert fleet.dispatcher.traffic.holders("B", "C") == set()
+
+
+def test_an_update_the_robot_does_not_hold_is_sent_again_as_it_was(database: Database) -> None:
+    tmap = corridor()
+    one, two = Robot(tmap, "mb-1", "A"), Robot(tmap, "mb-2", "D")
+    fleet = Fleet(database, tmap, [one, two])
+    fleet.report()
+    fleet.request("A", "D")
+    fleet.tick()
+    fleet.request("D", "A")
+    fleet.tick()
+    fleet.tick(20.0)  # the pickups' dwell
+    deliver = fleet.robots.pop("mb-2")  # mb-2 out of reach: what is sent to it is lost
+    one.agent.passed("B")
+    one.agent.passed("C")
+    fleet.tick()
+    lost = [p for s, name, p in fleet.sent if s == "mb-2" and name == "order"]
+    assert len(lost) == 2  # the first order, and update 1, which it never got
+    fleet.robots["mb-2"] = deliver
+    fleet.tick(RESEND_S - 1.0)
+    assert len([1 for s, name, _ in fleet.sent if s == "mb-2"]) == 2  # not yet
+    fleet.tick(1.0)
+    again = [p for s, name, p in fleet.sent if s == "mb-2" and name == "order"]
+    assert len(again) == 3 and again[2] == lost[1]  # the same update, byte for byte
+    assert two.orders[-1]["orderUpdateId"] == 1
+    fleet.tick(RESEND_S)
+    assert len([1 for s, name, _ in fleet.sent if s == "mb-2"]) == 3  # held now: no more
