@@ -35,9 +35,8 @@ import functools
 import json
 import logging
 import time
-from collections.abc import Callable, Sequence
+from collections.abc import Callable
 from dataclasses import dataclass, field
-from itertools import pairwise
 
 from sqlalchemy import func, select
 from sqlalchemy.orm import Session
@@ -51,14 +50,13 @@ from mailbot.dispatch.models import Assignment as AssignmentRow
 from mailbot.dispatch.models import AssignmentState, AuditEvent, Request, RequestSource, RequestState
 from mailbot.dispatch.models import Robot as RobotRow
 from mailbot.dispatch.requests import add_request, checked_request
-from mailbot.dispatch.traffic import Reservations, narrow_for, release_point
+from mailbot.dispatch.traffic import Reservations, Traffic, narrow_for
 from mailbot.errors import MailbotError
 from mailbot.fleet.messages import WAIT_FOR_TRIGGER, ActionStatus, ConnectionState
-from mailbot.fleet.orders import order_from_route
 from mailbot.fleet.validation import MessageError
 from mailbot.fleet.vda5050 import Headers, Report, encode, parse_connection, parse_state
 from mapping.model import TunnelMap
-from mapping.planner import plan, route_along
+from mapping.planner import plan
 
 log = logging.getLogger("mailbot.dispatch")
 
@@ -89,22 +87,6 @@ class _Sent:
     at: float
 
 
-@dataclass(slots=True)
-class _Drive:
-    """An order as traffic follows it: its whole path, how much of it is released, the update
-    that released it, and what its nodes ask for (to build the next update alike)."""
-
-    order_id: str
-    path: tuple[str, ...]
-    released: int
-    update_id: int
-    waits: tuple[int, ...]
-    charge: bool
-    #: The latest update sent and when (sent again, as it was, until the robot holds it).
-    update: bytes = b""
-    update_t: float = 0.0
-
-
 @dataclass
 class Dispatcher:
     db: Database
@@ -119,8 +101,7 @@ class Dispatcher:
     trips: dict[str, ChargeTrip] = field(default_factory=dict)
     #: The hallways too narrow to pass in (None: from the map and the robots' default config).
     narrow: frozenset[frozenset[str]] | None = None
-    traffic: Reservations = field(init=False)
-    drives: dict[str, _Drive] = field(default_factory=dict)  # robot → the order it drives
+    traffic: Traffic = field(init=False)
     #: Messages refused (did not parse, or named another robot than their topic).
     refused: int = 0
     _waiting: dict[int, tuple[str, ...]] = field(default_factory=dict)
@@ -133,9 +114,8 @@ class Dispatcher:
     _low_since: dict[str, float] = field(default_factory=dict)  # robot → idle and low since when
 
     def __post_init__(self) -> None:
-        self.traffic = Reservations(
-            self.narrow if self.narrow is not None else narrow_for(self.tmap, Config())
-        )
+        narrow = self.narrow if self.narrow is not None else narrow_for(self.tmap, Config())
+        self.traffic = Traffic(self.tmap, Reservations(narrow))
 
     # ------------------------------------------------------------------ what robots say
 
@@ -171,7 +151,7 @@ class Dispatcher:
         view.report = report
         view.online = True  # it speaks, so it is up (its connection message may come later)
         self._follow_trip(serial, report)
-        self._follow_drive(serial, report)
+        self.traffic.follow(serial, report)
         with self.db.transaction() as session:
             row = self._robot_row(session, serial)
             row.online = True
@@ -417,85 +397,18 @@ class Dispatcher:
         waits: tuple[int, ...] = (),
         charge: bool = False,
     ) -> dict[str, object]:
-        """A new order along ``path`` for ``serial``, released as far as traffic lets it
-        (``traffic``: up to the last station before a narrow hallway held the other way)."""
-        self.traffic.release_all(serial)  # whatever it held for an order before
-        released = self._reserve(serial, path)
-        self.drives[serial] = _Drive(order_id, tuple(path), released, 0, waits, charge)
-        return order_from_route(
-            route_along(self.tmap, path),
-            self.tmap,
-            order_id=order_id,
-            order_update_id=0,
-            headers=self._headers.setdefault(serial, Headers(serial)),
-            now=self.now(),
-            released_nodes=released,
-            wait_at_steps=waits,
-            charge_at_end=charge,
+        """A new order along ``path`` for ``serial``, released as far as traffic lets it."""
+        headers = self._headers.setdefault(serial, Headers(serial))
+        return self.traffic.order(
+            serial, order_id, path, headers=headers, now=self.now(), waits=waits, charge=charge
         )
 
-    def _reserve(self, serial: str, path: Sequence[str]) -> int:
-        """Reserve ``path``'s narrow hallways as far as may be released, and how far that is."""
-        free = self.traffic.reserve(serial, path)
-        released = release_point(self.tmap, path, free)
-        for a, b in pairwise(path[released - 1 : free]):
-            self.traffic.release(serial, a, b)  # reserved, but the robot stops before them
-        return released
-
-    def _follow_drive(self, serial: str, report: Report) -> None:
-        """The hallways behind the robot are freed; a drive that has ended frees all it held."""
-        drive = self.drives.get(serial)
-        if drive is None or report.order_id != drive.order_id:
-            return
-        reached = len(drive.path) - 1 - report.nodes_left
-        for a, b in pairwise(drive.path[: reached + 1]):
-            self.traffic.release(serial, a, b)
-        if report.nodes_left == 0:
-            del self.drives[serial]
-            self.traffic.release_all(serial)
-
     def _release_more(self, out: list[tuple[str, str, bytes]]) -> None:
-        """A robot held short of a narrow hallway: once the way is free, an update releases more."""
-        for serial, drive in sorted(self.drives.items()):
-            view = self.robots.get(serial)
-            if view is None or view.report is None or view.report.order_id != drive.order_id:
-                continue
-            if view.report.order_update_id < drive.update_id:  # the last update not held yet
-                if self.now() - drive.update_t >= RESEND_S:
-                    drive.update_t = self.now()
-                    out.append((serial, "order", drive.update))
-                    log.info("order %s update %d sent again to %s", drive.order_id, drive.update_id, serial)
-                continue
-            if drive.released >= len(drive.path):
-                continue
-            first = drive.released - 1  # the decision point: the update stitches there
-            rest = drive.path[first:]
-            more = self._reserve(serial, rest)
-            if more <= 1:
-                continue
-            drive.update_id += 1
-            drive.released = first + more
-            message = order_from_route(
-                route_along(self.tmap, list(rest)),
-                self.tmap,
-                order_id=drive.order_id,
-                order_update_id=drive.update_id,
-                headers=self._headers.setdefault(serial, Headers(serial)),
-                now=self.now(),
-                released_nodes=more,
-                wait_at_steps=tuple(w - first for w in drive.waits if w >= first),
-                charge_at_end=drive.charge,
-                first_sequence_id=2 * first,
-            )
-            drive.update, drive.update_t = encode(message), self.now()
-            out.append((serial, "order", drive.update))
-            log.info(
-                "order %s of %s: update %d releases to %s",
-                drive.order_id,
-                serial,
-                drive.update_id,
-                rest[more - 1],
-            )
+        reports = {s: v.report for s, v in self.robots.items() if v.report is not None}
+        for serial, payload in self.traffic.updates(
+            reports, lambda s: self._headers.setdefault(s, Headers(s)), self.now(), resend_s=RESEND_S
+        ):
+            out.append((serial, "order", payload))
 
     def _cancel(self, session: Session, out: list[tuple[str, str, bytes]]) -> None:
         """A cancelled assignment (``mailbot request cancel``) whose robot still carries its order

@@ -15,6 +15,11 @@ robot holds the other way. The robot stops there (its decision point) and the re
 stays in the horizon until :meth:`Reservations.release` frees the hallway (the other robot has
 reached its end) and a later ``reserve`` of the rest succeeds.
 
+**In the dispatcher** (:class:`Traffic`): every order is released as :meth:`Reservations.reserve`
+allows, back to the last station on the way (:func:`release_point`), where the robot can stop
+and wait; the hallways behind a robot are freed as it reports its progress; and an order update
+releases the rest once it can (sent again if the robot does not hold it after a while).
+
 **Meeting anyway** (after a replan, or a robot delayed into a hallway late): :func:`who_backs_off`.
 The robot with less hallway behind it, back to the junction it last passed, backs off to that
 junction; the other waits, then drives on once the way is clear. On equal distances, the higher
@@ -24,12 +29,18 @@ entered, so the other always gets through: the rule always makes progress.
 
 from __future__ import annotations
 
-from collections.abc import Iterable, Sequence
+import logging
+from collections.abc import Callable, Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
 from itertools import pairwise
 
 from mailbot.config import Config
+from mailbot.fleet.orders import order_from_route
+from mailbot.fleet.vda5050 import Headers, Report, encode
 from mapping.model import TunnelMap
+from mapping.planner import route_along
+
+log = logging.getLogger("mailbot.dispatch")
 
 #: Room left between two robots passing each other (and for the people between them).
 PASSING_GAP_M = 0.2
@@ -128,3 +139,131 @@ def who_backs_off(robots: Iterable[Meeting]) -> str:
     if len(pair) != 2:
         raise ValueError(f"a meeting is of two robots, not {len(pair)}")
     return max(pair, key=lambda m: (-m.behind_m, m.serial)).serial
+
+
+@dataclass(slots=True)
+class Drive:
+    """An order as traffic follows it: its whole path, how much of it is released, the update
+    that released it, and what its nodes ask for (to build the next update alike)."""
+
+    order_id: str
+    path: tuple[str, ...]
+    released: int
+    update_id: int
+    waits: tuple[int, ...]
+    charge: bool
+    #: The latest update sent and when (sent again, as it was, until the robot holds it).
+    update: bytes = b""
+    update_t: float = 0.0
+
+
+@dataclass(slots=True)
+class Traffic:
+    """The dispatcher's orders as the narrow hallways let them be released (module docstring),
+    the hallways freed as robots report, and the updates that release the rest."""
+
+    tmap: TunnelMap
+    reservations: Reservations
+    #: The order each robot drives, by serial.
+    drives: dict[str, Drive] = field(default_factory=dict)
+
+    def order(
+        self,
+        serial: str,
+        order_id: str,
+        path: Sequence[str],
+        *,
+        headers: Headers,
+        now: float,
+        waits: tuple[int, ...] = (),
+        charge: bool = False,
+    ) -> dict[str, object]:
+        """A new order along ``path``, released up to the last station before a narrow hallway
+        held the other way; what the robot held for an order before is freed."""
+        self.reservations.release_all(serial)
+        released = self._reserve(serial, path)
+        self.drives[serial] = Drive(order_id, tuple(path), released, 0, waits, charge)
+        return order_from_route(
+            route_along(self.tmap, list(path)),
+            self.tmap,
+            order_id=order_id,
+            order_update_id=0,
+            headers=headers,
+            now=now,
+            released_nodes=released,
+            wait_at_steps=waits,
+            charge_at_end=charge,
+        )
+
+    def follow(self, serial: str, report: Report) -> None:
+        """The hallways behind the robot are freed; a drive that has ended frees all it held."""
+        drive = self.drives.get(serial)
+        if drive is None or report.order_id != drive.order_id:
+            return
+        reached = len(drive.path) - 1 - report.nodes_left
+        for a, b in pairwise(drive.path[: reached + 1]):
+            self.reservations.release(serial, a, b)
+        if report.nodes_left == 0:
+            del self.drives[serial]
+            self.reservations.release_all(serial)
+
+    def updates(
+        self,
+        reports: Mapping[str, Report],
+        headers: Callable[[str], Headers],
+        now: float,
+        *,
+        resend_s: float,
+    ) -> list[tuple[str, bytes]]:
+        """(serial, order update) for each robot held short whose way is free now, and each
+        update not yet held ``resend_s`` after it was sent (again, as it was)."""
+        out: list[tuple[str, bytes]] = []
+        for serial, drive in sorted(self.drives.items()):
+            report = reports.get(serial)
+            if report is None or report.order_id != drive.order_id:
+                continue
+            if report.order_update_id < drive.update_id:  # the last update not held yet
+                if now - drive.update_t >= resend_s:
+                    drive.update_t = now
+                    out.append((serial, drive.update))
+                    log.info("order %s update %d sent again to %s", drive.order_id, drive.update_id, serial)
+                continue
+            if drive.released >= len(drive.path):
+                continue
+            first = drive.released - 1  # the decision point: the update stitches there
+            rest = drive.path[first:]
+            more = self._reserve(serial, rest)
+            if more <= 1:
+                continue
+            drive.update_id += 1
+            drive.released = first + more
+            message = order_from_route(
+                route_along(self.tmap, list(rest)),
+                self.tmap,
+                order_id=drive.order_id,
+                order_update_id=drive.update_id,
+                headers=headers(serial),
+                now=now,
+                released_nodes=more,
+                wait_at_steps=tuple(w - first for w in drive.waits if w >= first),
+                charge_at_end=drive.charge,
+                first_sequence_id=2 * first,
+            )
+            drive.update, drive.update_t = encode(message), now
+            out.append((serial, drive.update))
+            log.info(
+                "order %s of %s: update %d releases to %s",
+                drive.order_id,
+                serial,
+                drive.update_id,
+                rest[more - 1],
+            )
+        return out
+
+    def _reserve(self, serial: str, path: Sequence[str]) -> int:
+        """Reserve ``path``'s narrow hallways as far as may be released, and how far that is."""
+        free = self.reservations.reserve(serial, path)
+        released = release_point(self.tmap, path, free)
+        for a, b in pairwise(path[released - 1 : free]):
+            self.reservations.release(serial, a, b)  # reserved, but the robot stops before them
+        return released

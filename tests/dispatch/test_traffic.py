@@ -143,7 +143,7 @@ def test_the_dispatcher_holds_a_robot_at_the_last_station_before_a_hallway_held_
     fleet.tick()
     assert fleet.request_state(first) is RequestState.DELIVERED
     assert fleet.request_state(second) is RequestState.DELIVERED
-    assert fleet.dispatcher.traffic.holders("B", "C") == set()
+    assert fleet.dispatcher.traffic.reservations.holders("B", "C") == set()
 
 
 def test_an_update_the_robot_does_not_hold_is_sent_again_as_it_was(database: Database) -> None:
