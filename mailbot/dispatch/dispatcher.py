@@ -266,10 +266,7 @@ class Dispatcher:
         ).all()
         if not queued:
             return
-        busy = {
-            a.robot_serial
-            for a in session.scalars(select(AssignmentRow).where(AssignmentRow.state.in_(LIVE)))
-        }
+        busy = self._busy(session)
         now = self.now()
         for request in queued:
             held = {
@@ -463,10 +460,7 @@ class Dispatcher:
 
     def _send_to_charge(self, session: Session, out: list[tuple[str, str, bytes]]) -> None:
         """Every idle robot low on charge to the nearest free dock (``charging``)."""
-        busy = {
-            a.robot_serial
-            for a in session.scalars(select(AssignmentRow).where(AssignmentRow.state.in_(LIVE)))
-        }
+        busy = self._busy(session)
         now = self.now()
         reports = {s: v.report for s, v in self.robots.items() if v.report is not None}
         docks = charging.docks(self.tmap)
@@ -525,6 +519,13 @@ class Dispatcher:
             log.warning("robot %s could not charge at %s", serial, trip.dock)
 
     # ------------------------------------------------------------------ helpers
+
+    def _busy(self, session: Session) -> set[str]:
+        """The robots with a live assignment."""
+        return {
+            a.robot_serial
+            for a in session.scalars(select(AssignmentRow).where(AssignmentRow.state.in_(LIVE)))
+        }
 
     def _live(self, session: Session, serial: str) -> AssignmentRow | None:
         return session.scalars(
