@@ -3,6 +3,7 @@ Mosquitto broker per test (tests/service/broker.py) for the service's and the da
 
 from __future__ import annotations
 
+import logging
 import os
 from collections.abc import Iterator
 from pathlib import Path
@@ -13,6 +14,25 @@ from tests.service.broker import Mosquitto, mosquitto_binary
 
 REPO = Path(__file__).resolve().parents[1]
 LINEAGE = Path(os.environ.get("MAILBOT_LINEAGE_DIR", REPO.parent / "shared" / "data" / "lineage"))
+
+
+@pytest.fixture(autouse=True)
+def root_logger_restored() -> Iterator[None]:
+    """Puts the root logger back after each test. A command run in-process (``mailbot run``,
+    ``mailbot dispatch``) calls ``logging.basicConfig(stream=sys.stdout)``, which under capsys is the
+    test's capture; a later test in the same worker then logged into that closed stream and found
+    "--- Logging error ---" in its stderr (CI at 015dc86: 14 tests of test_request_cli.py)."""
+    root = logging.getLogger()
+    handlers, level = root.handlers[:], root.level
+    yield
+    for handler in root.handlers[:]:
+        if handler not in handlers:
+            root.removeHandler(handler)
+            handler.close()
+    for handler in handlers:
+        if handler not in root.handlers:
+            root.addHandler(handler)
+    root.setLevel(level)
 
 
 def lineage_file(relative: str) -> Path:
