@@ -39,6 +39,14 @@ def robot_id_problem(value: object) -> str | None:
     return f"must be 1–64 letters, digits, '.', '_' or '-', starting with a letter or digit, not {shown!r}"
 
 
+def give_way_rank(robot_id: str) -> int:
+    """Where a robot stands in the order of giving way (``ClearanceConfig.give_way_s``): its id's
+    trailing number less one ("mb-1" 0, "mb-2" 1), 0 without one. Robots of one fleet need ids
+    with different numbers; two of one rank that meet head on both turn back."""
+    digits = re.search(r"[0-9]+$", robot_id)
+    return max(int(digits.group()) - 1, 0) if digits else 0
+
+
 @dataclass(frozen=True, slots=True)
 class RobotGeometry:
     """The Create 2's drive: shared by odometry, the simulator and the driver."""
@@ -205,6 +213,8 @@ class ClearanceConfig:
     passing_speed_mps: float = 0.2
     song_after_s: float = 2.0
     replan_after_s: float = 10.0
+    #: More than a turn back (about 4 s) and the drive out of the other's stopping distance.
+    give_way_s: float = 5.0
 
     def __post_init__(self) -> None:
         for item in dataclasses.fields(self):  # every one a float

@@ -8,7 +8,8 @@ runner; a robot without one is read, its perception updated, and it stands still
 it charges on a dock), as the service holds it between jobs.
 
 Each robot's stack comes from the composition root (``build_stack``), in a blackboard namespace
-of its own (its name: ``/mb-1``, ``/mb-2``, ...). Every random number comes from the seed: the
+of its own (its name: ``/mb-1``, ``/mb-2``, ...), and robot ``i`` gives way in rank ``i``
+(``mailbot.config.give_way_rank``). Every random number comes from the seed: the
 world's (fading, people) as in ``simulate()``, and robot ``i``'s sensors from
 ``default_rng(seed)`` for the first and ``default_rng([seed, i])`` for the others. So a fleet of
 one drives exactly as ``simulate()`` does.
@@ -22,7 +23,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from mailbot.clock import LockstepClock, SimClock
-from mailbot.config import Config
+from mailbot.config import Config, give_way_rank
 from mailbot.messages import STOP, OiMode
 from mailbot.runner import PERIOD_S, Runner
 from mailbot.sim.robot import RobotParams, SensorNoise, SimRobot
@@ -84,7 +85,6 @@ class FleetSimulation:
         self.world: World = simulated_world(
             tmap, config, seed=seed, noise=noise, pedestrians=pedestrians, crowd=crowd
         )
-        ctx = tree_context(tmap, config, self.world.geometry)
         self.members: list[Member] = []
         for i, start in enumerate(starts):
             clock = LockstepClock(self.clock)
@@ -99,6 +99,7 @@ class FleetSimulation:
                 charge_fraction=charge_fraction,
             )
             name = f"mb-{i + 1}"
+            ctx = tree_context(tmap, config, self.world.geometry, give_way_rank=give_way_rank(name))
             stack = build_stack(robot, clock, ctx, config, ir_profile=robot.ir_profile, namespace=f"/{name}")
             stack.place(start)
             self.members.append(Member(name, robot, stack))

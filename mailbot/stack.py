@@ -80,14 +80,18 @@ def fresh_tree(ctx: TreeContext, namespace: str) -> py_trees.trees.BehaviourTree
         return new_tree(ctx)
 
 
-def tree_context(tmap: TunnelMap, config: Config, geometry: TunnelGeometry | None = None) -> TreeContext:
-    """What the subtrees know of the map, with the wall-follow gains the robot's config holds."""
+def tree_context(
+    tmap: TunnelMap, config: Config, geometry: TunnelGeometry | None = None, *, give_way_rank: int = 0
+) -> TreeContext:
+    """What the subtrees know of the map, with the wall-follow gains the robot's config holds;
+    ``give_way_rank``: ``TreeContext.give_way_rank``."""
     return TreeContext(
         tmap,
         geometry or build_geometry(tmap),
         gains=config.wall_follow,
         robot=config.robot,
         clearance=config.clearance,
+        give_way_rank=give_way_rank,
     )
 
 

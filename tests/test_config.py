@@ -9,7 +9,7 @@ from pathlib import Path
 import pytest
 
 from mailbot import config
-from mailbot.config import BleConfig, Config
+from mailbot.config import BleConfig, Config, give_way_rank
 from mailbot.errors import MailbotError
 from tests.conftest import LINEAGE, REPO
 
@@ -198,3 +198,10 @@ def test_the_deployed_example_says_how_to_reach_the_broker() -> None:
         "/etc/mailbot/broker-password",
         "/etc/mailbot/broker-ca.crt",
     )
+
+
+@pytest.mark.parametrize(
+    ("robot_id", "rank"), [("mb-1", 0), ("mb-2", 1), ("mb-10", 9), ("robot-1", 0), ("canal", 0), ("mb-0", 0)]
+)
+def test_the_give_way_rank_is_the_ids_trailing_number_less_one(robot_id: str, rank: int) -> None:
+    assert give_way_rank(robot_id) == rank

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 from functools import cache
 
 import pytest
@@ -13,7 +14,7 @@ from mailbot.simulation import simulate
 from mailbot.stack import tree_context
 from mapping import store
 from mapping.geometry import Placement, build_geometry, dock_start
-from mapping.model import TunnelMap
+from mapping.model import Junction, Side, TunnelMap
 from mapping.planner import Route, plan
 from trees.keys import OutcomeReason
 
@@ -89,6 +90,49 @@ def _ticked(fleet: FleetSimulation, ticks: int) -> list[Placement]:
     for _ in range(ticks):
         fleet.tick()
     return [m.robot.truth for m in fleet.members]
+
+
+def narrow_loop() -> TunnelMap:
+    """Stations A (0, 0) and C (10, 10) on a loop of 1 m hallways, too narrow to pass in: A–B–C
+    (20 m) the short way, A–D–C (22 m) the long one."""
+    tmap = TunnelMap()
+    for jid, position in (("A", (0.0, 0.0)), ("B", (10.0, 0.0)), ("C", (10.0, 10.0)), ("D", (0.0, 12.0))):
+        tmap.add_junction(Junction(jid, position=position, station=jid in "AC"))
+    tmap.link("A", Side.E, "B", length_m=10.0, width_m=1.0)
+    tmap.link("B", Side.N, "C", length_m=10.0, width_m=1.0)
+    tmap.link("C", Side.W, "D", length_m=math.hypot(10.0, 2.0), width_m=1.0)
+    tmap.link("D", Side.S, "A", length_m=12.0, width_m=1.0)
+    return tmap
+
+
+@pytest.mark.slow
+def test_two_robots_head_on_in_a_narrow_hallway_one_gives_way_and_both_deliver() -> None:
+    """A → C and C → A at once, both the short way: they meet inside B's square, each stopped by
+    the other. mb-1 (give-way rank 0) turns back and goes round by D; mb-2 (rank 1), its way clear
+    before its longer wait is over, drives on. Before the ranks (and while a robot inside a
+    junction could not go round) the two stood face to face until their time ran out."""
+    tmap = narrow_loop()
+    routes = [plan(tmap, "A", "C"), plan(tmap, "C", "A")]
+    assert [r.path for r in routes] == [("A", "B", "C"), ("C", "B", "A")]
+    ctx = tree_context(tmap, Config(), build_geometry(tmap))
+    fleet = FleetSimulation(tmap, [ctx.start_placement(r.path) for r in routes], seed=0)
+    for i, route in enumerate(routes):
+        fleet.start(i, route)
+    went_round = None
+    while fleet.clock.now() < 240.0 and any(m.busy for m in fleet.members):
+        fleet.tick()
+        mb1, mb2 = fleet.members
+        if went_round is None and mb1.runner.route is not None and mb1.runner.route.path != routes[0].path:
+            went_round = (mb1.runner.route.path, mb2.runner.route)
+    assert not any(m.busy for m in fleet.members)
+    for member in fleet.members:
+        assert [o.reason for o in member.outcomes] == [OutcomeReason.DELIVERED]
+        assert member.robot.collisions == 0
+    assert fleet.world.robot_contacts == 0
+    assert went_round is not None
+    around, mb2_route = went_round
+    assert around == ("B", "A", "D", "C")  # mb-1 back out of B, round by D
+    assert mb2_route == routes[1]  # mb-2 kept its way through B
 
 
 def test_a_fleet_is_a_function_of_its_seed() -> None:

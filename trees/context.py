@@ -28,6 +28,8 @@ class TreeContext:
     junction_speed_mps: float = 0.35
     approach_m: float = 1.5  # start a junction's manoeuvre this far before its square
     slow_zone_m: float = 3.0  # slow down this far before a junction's square
+    #: This robot's place in the order of giving way (``mailbot.config.give_way_rank``).
+    give_way_rank: int = 0
     #: Each dock's pose (x, y, facing), by junction: filled once from the map, by the rule the
     #: simulator places its docks by (:func:`mapping.geometry.dock_poses`).
     docks: dict[str, tuple[float, float, float]] = field(init=False, repr=False, compare=False)
@@ -46,6 +48,12 @@ class TreeContext:
     def lane_offset_m(self) -> float:
         """The robot's centre from the right wall when following it at the setpoint."""
         return self.body_radius_m + self.gains.setpoint_m
+
+    @property
+    def go_round_after_s(self) -> float:
+        """How long stopped before turning back to go round: one robot of two that meet head on
+        waits less than the other (``ClearanceConfig.give_way_s``)."""
+        return self.clearance.replan_after_s + self.give_way_rank * self.clearance.give_way_s
 
     def lane_point(self, a: str, b: str, along_m: float) -> tuple[float, float]:
         """The point of hallway a → b's lane ``along_m`` from a's centre (negative: behind it)."""

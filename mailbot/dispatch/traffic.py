@@ -20,17 +20,17 @@ allows, back to the last station on the way (:func:`release_point`), where the r
 and wait; the hallways behind a robot are freed as it reports its progress; and an order update
 releases the rest once it can (sent again if the robot does not hold it after a while).
 
-**Meeting anyway** (after a replan, or a robot delayed into a hallway late): :func:`who_backs_off`.
-The robot with less hallway behind it, back to the junction it last passed, backs off to that
-junction; the other waits, then drives on once the way is clear. On equal distances, the higher
-serial number backs off. One robot always gives way, and the hallway it backs out of is the one it
-entered, so the other always gets through: the rule always makes progress.
+**Meeting anyway** (after a replan, or a robot delayed into a hallway late) is the robots' own
+to settle, wifi or not: each stopped by the other waits its own time before it turns back and
+goes round, the robot of the lower give-way rank first (``trees.blocked``,
+``mailbot.config.give_way_rank``). It backs out to the junction it last passed; the other, its
+way clear, drives on.
 """
 
 from __future__ import annotations
 
 import logging
-from collections.abc import Callable, Iterable, Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 from itertools import pairwise
 
@@ -121,24 +121,6 @@ class Reservations:
         return any(
             other != serial and (start, end) == (b, a) for other, start, end in self._held.get(hallway, ())
         )
-
-
-@dataclass(frozen=True, slots=True)
-class Meeting:
-    """One of two robots face to face in a hallway: how far it is past the junction it last
-    passed (``behind_m``, what it would back to give way)."""
-
-    serial: str
-    behind_m: float
-
-
-def who_backs_off(robots: Iterable[Meeting]) -> str:
-    """The serial of the robot that backs to its last junction (module docstring): the one with
-    the least hallway behind it; on a tie, the higher serial."""
-    pair = list(robots)
-    if len(pair) != 2:
-        raise ValueError(f"a meeting is of two robots, not {len(pair)}")
-    return max(pair, key=lambda m: (-m.behind_m, m.serial)).serial
 
 
 @dataclass(slots=True)

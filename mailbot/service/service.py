@@ -19,7 +19,7 @@ from dataclasses import dataclass
 from typing import Any
 
 from mailbot.clock import Clock, SimClock
-from mailbot.config import Config
+from mailbot.config import Config, give_way_rank
 from mailbot.errors import MailbotError
 from mailbot.fleet.factsheet import factsheet_message
 from mailbot.fleet.messages import Node
@@ -104,7 +104,7 @@ class Service:
         self.stack = build_stack(
             robot,
             clock,
-            tree_context(tmap, config),
+            tree_context(tmap, config, give_way_rank=give_way_rank(config.service.robot_id)),
             config,
             ir_profile=ir_profile,
             recorder=recorder,

@@ -11,7 +11,7 @@ import pytest
 from mailbot.dispatch.database import Database
 from mailbot.dispatch.dispatcher import RESEND_S
 from mailbot.dispatch.models import RequestState
-from mailbot.dispatch.traffic import Meeting, Reservations, narrow_hallways, who_backs_off
+from mailbot.dispatch.traffic import Reservations, narrow_hallways
 from mapping import store
 from mapping.model import Junction, Side, TunnelMap
 from tests.dispatch.test_dispatcher import Fleet, Robot
@@ -84,15 +84,6 @@ def test_a_robot_never_blocks_itself_and_release_all_frees_everything() -> None:
     book.release_all("mb-1")
     assert book.holders("B", "C") == set()
     assert book.reserve("mb-2", ["D", "C", "B", "A"]) == 4
-
-
-def test_of_two_robots_that_meet_the_one_nearer_its_last_junction_backs_off() -> None:
-    assert who_backs_off([Meeting("mb-1", 7.5), Meeting("mb-2", 2.0)]) == "mb-2"
-    assert who_backs_off([Meeting("mb-2", 2.0), Meeting("mb-1", 7.5)]) == "mb-2"  # order does not matter
-    assert who_backs_off([Meeting("mb-1", 3.0), Meeting("mb-2", 3.0)]) == "mb-2"  # tie: the higher serial
-    assert who_backs_off([Meeting("mb-2", 3.0), Meeting("mb-10", 3.0)]) == "mb-2"  # as text: "mb-2" > "mb-10"
-    with pytest.raises(ValueError, match="two robots"):
-        who_backs_off([Meeting("mb-1", 1.0)])
 
 
 # -- the dispatcher's side: orders released as traffic allows, message by message -----------------

@@ -1,6 +1,7 @@
 """trees/blocked.py in the whole tree, tick by tick: a person standing in a 1 m hallway stops the
-robot short, it says "excuse me" once, and after the wait turns back onto the way round; where
-there is none it waits on, blocked, and goes on when the person leaves. Stopped inside the
+robot short, it says "excuse me" once, and after the wait turns back onto the way round (a robot
+of a higher give-way rank waits longer; stopped inside the junction ahead it goes round too);
+where there is none it waits on, blocked, and goes on when the person leaves. Stopped inside the
 destination station's square (trees/delivery.py), it has arrived once it has asked."""
 
 from __future__ import annotations
@@ -127,6 +128,66 @@ def test_stops_short_sings_once_then_turns_back_onto_the_way_round() -> None:
     assert rig.pose.x < 4.9  # on its way back to A
     assert keys.get(rig.bb, keys.BLOCKED) is None
     assert len(rig.songs) == 1
+
+
+def stopped_for(rig: Rig, person_x: float, until_s: float) -> float:
+    """Tick with a person at ``person_x`` until the robot turns back or ``until_s``; when it
+    stopped (it is stopped from then on)."""
+    stopped_at = None
+    while rig.now < until_s and keys.get(rig.bb, keys.TURN_BACK) is None:
+        cmd = rig.tick(person_ahead(rig, person_x))
+        if cmd == DriveCommand() and stopped_at is None:
+            stopped_at = rig.now
+        if stopped_at is not None and keys.get(rig.bb, keys.TURN_BACK) is None:
+            assert cmd == DriveCommand(), rig.now
+    assert stopped_at is not None
+    return stopped_at
+
+
+def test_a_robot_of_a_higher_give_way_rank_waits_longer_before_going_round() -> None:
+    """Of two robots face to face, the one of rank 0 turns back first: rank 1 waits give_way_s
+    more, time for the other to turn and clear its path."""
+    ctx = replace(context(loop_map()), give_way_rank=1)
+    rig = Rig(ctx)
+    params = ctx.clearance
+    assert ctx.go_round_after_s == params.replan_after_s + params.give_way_s
+    stopped_at = stopped_for(rig, 5.0, params.replan_after_s + params.give_way_s + 5.0)
+    assert rig.now == pytest.approx(stopped_at + params.replan_after_s + params.give_way_s, abs=2 * DT)
+    assert keys.get(rig.bb, keys.ROUTE).path == ("B", "A", "D", "C")
+    assert [song for _, song in rig.songs] == [EXCUSE_ME]  # asked at song_after_s all the same
+
+
+def test_stopped_inside_the_junction_ahead_it_leaves_the_manoeuvre_and_goes_round() -> None:
+    """Held inside B's square on its turn there (a robot coming the other way, or a person, in
+    the square), it turns back out of the manoeuvre onto the way round, as in the hallway. Before,
+    two robots that met inside a junction stood face to face until their time ran out."""
+    ctx = context(loop_map())
+    rig = Rig(ctx)
+    person_x = 10.0  # in B's square, whose edge is at 9.5
+    params = ctx.clearance
+    seen_in_manoeuvre = False
+    stopped_at = None
+    while rig.now < params.replan_after_s + 30.0 and keys.get(rig.bb, keys.TURN_BACK) is None:
+        cmd = rig.tick(person_ahead(rig, person_x))
+        if cmd == DriveCommand() and stopped_at is None:
+            stopped_at = rig.now
+            manoeuvre = keys.get(rig.bb, keys.MANOEUVRE)
+            assert manoeuvre is not None and manoeuvre.junction == "B"  # stopped mid-manoeuvre
+            seen_in_manoeuvre = True
+    assert seen_in_manoeuvre and stopped_at is not None
+    assert rig.now == pytest.approx(stopped_at + params.replan_after_s, abs=2 * DT)
+    assert keys.get(rig.bb, keys.MANOEUVRE) is None
+    assert keys.get(rig.bb, keys.ROUTE).path == ("B", "A", "D", "C")
+    turned = False
+    for _ in range(600):
+        cmd = rig.tick(person_ahead(rig, person_x))
+        if keys.get(rig.bb, keys.TURN_BACK) is None and not turned:
+            turned = True
+            assert math.cos(rig.pose.heading) < -0.99  # facing back towards A
+        elif turned:
+            assert cmd.linear_mps > 0
+    assert turned and rig.pose.x < 9.0  # driving back along A–B
+    assert keys.get(rig.bb, keys.MANOEUVRE) is None  # not back into B's turn
 
 
 def test_with_no_way_round_it_waits_on_blocked_and_goes_on_when_the_person_leaves() -> None:
