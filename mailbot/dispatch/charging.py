@@ -17,8 +17,9 @@ of its inputs.
 
 from __future__ import annotations
 
+import logging
 from collections.abc import Iterable, Mapping
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 from mailbot.fleet.messages import START_CHARGING, ActionStatus
 from mailbot.fleet.vda5050 import Report
@@ -26,6 +27,8 @@ from mapping.errors import MapError
 from mapping.model import TunnelMap
 from mapping.planner import Route, plan
 from trees.battery import path_m
+
+log = logging.getLogger("mailbot.dispatch")
 
 #: An idle robot below this share of a full battery goes to a dock.
 CHARGE_BELOW = 0.6
@@ -100,3 +103,81 @@ def trip_outcome(trip: ChargeTrip, report: Report) -> ActionStatus | None:
         if action_id.startswith(trip.action_id) and status in (ActionStatus.FINISHED, ActionStatus.FAILED):
             return status
     return None
+
+
+@dataclass(slots=True)
+class Charging:
+    """The dispatcher's charge trips (module docstring): which robots to send where, and each
+    trip followed to the dock. :meth:`due` says which robots to send now; the dispatcher sends
+    their orders and says so with :meth:`sent`."""
+
+    tmap: TunnelMap
+    charge_below: float = CHARGE_BELOW
+    #: Robots on their way to a dock, by serial.
+    trips: dict[str, ChargeTrip] = field(default_factory=dict)
+    #: A trip not reported after this long is planned again (the dispatcher's resend time).
+    lost_after_s: float = 30.0
+    _docks: tuple[str, ...] = ()
+    _dock_failed: dict[tuple[str, str], float] = field(default_factory=dict)  # (robot, dock) → when
+    _low_since: dict[str, float] = field(default_factory=dict)  # robot → idle and low since when
+
+    def __post_init__(self) -> None:
+        self._docks = docks(self.tmap)
+
+    def due(
+        self, reports: Mapping[str, Report], *, online: Iterable[str], busy: Iterable[str], now: float
+    ) -> list[tuple[str, Route]]:
+        """The robots to send to charge now, each with its route to the nearest free dock, in
+        serial order."""
+        online, busy = set(online), set(busy)
+        chosen: list[tuple[str, Route]] = []
+        for serial, report in sorted(reports.items()):
+            lost = self.trips.get(serial)
+            if (
+                lost is not None
+                and report.order_id != lost.order_id
+                and now - lost.sent_t >= self.lost_after_s
+            ):
+                del self.trips[serial]  # never reported: planned again below if still wanted
+            if serial not in online or serial in self.trips:
+                continue
+            if not wants_charge(
+                report, busy=serial in busy, charge_below=self.charge_below, docks_=self._docks
+            ):
+                self._low_since.pop(serial, None)
+                continue
+            if now - self._low_since.setdefault(serial, now) < IDLE_BEFORE_S:
+                continue
+            taken = taken_docks(self.tmap, reports, self.trips.values()) | {r.destination for _, r in chosen}
+            free = [
+                d
+                for d in self._docks
+                if d not in taken and now - self._dock_failed.get((serial, d), -1e18) >= FAILED_HOLD_S
+            ]
+            route = nearest_free_dock(self.tmap, report.last_node_id, free)
+            if route is not None:
+                chosen.append((serial, route))
+        return chosen
+
+    def sent(self, serial: str, route: Route, order_id: str, now: float) -> None:
+        """``serial`` was sent along ``route`` to charge, by order ``order_id``."""
+        self.trips[serial] = ChargeTrip(serial, route.destination, order_id, now)
+        self._low_since.pop(serial, None)
+
+    def follow(self, serial: str, report: Report, now: float) -> None:
+        """A robot's report: its trip ends on the dock, or fails (the dock is then held from it)."""
+        trip = self.trips.get(serial)
+        if trip is None:
+            return
+        rejected = any(
+            kind.startswith("order") and order == trip.order_id for kind, _, order in report.errors
+        )
+        failed = any(kind == "runFailed" and order == trip.order_id for kind, _, order in report.errors)
+        outcome = trip_outcome(trip, report)
+        if outcome is ActionStatus.FINISHED:
+            del self.trips[serial]
+            log.info("robot %s charging at %s", serial, trip.dock)
+        elif outcome is ActionStatus.FAILED or rejected or failed:
+            del self.trips[serial]
+            self._dock_failed[(serial, trip.dock)] = now
+            log.warning("robot %s could not charge at %s", serial, trip.dock)

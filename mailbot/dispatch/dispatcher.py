@@ -42,9 +42,8 @@ from sqlalchemy import func, select
 from sqlalchemy.orm import Session
 
 from mailbot.config import Config
-from mailbot.dispatch import charging
 from mailbot.dispatch.assign import Candidate, choose_robot
-from mailbot.dispatch.charging import ChargeTrip
+from mailbot.dispatch.charging import Charging
 from mailbot.dispatch.database import Database
 from mailbot.dispatch.models import Assignment as AssignmentRow
 from mailbot.dispatch.models import AssignmentState, AuditEvent, Request, RequestSource, RequestState
@@ -94,14 +93,11 @@ class Dispatcher:
     send: Send
     now: Callable[[], float] = time.time
     capacity_ah: float = CAPACITY_AH
-    #: An idle robot below this share of a full battery goes to charge (``charging``).
-    charge_below: float = charging.CHARGE_BELOW
     robots: dict[str, RobotView] = field(default_factory=dict)
-    #: Robots on their way to a dock, by serial.
-    trips: dict[str, ChargeTrip] = field(default_factory=dict)
     #: The hallways too narrow to pass in (None: from the map and the robots' default config).
     narrow: frozenset[frozenset[str]] | None = None
     traffic: Traffic = field(init=False)
+    charging: Charging = field(init=False)
     #: Messages refused (did not parse, or named another robot than their topic).
     refused: int = 0
     _waiting: dict[int, tuple[str, ...]] = field(default_factory=dict)
@@ -110,12 +106,11 @@ class Dispatcher:
     _rejected: dict[tuple[int, str], float] = field(default_factory=dict)  # (request, robot) → when
     _cancel_sent: set[int] = field(default_factory=set)  # cancelled assignments told to their robot
     _pending_out: list[tuple[str, str, bytes]] = field(default_factory=list)  # sent after the commit
-    _dock_failed: dict[tuple[str, str], float] = field(default_factory=dict)  # (robot, dock) → when
-    _low_since: dict[str, float] = field(default_factory=dict)  # robot → idle and low since when
 
     def __post_init__(self) -> None:
         narrow = self.narrow if self.narrow is not None else narrow_for(self.tmap, Config())
         self.traffic = Traffic(self.tmap, Reservations(narrow))
+        self.charging = Charging(self.tmap, lost_after_s=RESEND_S)
 
     # ------------------------------------------------------------------ what robots say
 
@@ -150,7 +145,7 @@ class Dispatcher:
         view = self.robots.setdefault(serial, RobotView(serial))
         view.report = report
         view.online = True  # it speaks, so it is up (its connection message may come later)
-        self._follow_trip(serial, report)
+        self.charging.follow(serial, report, self.now())
         self.traffic.follow(serial, report)
         with self.db.transaction() as session:
             row = self._robot_row(session, serial)
@@ -280,7 +275,7 @@ class Dispatcher:
                     r.online,
                     # Its own order, or a local job under way (driving with no order of ours).
                     r.serial in busy
-                    or r.serial in self.trips
+                    or r.serial in self.charging.trips
                     or (r.report is not None and (r.report.nodes_left > 0 or r.report.driving)),
                     (r.report.last_node_id or None) if r.report is not None else None,
                     r.report.battery_fraction if r.report is not None else None,
@@ -460,63 +455,21 @@ class Dispatcher:
 
     def _send_to_charge(self, session: Session, out: list[tuple[str, str, bytes]]) -> None:
         """Every idle robot low on charge to the nearest free dock (``charging``)."""
-        busy = self._busy(session)
         now = self.now()
         reports = {s: v.report for s, v in self.robots.items() if v.report is not None}
-        docks = charging.docks(self.tmap)
-        for serial, report in sorted(reports.items()):
-            view = self.robots[serial]
-            lost = self.trips.get(serial)
-            if lost is not None and report.order_id != lost.order_id and now - lost.sent_t >= RESEND_S:
-                del self.trips[serial]  # never reported: planned again below if still wanted
-            if not view.online or serial in self.trips:
-                continue
-            if not charging.wants_charge(
-                report, busy=serial in busy, charge_below=self.charge_below, docks_=docks
-            ):
-                self._low_since.pop(serial, None)
-                continue
-            if now - self._low_since.setdefault(serial, now) < charging.IDLE_BEFORE_S:
-                continue
-            taken = charging.taken_docks(self.tmap, reports, self.trips.values())
-            free = [
-                d
-                for d in docks
-                if d not in taken
-                and now - self._dock_failed.get((serial, d), -1e18) >= charging.FAILED_HOLD_S
-            ]
-            route = charging.nearest_free_dock(self.tmap, report.last_node_id, free)
-            if route is None:
-                continue
+        online = [s for s, v in self.robots.items() if v.online]
+        for serial, route in self.charging.due(reports, online=online, busy=self._busy(session), now=now):
             order_id = f"charge-{serial}-{now:.0f}"
             message = self._drive(serial, order_id, list(route.path), charge=True)
-            self.trips[serial] = ChargeTrip(serial, route.destination, order_id, now)
-            self._low_since.pop(serial, None)
+            self.charging.sent(serial, route, order_id, now)
             out.append((serial, "order", encode(message)))
             log.info(
                 "robot %s at %.0f %% to charge at %s (%s)",
                 serial,
-                100 * report.battery_fraction,
+                100 * reports[serial].battery_fraction,
                 route.destination,
                 order_id,
             )
-
-    def _follow_trip(self, serial: str, report: Report) -> None:
-        trip = self.trips.get(serial)
-        if trip is None:
-            return
-        rejected = any(
-            kind.startswith("order") and order == trip.order_id for kind, _, order in report.errors
-        )
-        failed = any(kind == "runFailed" and order == trip.order_id for kind, _, order in report.errors)
-        outcome = charging.trip_outcome(trip, report)
-        if outcome is ActionStatus.FINISHED:
-            del self.trips[serial]
-            log.info("robot %s charging at %s", serial, trip.dock)
-        elif outcome is ActionStatus.FAILED or rejected or failed:
-            del self.trips[serial]
-            self._dock_failed[(serial, trip.dock)] = self.now()
-            log.warning("robot %s could not charge at %s", serial, trip.dock)
 
     # ------------------------------------------------------------------ helpers
 

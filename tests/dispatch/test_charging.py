@@ -51,12 +51,12 @@ def test_an_idle_robot_low_on_charge_docks_at_the_nearest_free_dock_and_stays_un
     [order] = orders_to(fleet, "mb-1")
     assert [n["nodeId"] for n in order["nodes"]] == ["Nicol", "Canal"]  # type: ignore[index]
     assert [a["actionType"] for a in last_node(order)["actions"]] == ["startCharging"]  # type: ignore[index]
-    assert set(fleet.dispatcher.trips) == {"mb-1"}
+    assert set(fleet.dispatcher.charging.trips) == {"mb-1"}
     fleet.tick()
     assert len(orders_to(fleet, "mb-1")) == 1  # one trip, not one a step
     assert low.drive_to_next_stop(fleet.t) == "Canal"
     fleet.tick()
-    assert fleet.dispatcher.trips == {}  # on the dock, charging
+    assert fleet.dispatcher.charging.trips == {}  # on the dock, charging
     fleet.tick(120.0)
     assert len(orders_to(fleet, "mb-1")) == 1  # it stays there
     # A request: its charge covers the trip, so it leaves the dock for it.
@@ -78,7 +78,7 @@ def test_a_dock_another_robot_charges_at_or_is_sent_to_is_not_offered(
     assert orders_to(fleet, "mb-1") == []
     [order] = orders_to(fleet, "mb-2")
     assert last_node(order)["nodeId"] not in ("Canal",)
-    assert fleet.dispatcher.trips["mb-2"].dock == last_node(order)["nodeId"]
+    assert fleet.dispatcher.charging.trips["mb-2"].dock == last_node(order)["nodeId"]
 
 
 def test_two_low_robots_are_not_sent_to_one_dock(database: Database, tmap: TunnelMap) -> None:
