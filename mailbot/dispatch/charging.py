@@ -164,11 +164,12 @@ class Charging:
         self.trips[serial] = ChargeTrip(serial, route.destination, order_id, now)
         self._low_since.pop(serial, None)
 
-    def follow(self, serial: str, report: Report, now: float) -> None:
-        """A robot's report: its trip ends on the dock, or fails (the dock is then held from it)."""
+    def follow(self, serial: str, report: Report, now: float) -> bool:
+        """A robot's report: its trip ends on the dock, or fails (the dock is then held from it);
+        whether it failed just now."""
         trip = self.trips.get(serial)
         if trip is None:
-            return
+            return False
         rejected = any(
             kind.startswith("order") and order == trip.order_id for kind, _, order in report.errors
         )
@@ -181,3 +182,5 @@ class Charging:
             del self.trips[serial]
             self._dock_failed[(serial, trip.dock)] = now
             log.warning("robot %s could not charge at %s", serial, trip.dock)
+            return True
+        return False

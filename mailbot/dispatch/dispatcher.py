@@ -15,7 +15,8 @@ No broker here: the service hands in what arrived (:meth:`Dispatcher.on_state`,
   robot's reason. The order rejected (an error naming its orderId): the request is queued again
   for any robot.
 - **Cancelling.** A request cancelled while a robot carries it (``mailbot request cancel``) gets
-  a ``cancelOrder`` instant action, once.
+  a ``cancelOrder`` instant action, once; so does the order of a run that failed, which frees the
+  robot for the next request from where it stopped.
 - **Traffic.** Every order is released only as far as the narrow hallways on its way are free
   the way it drives them, back to a station to wait at; an update releases the rest once they
   are (``mailbot.dispatch.traffic``).
@@ -145,7 +146,8 @@ class Dispatcher:
         view = self.robots.setdefault(serial, RobotView(serial))
         view.report = report
         view.online = True  # it speaks, so it is up (its connection message may come later)
-        self.charging.follow(serial, report, self.now())
+        if self.charging.follow(serial, report, self.now()) and report.nodes_left:
+            self._pending_out.append(self._cancel_order(serial, report.order_id))  # stopped on its way
         self.traffic.follow(serial, report)
         with self.db.transaction() as session:
             row = self._robot_row(session, serial)
@@ -403,8 +405,9 @@ class Dispatcher:
             out.append((serial, "order", payload))
 
     def _cancel(self, session: Session, out: list[tuple[str, str, bytes]]) -> None:
-        """A cancelled assignment (``mailbot request cancel``) whose robot still carries its order
-        gets one ``cancelOrder``."""
+        """A cancelled assignment (``mailbot request cancel``), or a failed one (its run failed),
+        whose robot still carries its order gets one ``cancelOrder``: a robot stopped with an
+        order's nodes on it looks busy, and would never be given another request."""
         carried = {
             r.report.order_id: r.serial
             for r in self.robots.values()
@@ -414,7 +417,8 @@ class Dispatcher:
             return
         rows = session.scalars(
             select(AssignmentRow).where(
-                AssignmentRow.state == AssignmentState.CANCELLED, AssignmentRow.order_id.in_(list(carried))
+                AssignmentRow.state.in_((AssignmentState.CANCELLED, AssignmentState.FAILED)),
+                AssignmentRow.order_id.in_(list(carried)),
             )
         ).all()
         for cancelled in rows:
@@ -423,18 +427,18 @@ class Dispatcher:
             self._cancel_sent.add(cancelled.id)
             self._sent.pop(cancelled.id, None)
             serial = cancelled.robot_serial
-            headers = self._headers.setdefault(serial, Headers(serial))
-            action = {
-                "actionType": "cancelOrder",
-                "actionId": f"cancel-{cancelled.order_id}",
-                "blockingType": "HARD",
-            }
-            message = {**headers.next("instantActions", self.now()), "actions": [action]}
-            out.append((serial, "instantActions", encode(message)))
+            out.append(self._cancel_order(serial, cancelled.order_id))
             request = session.get(Request, cancelled.request_id)
             assert request is not None
             self._audit(session, request, "order.cancel", {"robot": serial, "order": cancelled.order_id})
             log.info("order %s of %s cancelled", cancelled.order_id, serial)
+
+    def _cancel_order(self, serial: str, order_id: str) -> tuple[str, str, bytes]:
+        """The ``cancelOrder`` instant action that tells ``serial`` to drop ``order_id``."""
+        headers = self._headers.setdefault(serial, Headers(serial))
+        action = {"actionType": "cancelOrder", "actionId": f"cancel-{order_id}", "blockingType": "HARD"}
+        message = {**headers.next("instantActions", self.now()), "actions": [action]}
+        return serial, "instantActions", encode(message)
 
     def _resend(self, session: Session, out: list[tuple[str, str, bytes]]) -> None:
         now = self.now()

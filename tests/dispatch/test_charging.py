@@ -114,6 +114,27 @@ def test_a_failed_docking_is_not_tried_at_that_dock_again_by_that_robot(
     assert orders[1]["nodes"][0]["nodeId"] == "Canal"  # type: ignore[index]
 
 
+def test_a_charge_trip_whose_run_fails_is_cancelled_and_another_dock_tried(
+    database: Database, tmap: TunnelMap
+) -> None:
+    """Stopped on its way to the dock (its time ran out), the robot kept the trip's nodes and
+    looked busy for good; now the trip's order is cancelled and the next dock is offered."""
+    low = Robot(tmap, "mb-1", "Nicol", battery=40.0)
+    fleet = Fleet(database, tmap, [low])
+    idle_a_while(fleet)
+    first = orders_to(fleet, "mb-1")[0]
+    low.agent.failed("timeout: on the way to the dock")
+    fleet.tick()
+    cancels = [json.loads(p) for s, n, p in fleet.sent if n == "instantActions"]
+    assert [(a["actionType"], a["actionId"]) for c in cancels for a in c["actions"]] == [
+        ("cancelOrder", f"cancel-{first['orderId']}")
+    ]
+    assert not low.agent.busy
+    idle_a_while(fleet)
+    orders = orders_to(fleet, "mb-1")
+    assert len(orders) == 2 and last_node(orders[1])["nodeId"] != last_node(first)["nodeId"]
+
+
 def test_a_robot_just_low_waits_a_while_and_a_request_meanwhile_takes_it(
     database: Database, tmap: TunnelMap
 ) -> None:

@@ -234,6 +234,36 @@ def test_a_cancelled_request_cancels_its_order_once(database: Database, tmap: Tu
         assert session.scalars(select(Assignment)).one().state is AssignmentState.CANCELLED
 
 
+def test_a_failed_run_cancels_its_order_so_that_the_robot_is_free_for_the_next(
+    database: Database, tmap: TunnelMap
+) -> None:
+    """A run that fails (its time ran out, the wall lost) fails its request, and the robot, stopped
+    with the order's nodes still on it, got no other request ever again: it looked busy. Now the
+    order is cancelled, once, and the robot takes the next request from where it stands."""
+    robot = Robot(tmap, "mb-1", "UC")
+    fleet = Fleet(database, tmap, [robot])
+    fleet.report()
+    first = fleet.request("Canal", "Nicol")
+    fleet.tick()
+    robot.drive_to_next_stop(fleet.t)  # at Canal: picked up
+    fleet.tick(25.0)
+    robot.agent.failed("timeout: 300 s on the way to Nicol")
+    fleet.tick()
+    assert fleet.request_state(first) is RequestState.FAILED
+    fleet.tick()
+    cancels = [json.loads(p) for s, n, p in fleet.sent if n == "instantActions"]
+    assert [a["actionType"] for c in cancels for a in c["actions"]] == ["cancelOrder"]
+    assert not robot.agent.busy
+    assert fleet.actions(first)[-1] == "order.cancel"
+    second = fleet.request("Loeb", "Nicol")
+    fleet.tick()
+    fleet.tick()
+    assert fleet.request_state(second) is RequestState.ASSIGNED
+    assert robot.orders[-1]["orderId"] == f"request-{second}-1"
+    assert robot.orders[-1]["nodes"][0]["nodeId"] == "Canal"  # from the last node it reached
+    assert len([m for _, n, m in fleet.sent if n == "instantActions"]) == 1  # cancelled once
+
+
 def test_an_order_not_taken_is_sent_again_as_it_was(database: Database, tmap: TunnelMap) -> None:
     robot = Robot(tmap, "mb-1", "UC")
     fleet = Fleet(database, tmap, [robot])
