@@ -8,11 +8,11 @@ and a robot that has just started on its dock has time to say it charges. It goe
 (docs/fleet.md): the robot docks there. It stays on the dock, charging, until a request needs
 it; ``choose_robot`` takes it once its charge covers the trip (it undocks as its next run starts).
 
-A dock is taken while a robot stands at its junction charging, and while a charge trip is on its
-way to it. A dock whose docking failed for a robot is not offered to that robot again for
-``FAILED_HOLD_S``. Without a free dock the robot waits where it is and is offered one as soon as a
-dock frees. Ties between docks go to the one first in the map's order, so the choice is a function
-of its inputs.
+A dock is taken while a robot stands at its junction, charging or idle in front of it (in the way
+of a docking), and while a charge trip is on its way to it. A dock whose docking failed for a
+robot is not offered to that robot again for ``FAILED_HOLD_S``. Without a free dock the robot
+waits where it is and is offered one as soon as a dock frees. Ties between docks go to the one
+first in the map's order, so the choice is a function of its inputs.
 """
 
 from __future__ import annotations
@@ -70,9 +70,14 @@ def wants_charge(report: Report, *, busy: bool, charge_below: float, docks_: Ite
 def taken_docks(
     tmap: TunnelMap, reports: Mapping[str, Report], trips: Iterable[ChargeTrip]
 ) -> frozenset[str]:
-    """Docks a robot charges at, or a charge trip is on its way to."""
+    """Docks a robot charges at or stands in front of (at the junction, with nothing left to
+    drive: in the way of a docking), or a charge trip is on its way to."""
     at_docks = set(docks(tmap))
-    held = {r.last_node_id for r in reports.values() if r.charging and r.last_node_id in at_docks}
+    held = {
+        r.last_node_id
+        for r in reports.values()
+        if r.last_node_id in at_docks and (r.charging or (r.nodes_left == 0 and not r.driving))
+    }
     return frozenset(held | {t.dock for t in trips})
 
 

@@ -81,6 +81,19 @@ def test_a_dock_another_robot_charges_at_or_is_sent_to_is_not_offered(
     assert fleet.dispatcher.charging.trips["mb-2"].dock == last_node(order)["nodeId"]
 
 
+def test_a_dock_with_a_robot_standing_at_its_station_is_not_offered(
+    database: Database, tmap: TunnelMap
+) -> None:
+    """A robot that delivered to Canal stands in front of its dock, off it: a robot sent there
+    would find it in the way of its docking and fail."""
+    standing = Robot(tmap, "mb-1", "Canal", battery=90.0)
+    low = Robot(tmap, "mb-2", "Nicol", battery=30.0)
+    fleet = Fleet(database, tmap, [standing, low])
+    idle_a_while(fleet)
+    [order] = orders_to(fleet, "mb-2")
+    assert last_node(order)["nodeId"] != "Canal"
+
+
 def test_two_low_robots_are_not_sent_to_one_dock(database: Database, tmap: TunnelMap) -> None:
     a, b = Robot(tmap, "mb-1", "Nicol", battery=30.0), Robot(tmap, "mb-2", "Nicol", battery=30.0)
     fleet = Fleet(database, tmap, [a, b])
