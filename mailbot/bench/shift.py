@@ -41,8 +41,8 @@ from mailbot.service.jobs import JobStore
 from mailbot.service.memory import Place
 from mailbot.service.service import Service
 from mailbot.sim.robot import SensorNoise, SimRobot
+from mailbot.sim.station import station_start
 from mailbot.simulation import simulated_world
-from mapping.geometry import dock_start
 from mapping.model import TunnelMap
 
 #: The day's clock starts here (Unix seconds): the messages' timestamps need a date.
@@ -130,6 +130,13 @@ class _Member:
             self.mark(what, False, t)
 
 
+def start_places(tmap: TunnelMap) -> list[str]:
+    """Where a shift's robots start, robot i at the i-th: on the docks, then at the other
+    stations (in the lane, facing down their first hallway), one robot to a place."""
+    docks = sorted(j.id for j in tmap.junctions.values() if j.dock)
+    return docks + sorted(j.id for j in tmap.junctions.values() if j.station and not j.dock)
+
+
 def arrivals(plan: ShiftPlan, stations: list[str]) -> list[tuple[float, str, str]]:
     """The day's requests: (time, origin, destination), a Poisson process from the seed."""
     rng = np.random.default_rng(plan.seed + 30_000)
@@ -162,6 +169,9 @@ def run_shift(
         raise ValueError("a shift needs at least one robot")
     if not docks:
         raise ValueError("the map has no docks for the robots to start on")
+    places = start_places(tmap)
+    if plan.robots > len(places):
+        raise ValueError(f"{plan.robots} robots, but the map has only {len(places)} places to start them at")
     world = simulated_world(
         tmap, config, seed=plan.seed, noise=plan.noise, pedestrians=plan.pedestrians, crowd=plan.crowd
     )
@@ -184,10 +194,8 @@ def run_shift(
         try:
             for i in range(plan.robots):
                 serial = f"mb-{i + 1}"
-                # Robots start on the docks, in turn: a dock start is where the service takes it to be.
-                at = docks[i % len(docks)]
-                start = dock_start(tmap, world.geometry, at)
-                assert start is not None
+                at = places[i]
+                start, facing = station_start(tmap, world.geometry, at, config)
                 cfg = replace(
                     config, service=replace(config.service, robot_id=serial, station_dwell_s=plan.dwell_s)
                 )
@@ -210,7 +218,7 @@ def run_shift(
                     cfg,
                     tmap,
                     jobs,
-                    at=Place(station=at),
+                    at=Place(station=at, facing=facing),
                     link=link,
                     ir_profile=robot.ir_profile,
                     wall=wall,

@@ -372,12 +372,18 @@ def _shift(args: argparse.Namespace) -> int:
     from rich.table import Table
 
     from mailbot.bench.delivery import load_map
-    from mailbot.bench.shift import ShiftPlan, run_shift
+    from mailbot.bench.shift import ShiftPlan, run_shift, start_places
     from mailbot.plot import check_plot_path
 
     plot = Path(args.plot) if args.plot else None
     fmt = check_plot_path(plot) if plot is not None else ""
     tmap = load_map(str(args.map))
+    places = len(start_places(tmap))
+    if args.robots > places:
+        raise MailbotError(
+            f"--robots {args.robots}: {args.map} has {places} docks and stations to start robots at,"
+            " one to a place"
+        )
     plan = ShiftPlan(
         robots=args.robots,
         hours=args.hours,

@@ -10,7 +10,7 @@ from mailbot.errors import MailbotError
 from mailbot.sim.robot import SensorNoise, SimRobot
 from mailbot.sim.world import World
 from mailbot.stack import tree_context
-from mapping.geometry import dock_start
+from mapping.geometry import Placement, TunnelGeometry, dock_start
 from mapping.model import TunnelMap
 
 
@@ -35,12 +35,22 @@ def robot_at_station(
             f"junction {junction.id!r} has no position: the emulator needs a map drawn to scale"
         )
     world = World(tmap)
-    start = dock_start(tmap, world.geometry, junction.id)
-    if start is None:
-        towards = station_facing(tmap, junction.id)
-        ctx = tree_context(tmap, config or Config(), world.geometry)
-        start = world.geometry.station_start(junction.id, towards, ctx.lane_offset_m)
+    start, _ = station_start(tmap, world.geometry, junction.id, config or Config())
     return SimRobot(world, clock, np.random.default_rng(seed), start=start, noise=noise, config=config)
+
+
+def station_start(
+    tmap: TunnelMap, geometry: TunnelGeometry, station: str, config: Config
+) -> tuple[Placement, str | None]:
+    """Where a robot put at ``station`` stands: on its dock's contacts when it has one (facing
+    None), else in the lane of its first placed neighbour's hallway, facing down it (that
+    neighbour: the service's ``Place.facing``)."""
+    start = dock_start(tmap, geometry, station)
+    if start is not None:
+        return start, None
+    towards = station_facing(tmap, station)
+    lane_offset = tree_context(tmap, config, geometry).lane_offset_m
+    return geometry.station_start(station, towards, lane_offset), towards
 
 
 def station_facing(tmap: TunnelMap, station: str) -> str:

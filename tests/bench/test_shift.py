@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import pytest
 
-from mailbot.bench.shift import ShiftPlan, arrivals, run_shift
+from mailbot.bench.shift import ShiftPlan, arrivals, run_shift, start_places
 from mapping import store
 
 STATIONS = ["A", "B", "C", "D"]
@@ -57,4 +57,26 @@ def test_a_robot_low_after_a_delivery_is_sent_to_a_dock_and_charges_there() -> N
     charges = [(a, b) for a, b, what in robot["spans"] if what == "charging"]
     assert len(orders) == 2  # the request's order, then the trip to the dock
     assert charges and charges[-1][0] >= orders[-1][0]  # charging after it reached the dock
+    assert report["robot_contacts"] == 0 and report["collisions"] == 0 and report["robots_stranded"] == 0
+
+
+def test_robots_start_on_the_docks_then_at_the_other_stations_one_to_a_place() -> None:
+    tmap = store.load("carleton").require_valid()
+    places = start_places(tmap)
+    docks = sorted(j.id for j in tmap.junctions.values() if j.dock)
+    assert places[: len(docks)] == docks
+    assert len(set(places)) == len(places) == len([j for j in tmap.junctions.values() if j.station])
+    with pytest.raises(ValueError, match="only 15 places"):
+        run_shift(tmap, ShiftPlan(robots=16, hours=0.01, requests_per_hour=0.0))
+
+
+@pytest.mark.slow
+def test_more_robots_than_docks_start_at_stations_and_the_one_there_takes_its_request() -> None:
+    """Six robots and four docks: before, robots five and six were put on the first two docks
+    again, on top of robots one and two, and pushed against them until their bumpers faulted."""
+    tmap = store.load("carleton").require_valid()
+    plan = ShiftPlan(robots=6, hours=0.03, requests_per_hour=0.0, seed=2, dwell_s=5.0)
+    report = run_shift(tmap, plan, requests=[(1.0, "CTTC", "Nicol")])
+    assert report["states"] == {"delivered": 1}
+    assert [r["delivered"] for r in report["per_robot"]] == [0, 0, 0, 0, 0, 1]  # mb-6, at CTTC
     assert report["robot_contacts"] == 0 and report["collisions"] == 0 and report["robots_stranded"] == 0
