@@ -1,6 +1,7 @@
 """Which robot takes a request: the rule the dispatcher assigns by (issue 15).
 
-A robot can take a request when it is online, free (no live assignment), and where it is and its
+A robot can take a request when it is online, without a fault that stops it (a FATAL error: a
+wheel dropped, the bumper stuck, a cliff), free (no live assignment), and where it is and its
 charge are known. Its charge must cover the whole trip with the robot's own margin: from where it
 stands to the request's origin, then on to the destination, by the rule the robot itself holds
 its charge to (``trees.battery.needed_ah``: 0.4 m/s, 0.55 A, and a quarter of the battery to
@@ -30,6 +31,8 @@ class Candidate:
     busy: bool
     at: str | None
     battery_fraction: float | None
+    #: What keeps it from driving until a person sees to it (its FATAL errors), or ().
+    faults: tuple[str, ...] = ()
 
 
 @dataclass(frozen=True, slots=True)
@@ -98,6 +101,8 @@ def choose_robot(
 def _unable(robot: Candidate) -> str | None:
     if not robot.online:
         return "offline"
+    if robot.faults:
+        return f"fault: {', '.join(robot.faults)}"
     if robot.busy:
         return "busy with another request"
     if robot.at is None:

@@ -59,8 +59,8 @@ def docks(tmap: TunnelMap) -> tuple[str, ...]:
 
 
 def wants_charge(report: Report, *, busy: bool, charge_below: float, docks_: Iterable[str]) -> bool:
-    """Idle, below ``charge_below``, and not charging on a dock."""
-    if busy or report.nodes_left > 0 or report.driving or not report.last_node_id:
+    """Idle, below ``charge_below``, not charging on a dock, and able to drive (no FATAL error)."""
+    if busy or report.nodes_left > 0 or report.driving or not report.last_node_id or report.fatal:
         return False
     if report.charging and report.last_node_id in set(docks_):
         return False

@@ -281,6 +281,7 @@ class Dispatcher:
                     or (r.report is not None and (r.report.nodes_left > 0 or r.report.driving)),
                     (r.report.last_node_id or None) if r.report is not None else None,
                     r.report.battery_fraction if r.report is not None else None,
+                    r.report.fatal if r.report is not None else (),
                 )
                 for r in self.robots.values()
                 if r.serial not in held

@@ -310,6 +310,8 @@ class Report:
     charging: bool
     driving: bool
     errors: tuple[tuple[str, str, str], ...]  # (errorType, errorDescription, the orderId it names)
+    #: The errorTypes at level FATAL: the robot cannot drive until a person sees to it.
+    fatal: tuple[str, ...] = ()
 
 
 def parse_state(payload: bytes) -> Report:
@@ -330,6 +332,7 @@ def parse_state(payload: bytes) -> Report:
         errors=tuple(
             (e["errorType"], e.get("errorDescription", ""), _reference(e, "orderId")) for e in obj["errors"]
         ),
+        fatal=tuple(e["errorType"] for e in obj["errors"] if e["errorLevel"] == "FATAL"),
     )
 
 

@@ -22,6 +22,9 @@ class Fault:
     code: str
     what: str
     do: str
+    #: The robot cannot drive until a person sees to it: VDA 5050 FATAL, so the dispatcher gives
+    #: it no order meanwhile.
+    stops: bool = False
 
     def as_dict(self) -> dict[str, str]:
         return {"fault": self.code, "what": self.what, "do": self.do}
@@ -31,16 +34,19 @@ CLIFF = Fault(
     "cliff",
     "a cliff sensor sees a drop: the robot stopped",
     "move it back from the edge or stairs, then resume",
+    stops=True,
 )
 WHEEL_DROP = Fault(
     "wheel_drop",
     "a wheel has dropped: the robot is lifted or stuck on something",
     "set it down flat on the floor, then resume",
+    stops=True,
 )
 BUMPER_STUCK = Fault(
     "bumper_stuck",
     f"the bumper has been pressed for over {BUMPER_STUCK_S:.0f} s",
     "clear what it is pushing against, or free the bumper",
+    stops=True,
 )
 BATTERY_LOW = Fault(
     "battery_low",

@@ -18,6 +18,7 @@ the time, and asks it what to drive and what to report.
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 from mailbot.fleet.messages import (
@@ -25,6 +26,7 @@ from mailbot.fleet.messages import (
     WAIT_FOR_TRIGGER,
     ActionState,
     ActionStatus,
+    ErrorLevel,
     EStop,
     InstantActionType,
     Node,
@@ -259,8 +261,10 @@ class FleetAgent:
         driving: bool,
         estop: bool,
         distance_since_last_node: float | None = None,
+        faults: Sequence[tuple[str, str]] = (),
     ) -> dict[str, object]:
-        """The ``state`` message now."""
+        """The ``state`` message now; ``faults`` (code, what) are the conditions that keep the
+        robot from driving until a person sees to them, sent as FATAL errors while they last."""
         self.changed = False
         return state_message(
             self.tracker,
@@ -270,7 +274,7 @@ class FleetAgent:
             charging=charging,
             driving=driving,
             paused=self.paused,
-            errors=self.errors,
+            errors=[*self.errors, *(StateError(code, what[:200], ErrorLevel.FATAL) for code, what in faults)],
             action_states=list(self._actions.values()),
             distance_since_last_node=distance_since_last_node,
             e_stop=EStop.REMOTE if estop else EStop.NONE,

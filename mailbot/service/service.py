@@ -176,6 +176,8 @@ class Service:
         for fault in ended:
             log.info("fault %s cleared", fault.code)
             self._event("fault", {**fault.as_dict(), "active": False})
+        if any(f.stops for f in (*began, *ended)):
+            self.fleet.changed = True  # the dispatcher hears of it at once (FATAL errors)
 
     # ------------------------------------------------------------------ commands and jobs
 
@@ -583,6 +585,7 @@ class Service:
             charging=base.charging_state.charging,
             driving=driving,
             estop=self.estop,
+            faults=[(f.code, f.what) for f in self.faults.active.values() if f.stops],
         )
         link.publish_fleet("state", encode(message))
 

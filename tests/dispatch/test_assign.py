@@ -66,6 +66,15 @@ def test_offline_busy_unknown_and_flat_robots_are_passed_over_with_their_reasons
     assert reasons["mb-5"].startswith("charge 26 % is short of the")
 
 
+def test_a_robot_with_a_fault_that_stops_it_is_passed_over() -> None:
+    faulted = Candidate("mb-1", True, False, "UC", 1.0, faults=("wheel_drop", "bumper_stuck"))
+    choice, passed = choose_robot(
+        carleton(), "UC", "Canal", [faulted, robot("mb-2", at="Steacie")], capacity_ah=CAPACITY_AH
+    )
+    assert choice is not None and choice.serial == "mb-2"  # farther, but able
+    assert [(p.serial, p.reason) for p in passed] == [("mb-1", "fault: wheel_drop, bumper_stuck")]
+
+
 def test_with_no_robot_able_the_request_waits() -> None:
     choice, passed = choose_robot(
         carleton(),

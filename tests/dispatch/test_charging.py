@@ -148,6 +148,19 @@ def test_a_charge_trip_whose_run_fails_is_cancelled_and_another_dock_tried(
     assert len(orders) == 2 and last_node(orders[1])["nodeId"] != last_node(first)["nodeId"]
 
 
+def test_a_low_robot_with_a_fault_that_stops_it_is_not_sent_to_charge(
+    database: Database, tmap: TunnelMap
+) -> None:
+    low = Robot(tmap, "mb-1", "Nicol", battery=30.0)
+    low.faults = [("bumper_stuck", "the bumper has been pressed for over 5 s")]
+    fleet = Fleet(database, tmap, [low])
+    idle_a_while(fleet)
+    assert orders_to(fleet, "mb-1") == []
+    low.faults = []
+    idle_a_while(fleet)
+    assert len(orders_to(fleet, "mb-1")) == 1
+
+
 def test_a_robot_just_low_waits_a_while_and_a_request_meanwhile_takes_it(
     database: Database, tmap: TunnelMap
 ) -> None:

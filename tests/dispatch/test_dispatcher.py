@@ -38,6 +38,7 @@ class Robot:
         self.agent = FleetAgent(tmap, Headers(serial), dwell_s=20.0, last_node_id=at)
         self.battery = battery
         self.charging = False
+        self.faults: list[tuple[str, str]] = []  # (code, what): faults that stop it
         self.orders: list[dict[str, Any]] = []
 
     def take(self, name: str, payload: bytes, now: float) -> None:
@@ -51,7 +52,12 @@ class Robot:
 
     def state(self, now: float) -> bytes:
         message = self.agent.state(
-            now, battery_percent=self.battery, charging=self.charging, driving=False, estop=False
+            now,
+            battery_percent=self.battery,
+            charging=self.charging,
+            driving=False,
+            estop=False,
+            faults=self.faults,
         )
         assert_valid("state", message)
         return encode(message)
@@ -262,6 +268,29 @@ def test_a_failed_run_cancels_its_order_so_that_the_robot_is_free_for_the_next(
     assert robot.orders[-1]["orderId"] == f"request-{second}-1"
     assert robot.orders[-1]["nodes"][0]["nodeId"] == "Canal"  # from the last node it reached
     assert len([m for _, n, m in fleet.sent if n == "instantActions"]) == 1  # cancelled once
+
+
+def test_a_robot_with_a_fault_that_stops_it_gets_no_request_until_it_is_cleared(
+    database: Database, tmap: TunnelMap
+) -> None:
+    """A wheel dropped (the robot lifted, or stuck on something): it says so as a FATAL error, and
+    the request waits, saying why, until a person has set it down."""
+    robot = Robot(tmap, "mb-1", "Canal")
+    robot.faults = [("wheel_drop", "a wheel has dropped: the robot is lifted or stuck on something")]
+    fleet = Fleet(database, tmap, [robot])
+    fleet.report()
+    rid = fleet.request("Canal", "Nicol")
+    fleet.tick()
+    fleet.tick()
+    assert fleet.request_state(rid) is RequestState.QUEUED and robot.orders == []
+    with database.transaction() as session:
+        wait = session.scalars(
+            select(AuditEvent).where(AuditEvent.request_id == rid, AuditEvent.action == "request.wait")
+        ).one()
+    assert "mb-1: fault: wheel_drop" in wait.detail
+    robot.faults = []
+    fleet.tick()
+    assert fleet.request_state(rid) is RequestState.ASSIGNED and len(robot.orders) == 1
 
 
 def test_an_order_not_taken_is_sent_again_as_it_was(database: Database, tmap: TunnelMap) -> None:

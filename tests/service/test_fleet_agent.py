@@ -9,7 +9,7 @@ from typing import Any
 import pytest
 
 from mailbot.fleet.orders import Outcome, order_from_route
-from mailbot.fleet.vda5050 import Headers, encode
+from mailbot.fleet.vda5050 import Headers, encode, parse_state
 from mailbot.service.fleet_agent import FleetAgent
 from mapping.model import TunnelMap
 from mapping.planner import plan, route_along
@@ -202,6 +202,26 @@ def test_errors_kept_are_the_latest_ten() -> None:
     for _ in range(50):
         a.take_order(b"{", NOW)
     assert len(state(a)["errors"]) == 10
+
+
+def test_a_fault_that_stops_the_robot_is_a_fatal_error_while_it_lasts() -> None:
+    a = agent()
+    a.take_order(b"{", NOW)  # a kept error, for contrast
+    message = a.state(
+        NOW,
+        battery_percent=80.0,
+        charging=False,
+        driving=False,
+        estop=False,
+        faults=[("wheel_drop", "a wheel has dropped: the robot is lifted or stuck on something")],
+    )
+    assert_valid("state", message)
+    levels = [(e["errorType"], e["errorLevel"]) for e in message["errors"]]  # type: ignore[union-attr]
+    assert levels[-1] == ("wheel_drop", "FATAL") and levels[0][1] == "WARNING"
+    report = parse_state(encode(message))
+    assert report.fatal == ("wheel_drop",)
+    cleared = parse_state(encode(state(a)))  # the fault over: gone from the state, not kept
+    assert cleared.fatal == () and [e[0] for e in cleared.errors] == [levels[0][0]]
 
 
 def test_an_order_while_busy_with_a_local_job_is_rejected() -> None:

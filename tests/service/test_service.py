@@ -440,6 +440,27 @@ def test_the_wire_matches_the_documented_examples(tmap: TunnelMap, jobs: JobStor
     assert {s["mode"] for s in link.states} <= {"off", "passive", "safe", "full", "unknown"}
 
 
+def test_a_fault_that_stops_the_robot_is_a_fatal_error_in_its_vda5050_state_at_once(
+    tmap: TunnelMap, jobs: JobStore
+) -> None:
+    """The dispatcher reads the robot's VDA 5050 state, not the dashboard's: a wheel dropped shows
+    there as a FATAL error (so no order comes meanwhile) from the next state, and goes when the
+    robot is set down."""
+    service, sim, link, clock = make_service(tmap, jobs)
+    run_until(service, lambda: clock.now() > 1.0, 2)
+    assert all(e["errorLevel"] != "FATAL" for _, m in link.fleet_out if _ == "state" for e in m["errors"])
+    sim.set_hazard(wheel_drop=True)
+    sent = len(link.fleet_out)
+    run_until(service, lambda: len(link.fleet_out) > sent, 0.1)  # not waiting for the next periodic one
+    name, message = link.fleet_out[-1]
+    assert name == "state"
+    assert [(e["errorType"], e["errorLevel"]) for e in message["errors"]] == [("wheel_drop", "FATAL")]
+    sim.set_hazard(wheel_drop=False)
+    sent = len(link.fleet_out)
+    run_until(service, lambda: len(link.fleet_out) > sent, 0.1)
+    assert link.fleet_out[-1][1]["errors"] == []
+
+
 def test_a_person_in_the_way_shows_as_blocked_until_they_leave(tmap: TunnelMap, jobs: JobStore) -> None:
     service, sim, link, _ = make_service(tmap, jobs)
     jobs.add("Robertson")
