@@ -442,7 +442,11 @@ def _shift(args: argparse.Namespace) -> int:
         "contacts",
         f"{report['robot_contacts']} robot, {report['person_contacts']} person, {report['collisions']} wall",
     )
-    table.add_row("day / wall time", f"{report['day_s'] / 3600:.2f} h in {report['wall_s']:.0f} s")
+    factor = report["day_s"] / report["wall_s"] if report["wall_s"] > 0 else 0.0
+    table.add_row(
+        "day / wall time",
+        f"{report['day_s'] / 3600:.2f} h in {report['wall_s']:.0f} s ({factor:.1f}× real time)",
+    )
     out.print(table)
     robots = Table(title="robots")
     for column in ("robot", "delivered", "utilisation", "charging", "battery", "stranded"):
