@@ -68,11 +68,11 @@ def wants_charge(report: Report, *, busy: bool, charge_below: float, docks_: Ite
 
 
 def taken_docks(
-    tmap: TunnelMap, reports: Mapping[str, Report], trips: Iterable[ChargeTrip]
+    docks_: Iterable[str], reports: Mapping[str, Report], trips: Iterable[ChargeTrip]
 ) -> frozenset[str]:
-    """Docks a robot charges at or stands in front of (at the junction, with nothing left to
-    drive: in the way of a docking), or a charge trip is on its way to."""
-    at_docks = set(docks(tmap))
+    """Of ``docks_``, those a robot charges at or stands in front of (at the junction, with
+    nothing left to drive: in the way of a docking), or a charge trip is on its way to."""
+    at_docks = set(docks_)
     held = {
         r.last_node_id
         for r in reports.values()
@@ -153,7 +153,9 @@ class Charging:
                 continue
             if now - self._low_since.setdefault(serial, now) < IDLE_BEFORE_S:
                 continue
-            taken = taken_docks(self.tmap, reports, self.trips.values()) | {r.destination for _, r in chosen}
+            taken = taken_docks(self._docks, reports, self.trips.values()) | {
+                r.destination for _, r in chosen
+            }
             free = [
                 d
                 for d in self._docks
