@@ -4,11 +4,16 @@ Junctions are taken by the map pose, so a beacon that goes unheard (a dead batte
 the way) changes nothing: the next beacon heard decides. A beacon of a junction that is not on the
 route at all means the robot is not where the plan thinks (a wrong turn, a
 person who carried it): it replans from that junction, entered from the junction it last left,
-and asks the runner to put the map pose there.
+and asks the runner to put the map pose there. Only a junction the robot can have reached
+counts: since it left the junction behind it has driven at least ``SURPRISE_DRIVEN`` of the
+hallway to the one heard. Driving through a crossing, the robot also passes the beacon at the end
+of each side branch at its closest (ten metres off, heard as if half as far), and that is no
+surprise.
 """
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import py_trees
@@ -19,6 +24,11 @@ from mapping.errors import MapError
 from mapping.planner import Route, entry_side, replan
 from trees import keys
 from trees.context import TreeContext
+
+#: An unexpected junction's pass moves the robot only when the map pose has driven at least this
+#: share of the hallway from the junction behind it to that one (odometry is good to a few per
+#: cent; a beacon's pass is reported a second or two late).
+SURPRISE_DRIVEN = 0.5
 
 
 @dataclass(frozen=True, slots=True)
@@ -37,7 +47,9 @@ class TrackRoute(py_trees.behaviour.Behaviour):
         super().__init__(name)
         self.ctx = ctx
         self.bb = keys.attach(
-            self, read=(keys.PERCEPTION,), write=(keys.ROUTE, keys.LEG, keys.MANOEUVRE, keys.RELOCATE)
+            self,
+            read=(keys.PERCEPTION, keys.POSE),
+            write=(keys.ROUTE, keys.LEG, keys.MANOEUVRE, keys.RELOCATE),
         )
         self._junction_of = ctx.map.beacon_junctions()
 
@@ -55,10 +67,25 @@ class TrackRoute(py_trees.behaviour.Behaviour):
                 # The plan's own junctions, passed or ahead, are no surprise: a late or spurious
                 # pass of one behind must not move the robot back there.
                 continue
+            if not self._reachable(leg.previous, seen):
+                self.feedback_message = f"passed {seen}'s beacon from afar: not there yet"
+                continue
             route = self._replan(
                 route, leg.previous, seen, event.peak_t if event.peak_t is not None else event.t
             )
         return Status.SUCCESS
+
+    def _reachable(self, behind: str, seen: str) -> bool:
+        """Can the robot have driven from ``behind`` to ``seen``? Judged by the map pose's way
+        along its hallway from ``behind``; when the pose is on no hallway from there, it can."""
+        pose = keys.get(self.bb, keys.POSE, None)
+        if pose is None or pose.hallway is None or pose.hallway[0] != behind:
+            return True
+        try:
+            (ax, ay), (bx, by) = self.ctx.geometry.hallway_ends(behind, seen)
+        except (KeyError, ValueError):
+            return True
+        return pose.along_m >= SURPRISE_DRIVEN * math.hypot(bx - ax, by - ay)
 
     def _replan(self, route: Route, behind: str, seen: str, peak_t: float) -> Route:
         """The route from ``seen`` (entered from ``behind``), written with the relocation; or

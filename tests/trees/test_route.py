@@ -3,15 +3,16 @@ and the legs of a route the subtrees drive by (``Route.leg``)."""
 
 from __future__ import annotations
 
+import math
 from typing import Any
 
 from py_trees.common import Status
 
-from mailbot.messages import BeaconEvent, BeaconEventKind, PerceptionState, Pose
+from mailbot.messages import BeaconEvent, BeaconEventKind, MapPose, PerceptionState, Pose
 from mapping.geometry import build_geometry
 from mapping.model import Exit, Junction, Side
 from mapping.planner import Action, Leg, plan, replan
-from tests.trees.conftest import junction_map, wall
+from tests.trees.conftest import HALLWAY_M, junction_map, wall
 from trees import keys
 from trees.context import TreeContext
 from trees.route import Relocation, TrackRoute
@@ -66,6 +67,28 @@ def test_an_unexpected_beacon_replans_from_where_the_robot_is(bb: Any) -> None:
     assert mended.steps[0].action is Action.U_TURN  # S is a dead end: turn round
     assert keys.get(bb, keys.LEG) == 0 and keys.get(bb, keys.MANOEUVRE) is None
     assert keys.get(bb, keys.RELOCATE) == Relocation("J", "S", 9.0)
+
+
+def test_a_side_branch_beacon_passed_from_the_crossing_is_no_surprise(bb: Any) -> None:
+    """Through a crossing, the beacon at the end of a side branch is at its closest too (and
+    under the lineage's noise heard as if much nearer): it moves the robot only once the pose
+    has driven far enough from the junction behind to be there."""
+    ctx = beacon_map()
+    route = plan(ctx.map, "W", "N")
+    keys.reset(route, 0.35)
+    keys.put(bb, keys.LEG, 1)  # past J, on J → N
+    keys.put(bb, keys.RELOCATE, None)
+    track = TrackRoute(ctx)
+    keys.put(bb, keys.POSE, MapPose(0.0, 1.6, math.pi / 2, ("J", "N"), 1.6, HALLWAY_M))
+    assert tick(track, bb, heard("S")) is Status.SUCCESS
+    assert keys.get(bb, keys.ROUTE) is route and keys.get(bb, keys.LEG) == 1
+    assert keys.get(bb, keys.RELOCATE) is None
+    assert "not there yet" in track.feedback_message
+    # Driven more than half of J–S's 10 m: a wrong turn is possible, and the pass is believed.
+    keys.put(bb, keys.POSE, MapPose(0.0, 5.5, math.pi / 2, ("J", "N"), 5.5, HALLWAY_M))
+    assert tick(track, bb, heard("S", t=20.0)) is Status.SUCCESS
+    assert keys.get(bb, keys.ROUTE).path == ("J", "S", "J", "N")
+    assert keys.get(bb, keys.RELOCATE) == Relocation("J", "S", 19.0)
 
 
 def test_leaving_and_approaching_events_do_not_replan(bb: Any) -> None:
