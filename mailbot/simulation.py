@@ -18,7 +18,7 @@ import numpy as np
 
 from mailbot.clock import SimClock
 from mailbot.config import Config
-from mailbot.messages import BeaconEventKind
+from mailbot.messages import BeaconEventKind, PerceptionState
 from mailbot.runner import Recorder
 from mailbot.sim.crowd import Crowd, People
 from mailbot.sim.robot import RobotParams, SensorNoise, SimRobot
@@ -152,6 +152,7 @@ def simulate(
     charge_fraction: float = 1.0,
     params: RobotParams | None = None,
     people: People | None = None,
+    observe: Callable[[float, Placement, PerceptionState | None], None] | None = None,
 ) -> RunSummary:
     """``start`` and ``route`` override the station start and the shortest route (benchmarks
     start mid-hallway and drive routes no planner would choose, such as a u-turn and back).
@@ -162,7 +163,9 @@ def simulate(
     ``params`` the simulated robot's (its battery and charger among them). Time spent charging
     on a dock does not count against the time limit (it has a limit of its own: an empty battery's
     charge, and half again). ``pedestrians`` people of the mix ``crowd`` walk the tunnels, or
-    ``people`` (a scenario's own, such as ``Standing`` ones) stand in them.
+    ``people`` (a scenario's own, such as ``Standing`` ones) stand in them. ``observe(t, pose,
+    perception)`` is called after every tick with the true pose and what perception made of it
+    (benchmarks judge a run by it: ``mailbot.bench.lineage``).
     """
     params = params or RobotParams()
     config = config or Config()
@@ -217,6 +220,8 @@ def simulate(
                 for event in state.events:
                     if event.kind is BeaconEventKind.CLOSEST:
                         trace.events.append((pose.x, pose.y, event.beacon))
+        if observe is not None:
+            observe(clock.now(), pose, runner.perception_state)
         if progress is not None and runner.ticks % 200 == 0:
             progress(travelled, length)
         outcome = runner.outcome
