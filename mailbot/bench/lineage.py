@@ -372,6 +372,10 @@ def lineage_report(runs: Sequence[dict[str, Any]], n_runs: int, seed: int) -> di
                 "speed_sd": _round(statistics.stdev(speeds)) if len(speeds) > 1 else None,
                 "finished": sum(r["finished"] for r in rows),
                 "wall_lost_runs": sum(r["lost_events"] > 0 for r in rows),
+                # The field's word (seed §3.1.1): the wall following did not run normally throughout.
+                "disrupted_runs": sum(
+                    r["lost_events"] > 0 or r["collisions"] > 0 or not r["finished"] for r in rows
+                ),
                 "collisions": sum(r["collisions"] for r in rows),
             }
             if scenario == "hallway" and rows:

@@ -102,7 +102,9 @@ def test_the_report_gives_speeds_lost_walls_and_ours_over_theirs() -> None:
         )
     report = lineage_report(runs, 1, 0)
     pid = report["controllers"]["pid"]
-    assert pid["section"]["wall_lost_runs"] == 1 and pid["lost_per_m"] == pytest.approx(4 / 24.04, abs=1e-4)
+    assert pid["section"]["wall_lost_runs"] == 1 and pid["section"]["disrupted_runs"] == 1
+    assert report["controllers"]["ours"]["hallway"]["disrupted_runs"] == 0
+    assert pid["lost_per_m"] == pytest.approx(4 / 24.04, abs=1e-4)
     assert report["speed_ratio"]["pid"]["hallway"] == 2.1
     assert report["controllers"]["thresholds"]["junctions"] == {"right": {"trials": 1, "success": 0}}
     assert all(lineage_problem(r) is None for r in runs)
