@@ -3,6 +3,8 @@ robot, sensors and seeds.
 
 Every scenario runs under the lineage sensor profile and its wheel slip (``SensorNoise.LINEAGE``):
 - ``section``: the seed report's speed runs (§3.2): 4.04 m of wall from a start 15 cm off it;
+- ``band``: the same section from starts 5 to 30 cm off the wall (``BAND_GAPS_M``), for the
+  seed's Table 4 (the robot followed the wall only from 10–15 cm);
 - ``hallway``: 20 m of straight wall from a start 10–15 cm off it (§3.1.1's band);
 - ``right``, ``straight``, ``left``: a four-way crossing, entered 2–4 m before its square from the
   same band, with the widths of the field's tests (§6.2: straight across 2 m and 3 m, left into
@@ -45,11 +47,17 @@ CONTROLLER_NAMES = {
     "pid": "lineage PID 2022–23",
     "thresholds": "lineage thresholds 2021–22",
 }
+#: The straight scenarios whose speed and lost walls are reported.
 STRAIGHT: tuple[str, ...] = ("section", "hallway")
+#: The section again, from a start further and further off the wall (seed Table 4).
+BAND = "band"
 JUNCTIONS: tuple[str, ...] = ("right", "straight", "left")
-SCENARIOS = STRAIGHT + JUNCTIONS
+SCENARIOS = (*STRAIGHT, BAND, *JUNCTIONS)
+ALONG_A_WALL = (*STRAIGHT, BAND)
 #: What each controller can be asked to do: the 2021–22 driver only ever turns right.
-CAN = {"ours": SCENARIOS, "pid": SCENARIOS, "thresholds": (*STRAIGHT, "right")}
+CAN = {"ours": SCENARIOS, "pid": SCENARIOS, "thresholds": (*ALONG_A_WALL, "right")}
+#: The band's starts, the right edge's distance to the wall: run i starts at BAND_GAPS_M[i % 9].
+BAND_GAPS_M = (0.05, 0.08, 0.10, 0.125, 0.15, 0.175, 0.20, 0.25, 0.30)
 
 SECTION_M = 4.04
 SECTION_GAP_M = 0.15
@@ -64,7 +72,7 @@ BEFORE_RANGE_M = (2.0, 4.0)
 EXIT_PAST_M = 1.5
 #: The lineage's beacon node scanned every 0.5 s; its captain spoke on each rising reading.
 CAPTAIN_PERIOD_S = 0.5
-LIMIT_S = {"section": 60.0, "hallway": 200.0, "right": 60.0, "straight": 60.0, "left": 60.0}
+LIMIT_S = {"section": 60.0, "hallway": 200.0, BAND: 60.0, "right": 60.0, "straight": 60.0, "left": 60.0}
 ITAE_WINDOW_S = 20.0
 SETPOINT_M = 0.15
 _MACS = {"A": "02:00:00:00:00:0a", "B": "02:00:00:00:00:0b"}
@@ -96,6 +104,8 @@ def draw_jobs(runs: int, seed: int) -> list[LineageJob]:
             sim_seed = int(rng.integers(2**31))
             if scenario == "section":
                 gap, heading = SECTION_GAP_M, 0.0
+            elif scenario == BAND:
+                gap, heading = BAND_GAPS_M[i % len(BAND_GAPS_M)], 0.0
             jobs.extend(
                 LineageJob(c, scenario, i, round(gap, 4), heading, round(before, 3), sim_seed)
                 for c in CONTROLLERS
@@ -105,6 +115,11 @@ def draw_jobs(runs: int, seed: int) -> list[LineageJob]:
 
 
 # ---------------------------------------------------------------------- the scenarios' maps
+
+
+def measured_m(scenario: str) -> float:
+    """The length of wall a straight scenario is measured over."""
+    return HALLWAY_M if scenario == "hallway" else SECTION_M
 
 
 @functools.lru_cache(maxsize=4)
@@ -177,8 +192,8 @@ class Judge:
         self.lost_events = 0
         self._last_t = 0.0
         self._seen = self._visible = False
-        if job.scenario in STRAIGHT:
-            self.measured_m = SECTION_M if job.scenario == "section" else HALLWAY_M
+        if job.scenario in ALONG_A_WALL:
+            self.measured_m = measured_m(job.scenario)
             self.start_x = STRAIGHT_WIDTH_M / 2 + LEAD_M
             self.wall_y = -STRAIGHT_WIDTH_M / 2
         else:
@@ -195,7 +210,7 @@ class Judge:
         dt, self._last_t = t - self._last_t, t
         if self.done_t is not None:
             return True
-        if self.job.scenario in STRAIGHT:
+        if self.job.scenario in ALONG_A_WALL:
             self.progress_m = max(self.progress_m, float(pose.x) - self.start_x)
             if self.job.scenario == "hallway" and t <= ITAE_WINDOW_S:
                 self.itae += t * abs(float(pose.y) - self.wall_y - self.radius_m - SETPOINT_M) * dt
@@ -233,9 +248,11 @@ class Judge:
             "collisions": collisions,
             "lost_events": self.lost_events,
         }
-        if job.scenario in STRAIGHT:
+        if job.scenario in ALONG_A_WALL:
             metres = min(self.progress_m, self.measured_m)
             out |= {"metres": round(metres, 3), "speed_mps": round(metres / time_s, 4)}
+            if job.scenario == BAND:
+                out["gap_m"] = job.gap_m
             if job.scenario == "hallway":
                 out["itae"] = round(self.itae, 5)
         else:
@@ -262,15 +279,15 @@ def _start(job: LineageJob, radius_m: float) -> tuple[TunnelMap, TunnelGeometry,
     """The job's map, its geometry, the stations it drives between and its start."""
     from mapping.geometry import Placement
 
-    if job.scenario in STRAIGHT:
-        tmap, geometry = straight_map(SECTION_M if job.scenario == "section" else HALLWAY_M)
+    if job.scenario in ALONG_A_WALL:
+        tmap, geometry = straight_map(measured_m(job.scenario))
         origin, destination, along = "A", "B", LEAD_M + STRAIGHT_WIDTH_M / 2
     else:
         widths = crossing_widths(job)
         tmap, geometry = crossing_map(tuple(widths.items()))
         origin, destination = "XS", f"X{EXIT_SIDE[job.scenario]}"
         along = ENTRY_M - geometry.square_m("J") / 2 - job.before_m
-    towards = "B" if job.scenario in STRAIGHT else "J"
+    towards = "B" if job.scenario in ALONG_A_WALL else "J"
     x, y, heading = geometry.hallway_pose(origin, towards, along, radius_m + job.gap_m)
     return tmap, geometry, origin, destination, Placement(x, y, heading - job.heading_off_rad)
 
@@ -329,7 +346,7 @@ def _run_lineage(job: LineageJob, config: Config, judge: Judge) -> int:
         duration_s=LIMIT_S[job.scenario],
         noise=SensorNoise.LINEAGE,
         config=config,
-        captain=None if job.scenario in STRAIGHT else _captain(job.scenario, geometry.square_m("J") / 2),
+        captain=None if job.scenario in ALONG_A_WALL else _captain(job.scenario, geometry.square_m("J") / 2),
         until=until,
     )
     return run.collisions
@@ -381,6 +398,11 @@ def lineage_report(runs: Sequence[dict[str, Any]], n_runs: int, seed: int) -> di
             if scenario == "hallway" and rows:
                 entry[scenario]["itae_mean"] = _round(statistics.fmean(r["itae"] for r in rows), 5)
         entry["lost_per_m"] = _round(events / metres, 4) if metres else None
+        entry[BAND] = {}
+        for gap in BAND_GAPS_M:  # "followed": covered the section and never touched the wall
+            at = [r for r in by.get((c, BAND), []) if r["gap_m"] == gap]
+            followed = sum(r["finished"] and r["collisions"] == 0 for r in at)
+            entry[BAND][f"{100 * gap:g}"] = {"runs": len(at), "followed": followed}
         entry["junctions"] = {
             s: {"trials": len(by.get((c, s), [])), "success": sum(r["success"] for r in by.get((c, s), []))}
             for s in JUNCTIONS
@@ -415,6 +437,8 @@ def lineage_problem(run: dict[str, Any]) -> str | None:
         return "a run of an unknown controller or scenario"
     if not isinstance(run.get("lost_events"), int) or not isinstance(run.get("collisions"), int):
         return "a run without its lost-wall and collision counts"
+    if run["scenario"] == BAND and not isinstance(run.get("gap_m"), float):
+        return "a band run without its start's 'gap_m'"
     key = "success" if run["scenario"] in JUNCTIONS else "speed_mps"
     if key not in run:
         return f"a {run['scenario']} run without its {key!r}"

@@ -31,9 +31,15 @@ def test_every_controller_drives_the_same_draws_and_the_thresholds_only_turn_rig
                 if (j.scenario, j.run) == (scenario, run)
             }
             assert len(same) == 1
-    assert {j.scenario for j in jobs if j.controller == "thresholds"} == {"section", "hallway", "right"}
+    assert {j.scenario for j in jobs if j.controller == "thresholds"} == {
+        "section",
+        "hallway",
+        "band",
+        "right",
+    }
+    assert [j.gap_m for j in jobs if (j.controller, j.scenario) == ("pid", "band")] == [0.05, 0.08, 0.10]
     assert all(j.gap_m == 0.15 and j.heading_off_rad == 0.0 for j in jobs if j.scenario == "section")
-    assert all(0.10 <= j.gap_m <= 0.15 for j in jobs)
+    assert all(0.10 <= j.gap_m <= 0.15 for j in jobs if j.scenario != "band")
 
 
 def test_the_judge_times_the_section_and_scores_the_hallway_on_the_true_pose() -> None:
@@ -88,6 +94,10 @@ def test_the_report_gives_speeds_lost_walls_and_ours_over_theirs() -> None:
             if scenario == "hallway":
                 row["itae"] = 1.0
             runs.append(row)
+        band = {"controller": c, "scenario": "band", "run": 0, "finished": c != "thresholds", "time_s": 20.0}
+        runs.append(
+            band | {"collisions": 0, "lost_events": 0, "metres": 4.04, "speed_mps": 0.2, "gap_m": 0.05}
+        )
         runs.append(
             {
                 "controller": c,
@@ -107,6 +117,9 @@ def test_the_report_gives_speeds_lost_walls_and_ours_over_theirs() -> None:
     assert pid["lost_per_m"] == pytest.approx(4 / 24.04, abs=1e-4)
     assert report["speed_ratio"]["pid"]["hallway"] == 2.1
     assert report["controllers"]["thresholds"]["junctions"] == {"right": {"trials": 1, "success": 0}}
+    assert report["controllers"]["pid"]["band"]["5"] == {"runs": 1, "followed": 1}
+    assert report["controllers"]["thresholds"]["band"]["5"] == {"runs": 1, "followed": 0}
+    assert report["controllers"]["pid"]["band"]["30"] == {"runs": 0, "followed": 0}
     assert all(lineage_problem(r) is None for r in runs)
     assert (
         lineage_problem({"controller": "pid", "scenario": "right", "lost_events": 0, "collisions": 0})
