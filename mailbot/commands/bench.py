@@ -373,6 +373,7 @@ def _lineage(args: argparse.Namespace) -> int:
         f"ITAE, first {lineage.ITAE_WINDOW_S:g} s (m·s²)",
         *(f"{e['hallway'].get('itae_mean')}" for e in entries),
     )
+    table.add_row("starts (cm) it followed from, 4.04 m", *(_followed_from(e["band"]) for e in entries))
     table.add_row(
         "wall contacts, straight runs",
         *(str(e["section"]["collisions"] + e["hallway"]["collisions"]) for e in entries),
@@ -386,6 +387,11 @@ def _lineage(args: argparse.Namespace) -> int:
         table.add_row(f"crossing: {turn}", *cells)
     console.print(table)
     return 0
+
+
+def _followed_from(band: dict[str, dict[str, int]]) -> str:
+    """The band's starts (cm) from which every run followed the wall; "none" when there are none."""
+    return ", ".join(gap for gap, k in band.items() if k["runs"] and k["followed"] == k["runs"]) or "none"
 
 
 def _speed(entry: dict[str, Any]) -> str:
