@@ -367,6 +367,10 @@ def _lineage(args: argparse.Namespace) -> int:
             "  runs the wall was lost",
             *(f"{e[scenario]['wall_lost_runs']}/{e[scenario]['runs']}" for e in entries),
         )
+        table.add_row(
+            "  runs disrupted (lost, contact or short)",
+            *(f"{e[scenario]['disrupted_runs']}/{e[scenario]['runs']}" for e in entries),
+        )
         table.add_row("  ours ÷ this", "", *(f"{ratios[c][scenario]}×" for c in list(ratios)))
     table.add_row("lost walls per metre", *(f"{e['lost_per_m']}" for e in entries))
     table.add_row(
