@@ -15,6 +15,11 @@ from mapping.segments import NearWalls
 WALL_SEARCH_M = 0.6
 
 
+def lane_offset_m(robot: RobotGeometry, gains: WallFollowConfig) -> float:
+    """The robot's centre from the right wall when following it at the setpoint: the lane."""
+    return robot.body_radius_m + gains.setpoint_m
+
+
 @dataclass(frozen=True, slots=True)
 class TreeContext:
     map: TunnelMap
@@ -46,8 +51,7 @@ class TreeContext:
 
     @property
     def lane_offset_m(self) -> float:
-        """The robot's centre from the right wall when following it at the setpoint."""
-        return self.body_radius_m + self.gains.setpoint_m
+        return lane_offset_m(self.robot, self.gains)
 
     @property
     def go_round_after_s(self) -> float:

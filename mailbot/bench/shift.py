@@ -164,10 +164,9 @@ def run_shift(
     (time, origin, destination), for a scenario of one's own."""
     config = config or Config()
     stations = sorted(j.id for j in tmap.junctions.values() if j.station)
-    docks = sorted(j.id for j in tmap.junctions.values() if j.dock)
     if plan.robots < 1:
         raise ValueError("a shift needs at least one robot")
-    if not docks:
+    if not any(j.dock for j in tmap.junctions.values()):
         raise ValueError("the map has no docks for the robots to start on")
     places = start_places(tmap)
     if plan.robots > len(places):

@@ -9,9 +9,9 @@ from mailbot.config import Config
 from mailbot.errors import MailbotError
 from mailbot.sim.robot import SensorNoise, SimRobot
 from mailbot.sim.world import World
-from mailbot.stack import tree_context
 from mapping.geometry import Placement, TunnelGeometry, dock_start
 from mapping.model import TunnelMap
+from trees.context import lane_offset_m
 
 
 def robot_at_station(
@@ -49,8 +49,7 @@ def station_start(
     if start is not None:
         return start, None
     towards = station_facing(tmap, station)
-    lane_offset = tree_context(tmap, config, geometry).lane_offset_m
-    return geometry.station_start(station, towards, lane_offset), towards
+    return geometry.station_start(station, towards, lane_offset_m(config.robot, config.wall_follow)), towards
 
 
 def station_facing(tmap: TunnelMap, station: str) -> str:
