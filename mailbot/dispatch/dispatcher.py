@@ -12,8 +12,9 @@ No broker here: the service hands in what arrived (:meth:`Dispatcher.on_state`,
   each change of reasons.
 - **Following.** The pickup's wait FINISHED: the request is under way. The drop-off's FINISHED
   with no node left: delivered. A ``runFailed`` error while the order is live: failed, with the
-  robot's reason. The order rejected (an error naming its orderId): the request is queued again
-  for any robot.
+  robot's reason. The order rejected (an error naming its orderId), or an update of it refused
+  (an orderUpdateError naming it: sent again as it was, it would be refused for ever): the
+  request is queued again for any robot, and the robot gets a ``cancelOrder``.
 - **Cancelling.** A request cancelled while a robot carries it (``mailbot request cancel``) gets
   a ``cancelOrder`` instant action, once; so does the order of a run that failed, which frees the
   robot for the next request from where it stopped.
@@ -188,6 +189,18 @@ class Dispatcher:
                     state=RequestState.QUEUED,
                     reason=reason,
                 )
+            return
+        refused = report.update_refused(live.order_id)
+        if refused is not None:  # traffic has dropped the drive; _cancel stops the robot
+            self._rejected[(request.id, live.robot_serial)] = self.now()
+            self._end(
+                session,
+                live,
+                request,
+                ended=AssignmentState.FAILED,
+                state=RequestState.QUEUED,
+                reason=f"update rejected: {refused}",
+            )
             return
         self._sent.pop(live.id, None)  # the robot has it
         pickup, dropoff = _waits(live.order_json)

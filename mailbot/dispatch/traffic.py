@@ -178,9 +178,15 @@ class Traffic:
         )
 
     def follow(self, serial: str, report: Report) -> None:
-        """The hallways behind the robot are freed; a drive that has ended frees all it held."""
+        """The hallways behind the robot are freed; a drive that has ended frees all it held. So
+        does one whose update the robot refused: sent again as it was, it would be refused again,
+        for ever (the dispatcher ends the order)."""
         drive = self.drives.get(serial)
         if drive is None or report.order_id != drive.order_id:
+            return
+        if report.update_refused(drive.order_id) is not None:
+            del self.drives[serial]
+            self.reservations.release_all(serial)
             return
         reached = len(drive.path) - 1 - report.nodes_left
         for a, b in pairwise(drive.path[: reached + 1]):

@@ -313,6 +313,13 @@ class Report:
     #: The errorTypes at level FATAL: the robot cannot drive until a person sees to it.
     fatal: tuple[str, ...] = ()
 
+    def update_refused(self, order_id: str) -> str | None:
+        """Why the robot refused an update of ``order_id`` (its orderUpdateError naming that
+        order), or None when it refused none."""
+        return next(
+            (d for kind, d, order in self.errors if kind == "orderUpdateError" and order == order_id), None
+        )
+
 
 def parse_state(payload: bytes) -> Report:
     """A robot's ``state`` payload, or MessageError (size, JSON, the official schema, the limits)."""

@@ -4,6 +4,7 @@ anyway exactly one backs off."""
 
 from __future__ import annotations
 
+import json
 from functools import cache
 
 import pytest
@@ -162,3 +163,43 @@ def test_an_update_the_robot_does_not_hold_is_sent_again_as_it_was(database: Dat
     assert two.orders[-1]["orderUpdateId"] == 1
     fleet.tick(RESEND_S)
     assert len([1 for s, name, _ in fleet.sent if s == "mb-2"]) == 3  # held now: no more
+
+
+def test_an_update_the_robot_rejects_ends_the_order_instead_of_being_sent_forever(
+    database: Database, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """An update stitched in the wrong place (a fault, here injected) is refused by the robot with
+    an orderUpdateError. Sending it again, as it was, can never be held: the order ends there
+    instead. The request goes back to the queue, the robot gets one cancelOrder, and its holds
+    on the narrow hallway are freed."""
+    from mailbot.dispatch import traffic
+
+    tmap = corridor()
+    one, two = Robot(tmap, "mb-1", "A"), Robot(tmap, "mb-2", "D")
+    fleet = Fleet(database, tmap, [one, two])
+    fleet.report()
+    fleet.request("A", "D")
+    fleet.tick()
+    second = fleet.request("D", "A")
+    fleet.tick()
+    fleet.tick(20.0)  # the pickups' dwell
+    real = traffic.order_from_route
+
+    def stitched_late(*args: object, **kwargs: object) -> dict[str, object]:
+        return real(*args, **{**kwargs, "first_sequence_id": int(kwargs.get("first_sequence_id", 0)) + 2})  # type: ignore[arg-type]
+
+    monkeypatch.setattr(traffic, "order_from_route", stitched_late)
+    one.agent.passed("B")
+    one.agent.passed("C")
+    fleet.tick()  # the faulty update goes out, and mb-2 refuses it
+    assert [o["orderUpdateId"] for o in two.orders] == [0, 1]
+    fleet.tick()  # its state names the error
+    fleet.tick(RESEND_S * 3)
+    to_two = [(name, p) for s, name, p in fleet.sent if s == "mb-2"]
+    assert [name for name, _ in to_two].count("order") == 2  # the order and the update, once each
+    assert [json.loads(p)["actions"][0]["actionType"] for name, p in to_two if name == "instantActions"] == [
+        "cancelOrder"
+    ]
+    assert fleet.request_state(second) is RequestState.QUEUED
+    assert "mb-2" not in fleet.dispatcher.traffic.drives
+    assert {s for s, _, _ in fleet.dispatcher.traffic.reservations.holders("B", "C")} <= {"mb-1"}
