@@ -179,28 +179,11 @@ class Dispatcher:
                 self._carry_on(session, live, request, report)
                 return
             if rejected is not None:
-                self._rejected[(request.id, live.robot_serial)] = self.now()
-                reason = f"rejected: {rejected}"
-                self._end(
-                    session,
-                    live,
-                    request,
-                    ended=AssignmentState.FAILED,
-                    state=RequestState.QUEUED,
-                    reason=reason,
-                )
+                self._requeue_refused(session, live, request, f"rejected: {rejected}")
             return
         refused = report.update_refused(live.order_id)
         if refused is not None:  # traffic has dropped the drive; _cancel stops the robot
-            self._rejected[(request.id, live.robot_serial)] = self.now()
-            self._end(
-                session,
-                live,
-                request,
-                ended=AssignmentState.FAILED,
-                state=RequestState.QUEUED,
-                reason=f"update rejected: {refused}",
-            )
+            self._requeue_refused(session, live, request, f"update rejected: {refused}")
             return
         self._sent.pop(live.id, None)  # the robot has it
         pickup, dropoff = _waits(live.order_json)
@@ -504,6 +487,14 @@ class Dispatcher:
             .where(AssignmentRow.robot_serial == serial, AssignmentRow.state.in_(LIVE))
             .order_by(AssignmentRow.id.desc())
         ).first()
+
+    def _requeue_refused(self, session: Session, live: AssignmentRow, request: Request, reason: str) -> None:
+        """The robot refused the order (or an update of it): the request goes back to the queue,
+        and is not offered to that robot again for ``REJECTED_HOLD_S``."""
+        self._rejected[(request.id, live.robot_serial)] = self.now()
+        self._end(
+            session, live, request, ended=AssignmentState.FAILED, state=RequestState.QUEUED, reason=reason
+        )
 
     def _end(
         self,

@@ -138,16 +138,23 @@ def test_the_dispatcher_holds_a_robot_at_the_last_station_before_a_hallway_held_
     assert fleet.dispatcher.traffic.reservations.holders("B", "C") == set()
 
 
-def test_an_update_the_robot_does_not_hold_is_sent_again_as_it_was(database: Database) -> None:
+def held_at_d(database: Database) -> tuple[Fleet, Robot, Robot, int]:
+    """mb-1 sent A → D through B–C, and mb-2's D → A held at D behind it, both past their pickup:
+    the fleet, the two robots and mb-2's request."""
     tmap = corridor()
     one, two = Robot(tmap, "mb-1", "A"), Robot(tmap, "mb-2", "D")
     fleet = Fleet(database, tmap, [one, two])
     fleet.report()
     fleet.request("A", "D")
     fleet.tick()
-    fleet.request("D", "A")
+    second = fleet.request("D", "A")
     fleet.tick()
     fleet.tick(20.0)  # the pickups' dwell
+    return fleet, one, two, second
+
+
+def test_an_update_the_robot_does_not_hold_is_sent_again_as_it_was(database: Database) -> None:
+    fleet, one, two, _ = held_at_d(database)
     deliver = fleet.robots.pop("mb-2")  # mb-2 out of reach: what is sent to it is lost
     one.agent.passed("B")
     one.agent.passed("C")
@@ -174,15 +181,7 @@ def test_an_update_the_robot_rejects_ends_the_order_instead_of_being_sent_foreve
     on the narrow hallway are freed."""
     from mailbot.dispatch import traffic
 
-    tmap = corridor()
-    one, two = Robot(tmap, "mb-1", "A"), Robot(tmap, "mb-2", "D")
-    fleet = Fleet(database, tmap, [one, two])
-    fleet.report()
-    fleet.request("A", "D")
-    fleet.tick()
-    second = fleet.request("D", "A")
-    fleet.tick()
-    fleet.tick(20.0)  # the pickups' dwell
+    fleet, one, two, second = held_at_d(database)
     real = traffic.order_from_route
 
     def stitched_late(*args: object, **kwargs: object) -> dict[str, object]:
