@@ -226,6 +226,25 @@ class ClearanceConfig:
 
 
 @dataclass(frozen=True, slots=True)
+class LoopConfig:
+    """The one loop's rates (``mailbot.runner``): sensors, perception, the localiser and the
+    safety filter every 15 ms frame; the tree every ``tree_every``-th frame, its command held
+    between. The robot and the simulator run the same (docs/simulator.md, "The whole stack's
+    speed"). A held command is older, so the clearance rule's ``latency_s`` grows by the frames
+    it is held (``mailbot.stack.tree_context``)."""
+
+    tree_every: int = 1
+
+    def __post_init__(self) -> None:
+        if not 1 <= self.tree_every <= MAX_TREE_EVERY:
+            raise ValueError(f"tree_every: must be 1 to {MAX_TREE_EVERY} frames, not {self.tree_every!r}")
+
+
+#: The tree at least every 150 ms: the IR sensors read every 38 ms, the light bumper every frame.
+MAX_TREE_EVERY = 10
+
+
+@dataclass(frozen=True, slots=True)
 class ServiceConfig:
     """``mailbot run``: which robot this is, where it keeps its jobs, its broker and its devices
     (docs/service.md)."""
@@ -300,6 +319,7 @@ class Config:
     ble: BleConfig = BleConfig()
     wall_follow: WallFollowConfig = WallFollowConfig()
     clearance: ClearanceConfig = ClearanceConfig()
+    loop: LoopConfig = LoopConfig()
     service: ServiceConfig = ServiceConfig()
     broker: BrokerConfig = BrokerConfig()
 

@@ -10,7 +10,7 @@ from __future__ import annotations
 import json
 import math
 from collections.abc import Callable
-from dataclasses import asdict, dataclass, field, is_dataclass
+from dataclasses import asdict, dataclass, field, is_dataclass, replace
 from pathlib import Path
 from typing import IO, Any, Protocol
 
@@ -19,7 +19,7 @@ from py_trees.blackboard import Client
 
 from mailbot.clock import Clock
 from mailbot.errors import MailbotError
-from mailbot.messages import DriveCommand, OiMode, PerceptionState, SensorFrame, Song
+from mailbot.messages import BeaconEvent, DriveCommand, OiMode, PerceptionState, SensorFrame, Song
 from mailbot.perception.localiser import Localiser
 from mailbot.perception.pipeline import Perception
 from mapping.model import TunnelMap
@@ -189,6 +189,9 @@ class Runner:
     recorder: Recorder | None = None
     on_tick: Callable[[Runner, SensorFrame], None] | None = None
     period_s: float = PERIOD_S
+    #: The tree ticks on every ``tree_every``-th frame (``[loop] tree_every``); between, the
+    #: command it wrote is held, and the safety filter still sees every frame.
+    tree_every: int = 1
     estop: bool = False
     #: Where this stack's keys are kept (``keys.namespace``): "" for a lone robot.
     namespace: str = ""
@@ -198,6 +201,11 @@ class Runner:
     _beacon_junction: dict[str, str] = field(default_factory=dict)
     ticks: int = 0
     perception_state: PerceptionState | None = None
+    #: Between the tree's ticks: the command it wrote, and what it has not seen yet (the beacon
+    #: events and whether each bumper closed, in the frames it skipped).
+    _held: DriveCommand = field(default_factory=DriveCommand)
+    _unseen_events: list[BeaconEvent] = field(default_factory=list)
+    _unseen_bumps: tuple[bool, bool] = (False, False)
 
     def __post_init__(self) -> None:
         with keys.namespace(self.namespace):
@@ -216,6 +224,8 @@ class Runner:
         self._mode = None
         self.ticks = 0
         self.perception_state = None
+        self._held = DriveCommand()
+        self._unseen_events, self._unseen_bumps = [], (False, False)
         self.safety = SafetyFilter(max_speed_mps=max(max_speed, 0.1))
 
     def _hallway(self) -> None:
@@ -249,6 +259,24 @@ class Runner:
             for event in state.events:
                 if event.peak_t is not None and event.beacon in self._beacon_junction:
                     self.localiser.correct_beacon(event.peak_t, self._beacon_junction[event.beacon])
+        if self.ticks % self.tree_every == 0:
+            self._held = self._think(*self._unseen(frame, state))
+        elif self.tree_every > 1:
+            self._skip(frame, state)
+        command = self.safety(self._held, frame, self._bumped, self.estop)
+        self._bumped = frame.base.bumped
+        self.robot.drive(command)
+        if self.recorder is not None:
+            self.recorder.write(frame.t, self.tree, command, self.namespace)
+        if self.on_tick is not None:
+            self.on_tick(self, frame)
+        self.ticks += 1
+        self.clock.sleep_until(frame.t + self.period_s)
+        return frame
+
+    def _think(self, frame: SensorFrame, state: PerceptionState) -> DriveCommand:
+        """One tick of the tree on what the robot sensed: the blackboard written, the tree
+        ticked, what it asked the runner for done; the command it wrote."""
         keys.put(self._bb, keys.FRAME, frame)
         keys.put(self._bb, keys.PERCEPTION, state)
         keys.put(self._bb, keys.POSE, self.localiser.pose)
@@ -268,16 +296,26 @@ class Runner:
         if mode is not self._mode:
             self.robot.set_mode(mode)
             self._mode = mode
-        command = self.safety(keys.get(self._bb, keys.COMMAND), frame, self._bumped, self.estop)
-        self._bumped = frame.base.bumped
-        self.robot.drive(command)
-        if self.recorder is not None:
-            self.recorder.write(frame.t, self.tree, command, self.namespace)
-        if self.on_tick is not None:
-            self.on_tick(self, frame)
-        self.ticks += 1
-        self.clock.sleep_until(frame.t + self.period_s)
-        return frame
+        return keys.get(self._bb, keys.COMMAND)
+
+    def _skip(self, frame: SensorFrame, state: PerceptionState) -> None:
+        """A frame the tree does not tick on: keep what it must still hear of it."""
+        self._unseen_events.extend(state.events)
+        left, right = self._unseen_bumps
+        self._unseen_bumps = (left or frame.base.bump_left, right or frame.base.bump_right)
+
+    def _unseen(self, frame: SensorFrame, state: PerceptionState) -> tuple[SensorFrame, PerceptionState]:
+        """This frame and state with what the skipped frames saw: their beacon events first, and
+        a bumper that closed in any of them closed."""
+        if not self._unseen_events and not any(self._unseen_bumps):
+            return frame, state
+        events = (*self._unseen_events, *state.events)
+        left, right = self._unseen_bumps
+        base = replace(
+            frame.base, bump_left=frame.base.bump_left or left, bump_right=frame.base.bump_right or right
+        )
+        self._unseen_events, self._unseen_bumps = [], (False, False)
+        return replace(frame, base=base), replace(state, events=events)
 
     def _tick_tree(self) -> None:
         """``BehaviourTree.tick()``, less its second walk over every node for visitors when none

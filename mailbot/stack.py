@@ -12,7 +12,7 @@ Nothing here imports the simulator: a robot on the Pi loads only what it runs.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import py_trees
 
@@ -21,7 +21,7 @@ from mailbot.config import Config
 from mailbot.ir import PROFILES, IrProfile
 from mailbot.perception.localiser import Localiser
 from mailbot.perception.pipeline import Perception
-from mailbot.runner import Recorder, Robot, Runner
+from mailbot.runner import PERIOD_S, Recorder, Robot, Runner
 from mapping.geometry import Placement, TunnelGeometry, build_geometry
 from mapping.model import TunnelMap
 from mapping.planner import Route
@@ -84,13 +84,15 @@ def tree_context(
     tmap: TunnelMap, config: Config, geometry: TunnelGeometry | None = None, *, give_way_rank: int = 0
 ) -> TreeContext:
     """What the subtrees know of the map, with the wall-follow gains the robot's config holds;
-    ``give_way_rank``: ``TreeContext.give_way_rank``."""
+    ``give_way_rank``: ``TreeContext.give_way_rank``. A tree that ticks only every few frames
+    holds its command for the frames between, so its clearance rule's latency grows by them."""
+    held_s = (config.loop.tree_every - 1) * PERIOD_S
     return TreeContext(
         tmap,
         geometry or build_geometry(tmap),
         gains=config.wall_follow,
         robot=config.robot,
-        clearance=config.clearance,
+        clearance=replace(config.clearance, latency_s=config.clearance.latency_s + held_s),
         give_way_rank=give_way_rank,
     )
 
@@ -113,6 +115,14 @@ def build_stack(
     localiser = Localiser(ctx.geometry, config)
     tree = fresh_tree(ctx, namespace)
     runner = Runner(
-        robot, clock, perception, localiser, tree, ctx.map, recorder=recorder, namespace=namespace
+        robot,
+        clock,
+        perception,
+        localiser,
+        tree,
+        ctx.map,
+        recorder=recorder,
+        namespace=namespace,
+        tree_every=config.loop.tree_every,
     )
     return Stack(ctx, perception, localiser, runner)

@@ -35,6 +35,20 @@ def test_a_clearance_table_sets_its_keys_and_keeps_the_others(tmp_path: Path) ->
     assert loaded.brake_mps2 == config.ClearanceConfig().brake_mps2
 
 
+def test_a_slower_tree_holds_its_command_longer_and_brakes_earlier(tmp_path: Path) -> None:
+    from mailbot.stack import tree_context
+    from tests.trees.conftest import context
+
+    path = tmp_path / "mailbot.toml"
+    path.write_text("[loop]\ntree_every = 3\n")
+    loaded = config.load(path)
+    assert loaded.loop.tree_every == 3 and Config().loop.tree_every == 1
+    ctx = tree_context(context().map, loaded)
+    # Two frames more between the reading and the wheels: 45 ms becomes 75 ms.
+    assert ctx.clearance.latency_s == pytest.approx(0.075)
+    assert tree_context(context().map, Config()).clearance.latency_s == pytest.approx(0.045)
+
+
 def test_every_mistake_is_named(tmp_path: Path) -> None:
     path = tmp_path / "mailbot.toml"
     path.write_text('[ble]\nreception = "high"\nloudness = 3\n[ir.rear]\nx_m = true\n')
@@ -163,6 +177,8 @@ def test_the_deployed_example_config_loads_and_says_what_it_sets() -> None:
         ),
         ("[clearance]\nbrake_mps2 = 0\n", "[clearance] brake_mps2: must be more than 0, not 0.0"),
         ("[clearance]\nreplan_after_s = -1\n", "[clearance] replan_after_s: must be a number, 0 or more"),
+        ("[loop]\ntree_every = 0\n", "[loop] tree_every: must be 1 to 10 frames, not 0"),
+        ("[loop]\ntree_every = 11\n", "[loop] tree_every: must be 1 to 10 frames, not 11"),
     ],
 )
 def test_values_the_physics_cannot_run_with_are_refused(tmp_path: Path, text: str, line: str) -> None:

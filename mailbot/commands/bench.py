@@ -425,7 +425,12 @@ def _stack(args: argparse.Namespace) -> int:
         "config": robot_config.load(),
     }
     report: dict[str, Any] = timed_delivery(tmap, origin, destination, **options).to_json()
-    report |= {"seed": args.seed, "pedestrians": args.pedestrians, "crowd": args.crowd}
+    report |= {
+        "seed": args.seed,
+        "pedestrians": args.pedestrians,
+        "crowd": args.crowd,
+        "tree_every": options["config"].loop.tree_every,
+    }
     if args.profile:
         shares, top = profiled_delivery(tmap, origin, destination, **options)
         report |= {"profile_shares": shares, "profile_top": top}
@@ -438,6 +443,7 @@ def _stack(args: argparse.Namespace) -> int:
     table.add_column("")
     table.add_column("", justify="right")
     table.add_row("outcome", report["outcome"])
+    table.add_row("the tree ticks", f"every {report['tree_every']} frame(s) ([loop] tree_every)")
     table.add_row("simulated", f"{report['sim_time_s']:.1f} s ({report['ticks']} ticks)")
     table.add_row("CPU", f"{report['cpu_s']:.1f} s ({report['cpu_ms_per_tick']:.3f} ms a tick)")
     table.add_row("wall", f"{report['wall_s']:.1f} s")

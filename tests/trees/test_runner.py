@@ -3,7 +3,7 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Any
 
 import py_trees
@@ -12,7 +12,16 @@ from py_trees.common import Status
 
 from mailbot.clock import SimClock
 from mailbot.config import Config, RobotGeometry
-from mailbot.messages import EXCUSE_ME, DriveCommand, OiMode, SensorFrame, Song
+from mailbot.messages import (
+    EXCUSE_ME,
+    BeaconEvent,
+    BeaconEventKind,
+    DriveCommand,
+    OiMode,
+    PerceptionState,
+    SensorFrame,
+    Song,
+)
 from mailbot.perception.localiser import Localiser
 from mailbot.perception.pipeline import Perception
 from mailbot.runner import Runner, SafetyFilter
@@ -163,6 +172,81 @@ def test_a_tick_that_writes_no_command_sends_a_stop() -> None:
     stop = DriveCommand()
     assert robot.sent == [forward, stop, forward, forward, stop]
     assert seen == robot.sent  # what the tree left on the blackboard is what was sent
+
+
+class SeeAndDrive(py_trees.behaviour.Behaviour):
+    """Writes a command that counts its own ticks, and keeps what each tick saw."""
+
+    def __init__(self) -> None:
+        super().__init__("SeeAndDrive")
+        self.seen: list[tuple[float, bool, tuple[str, ...]]] = []  # (t, bumped, beacon events)
+        self.bb = keys.attach(self, read=(keys.FRAME, keys.PERCEPTION), write=(keys.COMMAND,))
+
+    def update(self) -> Status:
+        frame, state = keys.get(self.bb, keys.FRAME), keys.get(self.bb, keys.PERCEPTION)
+        self.seen.append((round(frame.t, 3), frame.base.bumped, tuple(e.beacon for e in state.events)))
+        keys.put(self.bb, keys.COMMAND, DriveCommand(0.1 * len(self.seen), 0.0))
+        return Status.RUNNING
+
+
+class EventsOnTicks:
+    """Perception as the runner uses it, with a beacon event on the given frames."""
+
+    def __init__(self, config: Config, events: dict[int, str]) -> None:
+        self.inner = Perception(config, {})
+        self.events, self.count = events, 0
+
+    def update(self, frame: SensorFrame) -> PerceptionState:
+        state = self.inner.update(frame)
+        beacon = self.events.get(self.count)
+        self.count += 1
+        if beacon is None:
+            return state
+        return replace(state, events=(BeaconEvent(frame.t, beacon, BeaconEventKind.CLOSEST, -70.0, frame.t),))
+
+    @property
+    def last_motion(self) -> tuple[float, float]:
+        return self.inner.last_motion
+
+
+class BumpOnTicks(ScriptedRobot):
+    """A still robot whose left bumper is closed on the given frames."""
+
+    def __init__(self, bumps: set[int]) -> None:
+        super().__init__()
+        self.bumps, self.count = bumps, 0
+
+    def read(self) -> SensorFrame:
+        frame = sensor_frame(self.t, bump_left=self.count in self.bumps)
+        self.t += DT
+        self.count += 1
+        return frame
+
+
+def test_a_tree_every_third_frame_holds_its_command_and_misses_no_bump_or_beacon() -> None:
+    ctx = context()
+    config = Config()
+    robot = BumpOnTicks({1})
+    behaviour = SeeAndDrive()
+    perception = EventsOnTicks(config, {1: "J", 4: "N"})
+    runner = Runner(
+        robot,
+        SimClock(),
+        perception,
+        Localiser(ctx.geometry, config),  # type: ignore[arg-type]
+        py_trees.trees.BehaviourTree(behaviour),
+        ctx.map,
+        tree_every=3,
+    )
+    runner.start(plan(ctx.map, "W", "E"), 0.35)
+    first, second, third = (DriveCommand(0.1 * k, 0.0) for k in (1, 2, 3))
+    expected = [first, ZERO, first, second, second, second, third]  # tick 1: the bumper closes
+    for tick, command in enumerate(expected):
+        runner.tick()
+        assert robot.sent[-1] == command, tick
+    # The tree ticked on frames 0, 3 and 6, and heard at 3 the bump and the beacon of frame 1,
+    # and at 6 the beacon of frame 4.
+    assert behaviour.seen == [(0.0, False, ()), (0.045, True, ("J",)), (0.09, False, ("N",))]
 
 
 class SingOnTick(py_trees.behaviour.Behaviour):
