@@ -331,7 +331,7 @@ def _lineage(args: argparse.Namespace) -> int:
     from rich.console import Console
     from rich.table import Table
 
-    from mailbot.bench import lineage
+    from mailbot.bench import lineage, lineage_report
 
     jobs = lineage.draw_jobs(args.runs, args.seed)
     console = Console()
@@ -347,11 +347,11 @@ def _lineage(args: argparse.Namespace) -> int:
         config=config,
         work=functools.partial(lineage.run_job, config=config),
         jobs=jobs,
-        check=lineage.lineage_problem,
+        check=lineage_report.lineage_problem,
         console=console,
         noun="runs",
     )
-    report = lineage.lineage_report(runs, args.runs, args.seed)
+    report = lineage_report.lineage_report(runs, args.runs, args.seed)
     if args.json:
         print(json.dumps(report))
         return 0

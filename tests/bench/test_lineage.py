@@ -9,7 +9,8 @@ import math
 import pytest
 
 from mailbot.bench import lineage
-from mailbot.bench.lineage import Judge, LineageJob, draw_jobs, lineage_problem, lineage_report, run_job
+from mailbot.bench.lineage import Judge, LineageJob, draw_jobs, run_job
+from mailbot.bench.lineage_report import lineage_problem, lineage_report
 from mailbot.cli import main
 from mailbot.sim.robot import TruePose
 
