@@ -13,7 +13,6 @@ surprise.
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 
 import py_trees
@@ -81,11 +80,8 @@ class TrackRoute(py_trees.behaviour.Behaviour):
         pose = keys.get(self.bb, keys.POSE, None)
         if pose is None or pose.hallway is None or pose.hallway[0] != behind:
             return True
-        try:
-            (ax, ay), (bx, by) = self.ctx.geometry.hallway_ends(behind, seen)
-        except (KeyError, ValueError):
-            return True
-        return pose.along_m >= SURPRISE_DRIVEN * math.hypot(bx - ax, by - ay)
+        length = self.ctx.geometry.path_length_m((behind, seen))
+        return length is None or pose.along_m >= SURPRISE_DRIVEN * length
 
     def _replan(self, route: Route, behind: str, seen: str, peak_t: float) -> Route:
         """The route from ``seen`` (entered from ``behind``), written with the relocation; or

@@ -39,6 +39,7 @@ from mailbot.fleet.orders import order_from_route
 from mailbot.fleet.vda5050 import Headers, Report, encode
 from mapping.model import TunnelMap
 from mapping.planner import route_along
+from trees.context import lane_offset_m
 
 log = logging.getLogger("mailbot.dispatch")
 
@@ -60,8 +61,8 @@ def narrow_hallways(
 def narrow_for(tmap: TunnelMap, config: Config) -> frozenset[frozenset[str]]:
     """:func:`narrow_hallways` for robots built as ``config`` says: the lane the wall follower
     holds (the body's radius plus its setpoint from the wall) and the body."""
-    radius = config.robot.body_radius_m
-    return narrow_hallways(tmap, lane_offset_m=radius + config.wall_follow.setpoint_m, radius_m=radius)
+    lane = lane_offset_m(config.robot, config.wall_follow)
+    return narrow_hallways(tmap, lane_offset_m=lane, radius_m=config.robot.body_radius_m)
 
 
 def release_point(tmap: TunnelMap, path: Sequence[str], free: int) -> int:
