@@ -261,7 +261,7 @@ class Runner:
                     self.localiser.correct_beacon(event.peak_t, self._beacon_junction[event.beacon])
         if self.ticks % self.tree_every == 0:
             self._held = self._think(*self._unseen(frame, state))
-        elif self.tree_every > 1:
+        else:
             self._skip(frame, state)
         command = self.safety(self._held, frame, self._bumped, self.estop)
         self._bumped = frame.base.bumped
