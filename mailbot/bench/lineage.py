@@ -122,13 +122,13 @@ def measured_m(scenario: str) -> float:
 
 
 @functools.lru_cache(maxsize=4)
-def straight_map(measured_m: float) -> tuple[TunnelMap, TunnelGeometry]:
+def straight_map(measured: float) -> tuple[TunnelMap, TunnelGeometry]:
     """Stations A (0, 0) and B east of it, one 2 m hallway between: the start's lead, the
     measured part and the run-out, between the two stations' squares."""
     from mapping.geometry import build_geometry
     from mapping.model import Junction, Side, TunnelMap
 
-    length = STRAIGHT_WIDTH_M + LEAD_M + measured_m + RUN_OUT_M
+    length = STRAIGHT_WIDTH_M + LEAD_M + measured + RUN_OUT_M
     tmap = TunnelMap(beacons=dict(_MACS))
     tmap.add_junction(Junction("A", "start", (0.0, 0.0), station=True))
     tmap.add_junction(Junction("B", "end", (length, 0.0), station=True))
@@ -190,7 +190,9 @@ class Judge:
         self.itae = 0.0
         self.lost_events = 0
         self._last_t = 0.0
-        self._seen = self._visible = False
+        from mailbot.lineage.harness import LostWall
+
+        self._wall = LostWall()  # ours: its wall estimate's visible, frame by frame
         if job.scenario in ALONG_A_WALL:
             self.measured_m = measured_m(job.scenario)
             self.start_x = STRAIGHT_WIDTH_M / 2 + LEAD_M
@@ -224,11 +226,12 @@ class Judge:
         return self.done_t is not None
 
     def wall(self, visible: bool) -> None:
-        """The controller's own view of the wall now: seen → not seen is the wall lost."""
-        if self._seen and self._visible and not visible:
+        """The controller's own view of the wall now, at the last pose's time: seen → not seen
+        is the wall lost (``LostWall``, as the lineage's readings are counted)."""
+        before = self._wall.events
+        self._wall.reading(visible, self._last_t)
+        if self._wall.events > before:
             self.lost_event()
-        self._seen = self._seen or visible
-        self._visible = visible
 
     def lost_event(self) -> None:
         """The controller lost the wall (counted only while in the measured part)."""
@@ -280,13 +283,13 @@ def _start(job: LineageJob, radius_m: float) -> tuple[TunnelMap, TunnelGeometry,
 
     if job.scenario in ALONG_A_WALL:
         tmap, geometry = straight_map(measured_m(job.scenario))
-        origin, destination, along = "A", "B", LEAD_M + STRAIGHT_WIDTH_M / 2
+        origin, destination, towards = "A", "B", "B"
+        along = LEAD_M + STRAIGHT_WIDTH_M / 2
     else:
         widths = crossing_widths(job)
         tmap, geometry = crossing_map(tuple(widths.items()))
-        origin, destination = "XS", f"X{EXIT_SIDE[job.scenario]}"
+        origin, destination, towards = "XS", f"X{EXIT_SIDE[job.scenario]}", "J"
         along = ENTRY_M - geometry.square_m("J") / 2 - job.before_m
-    towards = "B" if job.scenario in ALONG_A_WALL else "J"
     x, y, heading = geometry.hallway_pose(origin, towards, along, radius_m + job.gap_m)
     return tmap, geometry, origin, destination, Placement(x, y, heading - job.heading_off_rad)
 
