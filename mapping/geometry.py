@@ -12,6 +12,7 @@ from dataclasses import dataclass
 from itertools import pairwise
 from typing import NamedTuple
 
+import numpy as np
 import shapely
 from shapely import affinity
 from shapely.geometry import LineString, MultiLineString, MultiPolygon, Point, Polygon
@@ -104,6 +105,13 @@ class TunnelGeometry:
     def clearance(self, x: float, y: float) -> float:
         """Distance from a point to the nearest wall (metres)."""
         return float(self.walls.distance(Point(x, y)))
+
+    def free_clearances(self, xy: np.ndarray) -> np.ndarray:
+        """Each point's distance to the nearest wall, or 0 where it is not in the free space
+        (``xy`` is an (n, 2) array: one vectorised query rather than n)."""
+        inside = shapely.contains_xy(self.free_space, xy[:, 0], xy[:, 1])
+        distance: np.ndarray = np.where(inside, shapely.distance(self.walls, shapely.points(xy)), 0.0)
+        return distance
 
     @property
     def bounds(self) -> tuple[float, float, float, float]:

@@ -32,6 +32,12 @@ EXIT_MARGIN_M = 0.6
 #: are furthest either way, but the robot then needs metres to find the right wall again, which
 #: a short exit hallway does not leave before the next approach.
 TURN_MARGIN_M = 0.4
+#: A turn's corner leaves the body at least this clear of the walls. Where the entry lane meets
+#: the exit line beyond them (a hairpin, or an entry lane that runs into the side of a square set
+#: at an angle, as at Azrieli/Tory), the turn is taken this far clear, earlier along the lane.
+CORNER_CLEARANCE_M = 0.1
+#: The entry lane is searched back from the corner in steps of this.
+CORNER_STEP_M = 0.05
 
 
 @dataclass(frozen=True, slots=True)
@@ -87,11 +93,12 @@ def plan(ctx: TreeContext, leg: Leg) -> Manoeuvre:
         return Manoeuvre(junction, Action.ARRIVE, (tuple(lane_in),), math.atan2(u_in[1], u_in[0]))
     if action is Action.U_TURN:
         across = w_in - 2 * lane_offset_m
-        turn_at = lane_in + u_in * max(half - lane_offset_m - 0.25, 0.0)
+        into = max(half - lane_offset_m - 0.25, 0.0)
+        turn_at = lane_in + u_in * into
         back = turn_at - _right(u_in) * across
         u_out = -u_in
-        points = (tuple(turn_at), tuple(back), tuple(back + u_out * 0.3))
-        return Manoeuvre(junction, action, points, math.atan2(u_out[1], u_out[0]))
+        u_turn = _set_back(ctx, np.array([turn_at, back, back + u_out * 0.3]), u_in, into + half)
+        return Manoeuvre(junction, action, tuple(map(tuple, u_turn)), math.atan2(u_out[1], u_out[0]))
     next_pos = tmap.junctions[following].position
     assert next_pos is not None
     u_out = _unit(tuple(centre), next_pos)
@@ -110,5 +117,21 @@ def plan(ctx: TreeContext, leg: Leg) -> Manoeuvre:
     line_out = lane_out - _right(u_out) * min(TURN_MARGIN_M, max(w_out / 2 - lane_offset_m, 0.0))
     corner = _intersect(lane_in, u_in, line_out, u_out)
     assert corner is not None  # the same directions as the lanes'
+    along = float(np.dot(corner - lane_in, u_in))
+    corner = _set_back(ctx, corner[None, :], u_in, along + half)[0]
     exit_point = line_out + u_out * (half + EXIT_MARGIN_M)
     return Manoeuvre(junction, action, (tuple(corner), tuple(exit_point)), heading_out)
+
+
+def _set_back(ctx: TreeContext, points: np.ndarray, u_in: np.ndarray, most_m: float) -> np.ndarray:
+    """``points``, or all of them moved back along the entry (``u_in``) by the least multiple of
+    ``CORNER_STEP_M`` (``most_m`` at the most) that leaves the body ``CORNER_CLEARANCE_M`` clear
+    of the walls at each."""
+    back = np.arange(0.0, max(most_m, 0.0) + CORNER_STEP_M, CORNER_STEP_M)
+    shifted = points[None, :, :] - back[:, None, None] * u_in
+    clearance = ctx.geometry.free_clearances(shifted.reshape(-1, 2)).reshape(len(back), len(points))
+    clear = np.all(clearance >= ctx.body_radius_m + CORNER_CLEARANCE_M, axis=1)
+    if clear[0] or not clear.any():
+        return points
+    moved: np.ndarray = shifted[int(np.argmax(clear))]
+    return moved

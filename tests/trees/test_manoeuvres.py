@@ -1,0 +1,69 @@
+"""Paths through junctions keep the robot's body off the walls, on every map we ship."""
+
+from __future__ import annotations
+
+import math
+from itertools import pairwise
+
+import numpy as np
+import pytest
+from shapely.geometry import LineString
+
+from mapping.geometry import build_geometry
+from mapping.model import Junction, Side, TunnelMap
+from mapping.planner import Action, Leg, route_along
+from mapping.store import bundled_maps, load
+from trees.context import TreeContext
+from trees.manoeuvres import CORNER_CLEARANCE_M, plan
+
+
+def _every_leg(tmap: TunnelMap) -> list[Leg]:
+    legs = []
+    for junction in tmap.junctions:
+        neighbours = sorted(tmap.graph.neighbors(junction))
+        for previous in neighbours:
+            for following in neighbours:
+                step = route_along(tmap, (previous, junction, following)).steps[0]
+                legs.append(Leg(previous, junction, following, step.action))
+    return legs
+
+
+@pytest.mark.parametrize("name", bundled_maps())
+def test_every_manoeuvre_leaves_the_body_clear_of_the_walls(name: str) -> None:
+    """Each point is in the tunnels with the body ``CORNER_CLEARANCE_M`` clear, and each segment
+    between points keeps the body off the walls. At Azrieli/Tory the left from TunnelJunction into
+    Library (a hairpin) once turned at a corner 0.4 m beyond the square's side, and a u-turn at
+    Loeb crossed to a point 0.07 m from a wall: both drove the robot into the wall."""
+    tmap = load(name).map
+    ctx = TreeContext(tmap, build_geometry(tmap))
+    radius = ctx.body_radius_m
+    for leg in _every_leg(tmap):
+        if leg.action is Action.ARRIVE:
+            continue
+        points = np.array(plan(ctx, leg).points)
+        clearance = ctx.geometry.free_clearances(points)
+        assert (clearance >= radius + CORNER_CLEARANCE_M - 1e-9).all(), (leg, points, clearance)
+        for a, b in pairwise(points):
+            segment = LineString([a, b])
+            assert ctx.geometry.free_space.contains(segment), (leg, a, b)
+            assert ctx.geometry.walls.distance(segment) >= radius, (leg, a, b)
+
+
+def test_a_hairpin_left_turns_on_the_entry_lane_inside_the_square() -> None:
+    """Entering eastwards and leaving at 150° to the left: the lanes meet 2.9 m past the centre,
+    beyond the 2 m square's far side. The turn is taken on the entry lane (y = −0.68) where the
+    body is still 0.1 m clear of the far wall."""
+    tmap = TunnelMap()
+    far = (10 * math.cos(math.radians(150)), 10 * math.sin(math.radians(150)))
+    for name, position in (("W", (-10.0, 0.0)), ("J", (0.0, 0.0)), ("N", far)):
+        tmap.add_junction(Junction(name, position=position))
+    tmap.link("J", Side.W, "W", width_m=2.0)
+    tmap.link("J", Side.N, "N", width_m=2.0)
+    ctx = TreeContext(tmap, build_geometry(tmap))
+    step = route_along(tmap, ("W", "J", "N")).steps[0]
+    assert step.action is Action.LEFT
+    corner, exit_point = plan(ctx, Leg("W", "J", "N", step.action)).points
+    assert corner[1] == pytest.approx(-0.68, abs=1e-9)
+    clearance = ctx.geometry.free_clearances(np.array([corner]))[0]
+    assert ctx.body_radius_m + CORNER_CLEARANCE_M <= clearance < ctx.body_radius_m + CORNER_CLEARANCE_M + 0.05
+    assert exit_point[0] < corner[0]  # back the way it came, across the square
