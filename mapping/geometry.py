@@ -8,7 +8,7 @@ junction's bearing, so hallways meet in a room rather than in a notch and dead e
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from itertools import pairwise
 from typing import NamedTuple
 
@@ -43,6 +43,12 @@ class TunnelGeometry:
     centrelines: dict[tuple[str, str], LineString]
     junction_areas: dict[str, Polygon]
     widths: dict[tuple[str, str], float]
+    #: Each junction's square side, from its area once (asked several times a tick).
+    squares: dict[str, float] = field(init=False, repr=False, compare=False)
+
+    def __post_init__(self) -> None:
+        squares = {junction: float(area.area) ** 0.5 for junction, area in self.junction_areas.items()}
+        object.__setattr__(self, "squares", squares)
 
     def contains(self, x: float, y: float) -> bool:
         return bool(self.free_space.covers(Point(x, y)))
@@ -53,8 +59,7 @@ class TunnelGeometry:
 
     def square_m(self, junction: str) -> float:
         """The side of ``junction``'s square (the default width for a junction with none)."""
-        area = self.junction_areas.get(junction)
-        return float(area.area) ** 0.5 if area is not None else DEFAULT_WIDTH_M
+        return self.squares.get(junction, DEFAULT_WIDTH_M)
 
     def hallway_ends(self, a: str, b: str) -> tuple[tuple[float, float], tuple[float, float]]:
         """The centres of junctions ``a`` and ``b``, in that order (the hallway must be placed)."""

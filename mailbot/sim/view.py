@@ -62,15 +62,19 @@ class WorldView:
         self._blocked: frozenset[str] = frozenset()
         self._people_due = -math.inf
 
-    def discs(self) -> list[tuple[float, float, float]]:
-        """Every round thing but the owner: obstacles, people, and the other robots."""
+    def discs_near(self, x: float, y: float, reach: float) -> list[tuple[float, float, float]]:
+        """Every round thing but the owner (obstacles, people and the other robots) whose edge is
+        within ``reach`` of (x, y), as (x, y, radius)."""
         world = self.world
-        found = [(d.x, d.y, d.radius) for d in world.obstacles]
+        found = [
+            (d.x, d.y, d.radius) for d in world.obstacles if math.hypot(d.x - x, d.y - y) - d.radius <= reach
+        ]
         moving = world.moving_discs
         if len(moving):
-            found += [(float(a), float(b), float(c)) for a, b, c in moving]
+            near = moving[np.hypot(moving[:, 0] - x, moving[:, 1] - y) - moving[:, 2] <= reach]
+            found += [(float(a), float(b), float(c)) for a, b, c in near]
         if len(world.robots) > 1 or self.owner < 0:
-            found += self.robots()
+            found += [(rx, ry, r) for rx, ry, r in self.robots() if math.hypot(rx - x, ry - y) - r <= reach]
         return found
 
     def robots(self) -> list[tuple[float, float, float]]:
@@ -92,7 +96,9 @@ class WorldView:
         discs = self.world.moving_discs  # the people's positions, set after their last step
         if not len(discs):
             return math.inf
-        return float(np.min(np.hypot(discs[:, 0] - x, discs[:, 1] - y) - discs[:, 2]))
+        # A few people: plain floats beat numpy's per-call cost, every tick.
+        people: list[tuple[float, float, float]] = discs.tolist()
+        return min(math.hypot(px - x, py - y) - r for px, py, r in people)
 
     def raycast(self, x: float, y: float, angle: float, max_range: float) -> tuple[float, float]:
         """Range to the first wall or obstacle along a ray from (x, y) (inf beyond ``max_range``)
@@ -104,7 +110,9 @@ class WorldView:
     ) -> list[tuple[float, float]]:
         """(range, incidence) for each ray (x, y, angle, reach), all starting near the robot at cx, cy."""
         segments = self._walls.near(cx, cy)
-        discs = self.discs()
+        # A disc no ray reaches cannot be hit: only those within the farthest reach are tried.
+        far = max((math.hypot(ox - cx, oy - cy) + reach for ox, oy, _, reach in rays), default=0.0)
+        discs = self.discs_near(cx, cy, far)
         out = []
         for ox, oy, angle, reach in rays:
             ux, uy = math.cos(angle), math.sin(angle)
@@ -137,7 +145,7 @@ class WorldView:
         and the map angle from the point towards it."""
         best, qx, qy = self._walls.nearest(x, y)
         angle = math.atan2(qy, qx)
-        for dx, dy, r in self.discs():
+        for dx, dy, r in self.discs_near(x, y, best):
             gap = math.hypot(dx - x, dy - y) - r
             if gap < best:
                 best, angle = gap, math.atan2(dy - y, dx - x)
