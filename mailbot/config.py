@@ -231,9 +231,10 @@ class LoopConfig:
     safety filter every 15 ms frame; the tree every ``tree_every``-th frame, its command held
     between. The robot and the simulator run the same (docs/simulator.md, "The whole stack's
     speed"). A held command is older, so the clearance rule's ``latency_s`` grows by the frames
-    it is held (``mailbot.stack.tree_context``)."""
+    it is held (``mailbot.stack.tree_context``). Every third frame (22 Hz) by default since
+    2026-12-24: the benches of docs/autonomy.md's "Measured" were run again with it."""
 
-    tree_every: int = 1
+    tree_every: int = 3
 
     def __post_init__(self) -> None:
         if not 1 <= self.tree_every <= MAX_TREE_EVERY:

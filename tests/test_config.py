@@ -40,13 +40,12 @@ def test_a_slower_tree_holds_its_command_longer_and_brakes_earlier(tmp_path: Pat
     from tests.trees.conftest import context
 
     path = tmp_path / "mailbot.toml"
-    path.write_text("[loop]\ntree_every = 3\n")
+    path.write_text("[loop]\ntree_every = 1\n")
     loaded = config.load(path)
-    assert loaded.loop.tree_every == 3 and Config().loop.tree_every == 1
-    ctx = tree_context(context().map, loaded)
-    # Two frames more between the reading and the wheels: 45 ms becomes 75 ms.
-    assert ctx.clearance.latency_s == pytest.approx(0.075)
-    assert tree_context(context().map, Config()).clearance.latency_s == pytest.approx(0.045)
+    assert loaded.loop.tree_every == 1 and Config().loop.tree_every == 3
+    # Every frame: 45 ms between the reading and the wheels; every third, two frames more.
+    assert tree_context(context().map, loaded).clearance.latency_s == pytest.approx(0.045)
+    assert tree_context(context().map, Config()).clearance.latency_s == pytest.approx(0.075)
 
 
 def test_every_mistake_is_named(tmp_path: Path) -> None:

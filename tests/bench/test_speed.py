@@ -54,7 +54,7 @@ def test_bench_stack_reports_the_real_time_factor_and_where_time_goes(
     assert main(argv) == 0
     report = json.loads(capsys.readouterr().out)
     assert report["outcome"] == "delivered" and report["pedestrians"] == 0
-    assert report["tree_every"] == 1  # no config file: the tree every frame
+    assert report["tree_every"] == 3  # no config file: the tree every third frame
     assert report["ticks"] == round(report["sim_time_s"] / 0.015)
     assert report["realtime_cpu"] == pytest.approx(report["sim_time_s"] / report["cpu_s"], rel=0.01)
     assert report["cpu_ms_per_tick"] == pytest.approx(1000 * report["cpu_s"] / report["ticks"], rel=0.01)
