@@ -71,8 +71,8 @@ class WorldView:
         ]
         moving = world.moving_discs
         if len(moving):
-            near = moving[np.hypot(moving[:, 0] - x, moving[:, 1] - y) - moving[:, 2] <= reach]
-            found += [(float(a), float(b), float(c)) for a, b, c in near]
+            people: list[tuple[float, float, float]] = moving.tolist()  # a few: floats beat numpy
+            found += [(px, py, r) for px, py, r in people if math.hypot(px - x, py - y) - r <= reach]
         if len(world.robots) > 1 or self.owner < 0:
             found += [(rx, ry, r) for rx, ry, r in self.robots() if math.hypot(rx - x, ry - y) - r <= reach]
         return found
