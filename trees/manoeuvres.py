@@ -5,8 +5,9 @@ junction action is a short polyline from the entry lane to the exit lane, driven
 with turns in place between segments, by the odometry pose: so left turns and u-turns cross open
 floor without needing to see a wall, which is where the lineage's robots failed.
 
-* right / left: to where the entry lane meets the exit lane set in by ``TURN_MARGIN_M``, turn,
-  drive out of the junction (wall follow brings the robot back to the lane);
+* right / left: to where the entry lane meets the exit lane set in by ``TURN_MARGIN_M`` (earlier
+  along the entry where that point is too near a wall: a hairpin's), turn, drive out of the
+  junction (wall follow brings the robot back to the lane);
 * straight: across to the exit lane beyond the junction;
 * u-turn: into the junction, turn left, cross to the opposite lane, turn left again;
 * arrive: to the lane point level with the junction's centre.
