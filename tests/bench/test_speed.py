@@ -73,3 +73,17 @@ def test_bench_stack_names_a_junction_it_does_not_know(
     assert main(["bench", "stack", "--from", "Atlantis"]) == 1
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and "Atlantis" in err
+
+
+@pytest.mark.slow
+def test_bench_stack_table_names_the_loop_setting(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str], monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """The table a person reads says how often the tree ticks and which setting sets it (Rich
+    once swallowed "[loop]" as markup)."""
+    monkeypatch.setenv(config.CONFIG_ENV, str(tmp_path / "absent.toml"))
+    argv = ["bench", "stack", "--from", "Steacie", "--to", "Richcraft", "--pedestrians", "0"]
+    assert main(argv) == 0
+    out = capsys.readouterr().out
+    assert "every 3 frame(s) ([loop] tree_every)" in out
+    assert "delivered" in out and "real time × (CPU)" in out

@@ -68,7 +68,7 @@ def run(args: argparse.Namespace) -> int:
     table.add_column("")
     table.add_column("", justify="right")
     table.add_row("outcome", report["outcome"])
-    table.add_row("the tree ticks", f"every {report['tree_every']} frame(s) ([loop] tree_every)")
+    table.add_row("the tree ticks", f"every {report['tree_every']} frame(s) (\\[loop] tree_every)")
     table.add_row("simulated", f"{report['sim_time_s']:.1f} s ({report['ticks']} ticks)")
     table.add_row("CPU", f"{report['cpu_s']:.1f} s ({report['cpu_ms_per_tick']:.3f} ms a tick)")
     table.add_row("wall", f"{report['wall_s']:.1f} s")
