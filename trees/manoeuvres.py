@@ -10,7 +10,7 @@ floor without needing to see a wall, which is where the lineage's robots failed.
   junction (wall follow brings the robot back to the lane);
 * straight: across to the exit lane beyond the junction;
 * u-turn: into the junction, turn left, cross to the opposite lane, turn left again;
-* arrive: to the lane point level with the junction's centre.
+* arrive: to the lane point level with the junction's centre, or short of a robot on its dock.
 """
 
 from __future__ import annotations
@@ -20,6 +20,7 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
+from mapping.geometry import DOCK_START_M
 from mapping.planner import Action, Leg
 from trees.context import TreeContext
 
@@ -39,6 +40,11 @@ TURN_MARGIN_M = 0.4
 CORNER_CLEARANCE_M = 0.1
 #: The entry lane is searched back from the corner in steps of this.
 CORNER_STEP_M = 0.05
+#: An arrival at a station with a dock (a delivery that does not dock) stops this far short of a
+#: robot sitting on the dock, body to body. In a fleet the docks hold idle robots, and on
+#: carleton the point level with the centre was 0.04 m from one (UC from Steacie, Canal from
+#: Nicol) or inside it (Mackenzie/Minto from Nicol).
+DOCKED_ROBOT_GAP_M = 0.3
 
 
 @dataclass(frozen=True, slots=True)
@@ -91,7 +97,8 @@ def plan(ctx: TreeContext, leg: Leg) -> Manoeuvre:
     lane_in = centre + _right(u_in) * (w_in / 2 - lane_offset_m)
     half = geometry.square_m(junction) / 2
     if action is Action.ARRIVE or following is None:
-        return Manoeuvre(junction, Action.ARRIVE, (tuple(lane_in),), math.atan2(u_in[1], u_in[0]))
+        arrival = _short_of_the_dock(ctx, junction, lane_in, u_in)
+        return Manoeuvre(junction, Action.ARRIVE, (tuple(arrival),), math.atan2(u_in[1], u_in[0]))
     if action is Action.U_TURN:
         across = w_in - 2 * lane_offset_m
         into = max(half - lane_offset_m - 0.25, 0.0)
@@ -135,4 +142,23 @@ def _set_back(ctx: TreeContext, points: np.ndarray, u_in: np.ndarray, most_m: fl
     if clear[0] or not clear.any():
         return points
     moved: np.ndarray = shifted[int(np.argmax(clear))]
+    return moved
+
+
+def _short_of_the_dock(ctx: TreeContext, junction: str, point: np.ndarray, u_in: np.ndarray) -> np.ndarray:
+    """``point``, or the nearest point behind it along the entry (``u_in``) that leaves
+    ``DOCKED_ROBOT_GAP_M`` between the body and a robot on ``junction``'s dock."""
+    dock = ctx.dock(junction)
+    if dock is None:
+        return point
+    x, y, facing = dock
+    docked = np.array([x + DOCK_START_M * math.cos(facing), y + DOCK_START_M * math.sin(facing)])
+    reach = 2 * ctx.body_radius_m + DOCKED_ROBOT_GAP_M
+    v = point - docked
+    gap2 = float(np.dot(v, v)) - reach * reach
+    if gap2 >= 0.0:
+        return point
+    along = float(np.dot(v, u_in))
+    back = along + math.sqrt(along * along - gap2)  # the positive root of |v − s·u| = reach
+    moved: np.ndarray = point - back * u_in
     return moved

@@ -9,12 +9,12 @@ import numpy as np
 import pytest
 from shapely.geometry import LineString
 
-from mapping.geometry import build_geometry
+from mapping.geometry import build_geometry, dock_start
 from mapping.model import Junction, Side, TunnelMap
 from mapping.planner import Action, Leg, route_along
 from mapping.store import bundled_maps, load
 from trees.context import TreeContext
-from trees.manoeuvres import CORNER_CLEARANCE_M, plan
+from trees.manoeuvres import CORNER_CLEARANCE_M, DOCKED_ROBOT_GAP_M, plan
 
 
 def _every_leg(tmap: TunnelMap) -> list[Leg]:
@@ -67,3 +67,28 @@ def test_a_hairpin_left_turns_on_the_entry_lane_inside_the_square() -> None:
     clearance = ctx.geometry.free_clearances(np.array([corner]))[0]
     assert ctx.body_radius_m + CORNER_CLEARANCE_M <= clearance < ctx.body_radius_m + CORNER_CLEARANCE_M + 0.05
     assert exit_point[0] < corner[0]  # back the way it came, across the square
+
+
+def test_an_arrival_at_a_dock_station_stops_short_of_a_robot_on_the_dock() -> None:
+    """In a fleet the docks hold idle robots, and a delivery that does not dock arrives beside
+    one. Entered from one side, carleton's arrival point was 0.04 m from a robot on the dock at UC
+    and Canal, and inside it at Mackenzie/Minto. Elsewhere it stays level with the centre."""
+    tmap = load("carleton").map
+    ctx = TreeContext(tmap, build_geometry(tmap))
+    reach = 2 * ctx.body_radius_m + DOCKED_ROBOT_GAP_M
+    moved = 0
+    for junction in ctx.docks:
+        docked = dock_start(tmap, ctx.geometry, junction)
+        assert docked is not None
+        for previous in sorted(tmap.graph.neighbors(junction)):
+            (point,) = plan(ctx, Leg(previous, junction, None, Action.ARRIVE)).points
+            a, b = tmap.junctions[previous].position, tmap.junctions[junction].position
+            assert a is not None and b is not None
+            level = ctx.lane_point(previous, junction, math.dist(a, b))
+            gap = math.hypot(point[0] - docked.x, point[1] - docked.y)
+            assert gap >= reach - 1e-9, (previous, junction, gap)
+            if gap > reach + 1e-6:
+                assert point == pytest.approx(level, abs=1e-9)
+            else:
+                moved += 1
+    assert moved == 3  # UC from Steacie, Canal from Nicol, Mackenzie/Minto from Nicol
