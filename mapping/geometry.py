@@ -192,14 +192,17 @@ def dock_poses(tmap: TunnelMap, geometry: TunnelGeometry) -> dict[str, tuple[flo
     return poses
 
 
-def dock_start(tmap: TunnelMap, geometry: TunnelGeometry, junction: str) -> Placement | None:
-    """On the contacts of the dock at ``junction`` (None when it has none), facing the dock."""
-    pose = dock_poses(tmap, geometry).get(junction)
-    if pose is None:
-        return None
+def on_dock(pose: tuple[float, float, float]) -> Placement:
+    """Where a robot on the contacts of a dock standing at ``pose`` (x, y, facing) is, facing it."""
     x, y, facing = pose
     heading = (facing + 2 * math.pi) % (2 * math.pi) - math.pi  # facing + π, wrapped
     return Placement(x + DOCK_START_M * math.cos(facing), y + DOCK_START_M * math.sin(facing), heading)
+
+
+def dock_start(tmap: TunnelMap, geometry: TunnelGeometry, junction: str) -> Placement | None:
+    """On the contacts of the dock at ``junction`` (None when it has none), facing the dock."""
+    pose = dock_poses(tmap, geometry).get(junction)
+    return on_dock(pose) if pose is not None else None
 
 
 def start_placement(

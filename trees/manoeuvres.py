@@ -20,7 +20,7 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
-from mapping.geometry import DOCK_START_M
+from mapping.geometry import on_dock
 from mapping.planner import Action, Leg
 from trees.context import TreeContext
 
@@ -151,8 +151,7 @@ def _short_of_the_dock(ctx: TreeContext, junction: str, point: np.ndarray, u_in:
     dock = ctx.dock(junction)
     if dock is None:
         return point
-    x, y, facing = dock
-    docked = np.array([x + DOCK_START_M * math.cos(facing), y + DOCK_START_M * math.sin(facing)])
+    docked = np.array(on_dock(dock)[:2])
     reach = 2 * ctx.body_radius_m + DOCKED_ROBOT_GAP_M
     v = point - docked
     gap2 = float(np.dot(v, v)) - reach * reach
