@@ -69,10 +69,7 @@ class WorldView:
         found = [
             (d.x, d.y, d.radius) for d in world.obstacles if math.hypot(d.x - x, d.y - y) - d.radius <= reach
         ]
-        moving = world.moving_discs
-        if len(moving):
-            people: list[tuple[float, float, float]] = moving.tolist()  # a few: floats beat numpy
-            found += [(px, py, r) for px, py, r in people if math.hypot(px - x, py - y) - r <= reach]
+        found += [(px, py, r) for px, py, r in world.moving_floats if math.hypot(px - x, py - y) - r <= reach]
         if len(world.robots) > 1 or self.owner < 0:
             found += [(rx, ry, r) for rx, ry, r in self.robots() if math.hypot(rx - x, ry - y) - r <= reach]
         return found
@@ -93,12 +90,8 @@ class WorldView:
 
     def people_gap(self, x: float, y: float) -> float:
         """Distance from (x, y) to the nearest person's edge (inf without people)."""
-        discs = self.world.moving_discs  # the people's positions, set after their last step
-        if not len(discs):
-            return math.inf
-        # A few people: plain floats beat numpy's per-call cost, every tick.
-        people: list[tuple[float, float, float]] = discs.tolist()
-        return min(math.hypot(px - x, py - y) - r for px, py, r in people)
+        people = self.world.moving_floats  # their positions, set after their last step
+        return min((math.hypot(px - x, py - y) - r for px, py, r in people), default=math.inf)
 
     def raycast(self, x: float, y: float, angle: float, max_range: float) -> tuple[float, float]:
         """Range to the first wall or obstacle along a ray from (x, y) (inf beyond ``max_range``)

@@ -127,6 +127,7 @@ class World:
         )
         self.docks = self._docks()
         self._moving: np.ndarray = np.zeros((0, 3))
+        self._moving_floats: list[list[float]] | None = None
         self.people: People | None = None
         self.robots: list[Body] = []
         self._t: float | None = None
@@ -162,15 +163,24 @@ class World:
     def populate(self, people: People) -> None:
         """Put ``people`` in the tunnels; they step after the robots, around all of them."""
         self.people = people
-        self._moving = people.positions()
+        self.set_moving_discs(people.positions())
 
     def set_moving_discs(self, discs: np.ndarray) -> None:
         """Discs that move (pedestrians) as an (n, 3) array of x, y, radius, for this step."""
         self._moving = discs
+        self._moving_floats = None
 
     @property
     def moving_discs(self) -> np.ndarray:
         return self._moving
+
+    @property
+    def moving_floats(self) -> list[list[float]]:
+        """:attr:`moving_discs` as plain floats, made once a step: for a few people a loop over
+        floats beats numpy's per-call cost, and every robot's view asks several times a frame."""
+        if self._moving_floats is None:
+            self._moving_floats = self._moving.tolist()
+        return self._moving_floats
 
     def add_robot(self, robot: Body, now: float) -> WorldView:
         """Put ``robot`` in the world at time ``now``: the view it sees the world through."""
@@ -189,7 +199,7 @@ class World:
                 robot.step(STEP_S)
             if self.people is not None:
                 self.people.step(STEP_S, [(r.truth.x, r.truth.y) for r in self.robots])
-                self._moving = self.people.positions()
+                self.set_moving_discs(self.people.positions())
             if len(self.robots) > 1:
                 self._count_robot_contacts()
             self._t += STEP_S
