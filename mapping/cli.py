@@ -81,14 +81,17 @@ def _junction_or_boundary(tmap: TunnelMap, ref: str) -> str:
 
 
 def cmd_validate(args: argparse.Namespace) -> int:
+    from mapping.terminal import counted
+
     loaded = store.load(args.map)
     for problem in loaded.problems:
         print(problem)
     tmap = loaded.map
     verdict = "invalid" if loaded.errors else "valid"
     print(
-        f"{args.map}: {verdict}: {len(tmap.junctions)} junctions, {len(list(tmap.links()))} hallways, "
-        f"{len(tmap.beacons)} beacons; {len(loaded.errors)} errors, {len(loaded.warnings)} warnings"
+        f"{args.map}: {verdict}: {counted(len(tmap.junctions), 'junction')}, "
+        f"{counted(len(list(tmap.links())), 'hallway')}, {counted(len(tmap.beacons), 'beacon')}; "
+        f"{counted(len(loaded.errors), 'error')}, {counted(len(loaded.warnings), 'warning')}"
     )
     return EXIT_INVALID if loaded.errors else EXIT_OK
 

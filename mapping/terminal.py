@@ -349,8 +349,8 @@ def describe(tmap: TunnelMap, width: int = 78) -> str:
     hallways = tmap.graph.number_of_edges()
     lines = [
         _fit(
-            f"{_count(len(tmap.junctions), 'junction')}, {_count(hallways, 'hallway')}, "
-            f"{_count(len(tmap.beacons), 'beacon')} listed",
+            f"{counted(len(tmap.junctions), 'junction')}, {counted(hallways, 'hallway')}, "
+            f"{counted(len(tmap.beacons), 'beacon')} listed",
             width,
         )
     ]
@@ -418,7 +418,8 @@ def describe_route(route: Route, tmap: TunnelMap | None = None, width: int = 78)
 # ----------------------------------------------------------------- helpers
 
 
-def _count(n: int, noun: str) -> str:
+def counted(n: int, noun: str) -> str:
+    """ "1 beacon", "2 beacons": a count with its noun."""
     return f"{n} {noun}{'' if n == 1 else 's'}"
 
 

@@ -289,3 +289,34 @@ def test_sim_drives_with_the_robots_config(
         code, out, err = run(capsys, *argv)
         assert code == 1 and out == ""
         assert err.count("\n") == 1 and str(bad) in err and "c_e" in err
+
+
+def _two_stations(folder: Path, south: str, north: str) -> Path:
+    """A 6 m hallway between two stations with the given ids: a delivery of a few seconds."""
+    header = (
+        "Junction ID,North Beacon ID,North Junction ID,East Beacon ID,East Junction ID,"
+        "South Beacon ID,South Junction ID,West Beacon ID,West Junction ID,Name,X,Y,Bearing,Station,Dock"
+    )
+    (folder / "junctions.csv").write_text(
+        f"{header}\n"
+        f"{south},none,{north},none,none,none,none,none,none,{south} end,0,0,,yes,no\n"
+        f"{north},none,none,none,none,none,{south},none,none,{north} end,0,6,,yes,no\n"
+    )
+    (folder / "hallways.csv").write_text(f"A,B,Length,Width\n{south},{north},6,1.5\n")
+    (folder / "beacons.csv").write_text("")
+    return folder
+
+
+def test_sim_prints_station_names_as_they_are(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str], monkeypatch: pytest.MonkeyPatch
+) -> None:
+    # A map's names are data. As Rich markup, "[/x]" stopped the run's table with an internal
+    # error after the whole delivery, and "[bold]B" lost its brackets.
+    monkeypatch.setenv("COLUMNS", "100")
+    folder = _two_stations(tmp_path, "[/x]", "[bold]B")
+    code, out, err = run(capsys, "sim", "--map", str(folder), "--from", "[/x]", "--to", "[bold]B")
+    assert (code, err) == (0, "")
+    lines = [line.strip() for line in out.splitlines()]
+    assert lines[0] == "[/x] → [bold]B"
+    assert any(line.startswith("│ path") and "[/x] → [bold]B" in line for line in lines)
+    assert any(line.startswith("│ junction [bold]B") and "arrive, ok" in line for line in lines)

@@ -125,10 +125,9 @@ def _add(args: argparse.Namespace) -> int:
 
 
 def _list(args: argparse.Namespace) -> int:
-    from rich.console import Console
-    from rich.markup import escape
     from rich.table import Table
 
+    from mailbot.commands.output import data_console
     from mailbot.dispatch.requests import list_requests
 
     with _open(args) as db, db.transaction() as session:
@@ -152,14 +151,14 @@ def _list(args: argparse.Namespace) -> int:
         table.add_row(
             str(request.id),
             request.state.value,
-            *(
-                escape(text)
-                for text in (request.origin, request.destination, request.sender, request.recipient)
-            ),
+            request.origin,
+            request.destination,
+            request.sender,
+            request.recipient,
             request.updated_t.astimezone().strftime("%Y-%m-%d %H:%M"),
-            escape(request.reason or ""),
+            request.reason or "",
         )
-    Console().print(table)
+    data_console().print(table)
     return 0
 
 

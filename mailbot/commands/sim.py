@@ -85,9 +85,8 @@ def check_simulable(tmap: TunnelMap, path: tuple[str, ...]) -> None:
 
 
 def _sim(args: argparse.Namespace) -> int:
-    from rich.console import Console
-
     from mailbot import config as robot_config
+    from mailbot.commands.output import data_console
     from mailbot.simulation import Trace, simulate
     from mailbot.stack import route_length_m
     from mapping import store
@@ -106,7 +105,7 @@ def _sim(args: argparse.Namespace) -> int:
     route = plan(tmap, origin, destination)
     check_simulable(tmap, route.path)
     trace = Trace() if plot_path is not None else None
-    console = Console()
+    console = data_console()
 
     def run(progress: Progress | None) -> RunSummary:
         return simulate(
@@ -156,7 +155,7 @@ def _with_bar(
     from rich import progress as rp
 
     with rp.Progress(
-        rp.TextColumn("{task.description}"),
+        rp.TextColumn("{task.description}", markup=False),
         rp.BarColumn(),
         rp.TextColumn("{task.fields[driven]:.0f} / {task.total:.0f} m"),
         rp.TimeRemainingColumn(),
@@ -181,12 +180,13 @@ def _metres(value: float | None) -> str:
 
 def summary_table(summary: RunSummary) -> Table:
     from rich.table import Table
+    from rich.text import Text
 
-    outcome = f"[green]{summary.outcome}[/]" if summary.delivered else f"[red]{summary.outcome}[/]"
+    outcome = Text(summary.outcome, style="green" if summary.delivered else "red")
     table = Table(title=f"{summary.origin} → {summary.destination}", show_header=False)
     table.add_column("", style="bold")
     table.add_column("")
-    rows = [
+    rows: list[tuple[str, str | Text]] = [
         ("outcome", outcome),
         ("reason", summary.reason),
         ("path", " → ".join(summary.path)),
@@ -203,8 +203,8 @@ def summary_table(summary: RunSummary) -> Table:
     if summary.battery_fraction is not None:
         rows.append(("battery", f"{summary.battery_fraction:.0%}"))
     for report in summary.junctions:
-        ok = "[green]ok[/]" if report.get("ok") else "[red]not ok[/]"
-        rows.append((f"junction {report.get('junction')}", f"{report.get('action')}, {ok}"))
+        ok = Text("ok", style="green") if report.get("ok") else Text("not ok", style="red")
+        rows.append((f"junction {report.get('junction')}", Text.assemble(f"{report.get('action')}, ", ok)))
     for key, value in rows:
         table.add_row(key, value)
     return table

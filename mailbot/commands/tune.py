@@ -84,9 +84,8 @@ def _check(args: argparse.Namespace) -> None:
 
 
 def _tune(args: argparse.Namespace) -> int:
-    from rich.console import Console
-
     from mailbot import config
+    from mailbot.commands.output import data_console
     from mailbot.config import WallFollowConfig
     from mailbot.ir import PROFILES
     from mailbot.tuning.report import config_values, evaluate, rounded, summary
@@ -110,7 +109,7 @@ def _tune(args: argparse.Namespace) -> int:
     robot = replace(robot, ir=replace(robot.ir, profile=profile))
     setpoint = args.setpoint if args.setpoint is not None else robot.wall_follow.setpoint_m
     scenarios = scenario_set(args.speed, setpoint)
-    console = Console()
+    console = data_console()
 
     with _bar(None if args.json else console, args.budget) as progress:
         result = tune(
@@ -149,7 +148,7 @@ def _tune(args: argparse.Namespace) -> int:
         console.print(f"plot: {plot_path}")
     if target is not None:
         values = ", ".join(f"{k} = {v}" for k, v in config_values(tuned.gains).items())
-        console.print(f"wrote [wall_follow] {values} to {target}", markup=False)
+        console.print(f"wrote [wall_follow] {values} to {target}")
     return 0
 
 

@@ -80,7 +80,7 @@ def test_built_map_is_valid_and_routes(mapdir: Path, capsys: pytest.CaptureFixtu
     code, out, _ = run(capsys, "validate", str(mapdir))
     assert code == 0
     # Beacons bA and bC have no MAC yet: two warnings, still valid.
-    assert out.splitlines()[-1].endswith("valid: 3 junctions, 2 hallways, 1 beacons; 0 errors, 2 warnings")
+    assert out.splitlines()[-1].endswith("valid: 3 junctions, 2 hallways, 1 beacon; 0 errors, 2 warnings")
     code, out, _ = run(capsys, "route", str(mapdir), "Loeb", "C", "--json")
     assert code == 0
     assert json.loads(out) == {

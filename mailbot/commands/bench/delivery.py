@@ -38,7 +38,6 @@ def register(kinds: argparse._SubParsersAction[argparse.ArgumentParser]) -> None
 
 
 def run(args: argparse.Namespace) -> int:
-    from rich.console import Console
     from rich.table import Table
 
     from mailbot.bench.delivery import (
@@ -50,6 +49,7 @@ def run(args: argparse.Namespace) -> int:
         sample_pairs,
         station_pairs,
     )
+    from mailbot.commands.output import data_console
     from mailbot.commands.sim import check_simulable
     from mapping.planner import plan
 
@@ -74,7 +74,7 @@ def run(args: argparse.Namespace) -> int:
         "crowd": args.crowd,
         "jobs": [[a, b] for a, b in pairs],
     }
-    console = Console()
+    console = data_console()
     runs = run_recorded(
         args,
         header,

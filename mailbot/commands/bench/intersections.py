@@ -30,13 +30,13 @@ def register(kinds: argparse._SubParsersAction[argparse.ArgumentParser]) -> None
 
 
 def run(args: argparse.Namespace) -> int:
-    from rich.console import Console
     from rich.table import Table
 
     from mailbot.bench.trials import draw_trials, intersections_report, run_trial, trial_problem
+    from mailbot.commands.output import data_console
 
     trials = draw_trials(args.trials, args.seed)
-    console = Console()
+    console = data_console()
     header = {
         "bench": "intersections",
         "seed": args.seed,

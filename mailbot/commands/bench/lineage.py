@@ -32,13 +32,13 @@ def register(kinds: argparse._SubParsersAction[argparse.ArgumentParser]) -> None
 
 
 def run(args: argparse.Namespace) -> int:
-    from rich.console import Console
     from rich.table import Table
 
     from mailbot.bench import lineage, lineage_report
+    from mailbot.commands.output import data_console
 
     jobs = lineage.draw_jobs(args.runs, args.seed)
-    console = Console()
+    console = data_console()
     header = {
         "bench": "lineage",
         "seed": args.seed,

@@ -62,12 +62,12 @@ def _rate_per_hour(text: str) -> float:
 
 
 def run(args: argparse.Namespace) -> int:
-    from rich.console import Console
     from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
     from rich.table import Table
 
     from mailbot.bench.delivery import load_map
     from mailbot.bench.shift import ShiftPlan, run_shift, start_places
+    from mailbot.commands.output import data_console
     from mailbot.plot import check_plot_path
 
     plot = Path(args.plot) if args.plot else None
@@ -88,7 +88,7 @@ def run(args: argparse.Namespace) -> int:
         seed=args.seed,
         noise=noise_of(args),
     )
-    console = Console(stderr=True)
+    console = data_console(stderr=True)
     with Progress(
         TextColumn("shift"),
         BarColumn(),
@@ -117,7 +117,7 @@ def run(args: argparse.Namespace) -> int:
             robot.pop("spans")
         print(json.dumps(report))
         return 0
-    out = Console()
+    out = data_console()
     table = Table(
         title=f"shift on {args.map}: {plan.robots} robots, {plan.hours:g} h, {plan.requests_per_hour:g}/h"
     )

@@ -31,11 +31,11 @@ def register(kinds: argparse._SubParsersAction[argparse.ArgumentParser]) -> None
 
 
 def run(args: argparse.Namespace) -> int:
-    from rich.console import Console
     from rich.table import Table
 
     from mailbot.bench.delivery import load_map
     from mailbot.bench.speed import profiled_delivery, timed_delivery
+    from mailbot.commands.output import data_console
     from mailbot.commands.sim import check_simulable, endpoints
     from mapping.planner import plan
 
@@ -62,13 +62,13 @@ def run(args: argparse.Namespace) -> int:
     if args.json:
         print(json.dumps(report))
         return 0
-    console = Console()
+    console = data_console()
     title = f"stack speed: {origin} → {destination}, seed {args.seed}, {args.pedestrians} pedestrians"
     table = Table(title=title, show_header=False, min_width=len(title))
     table.add_column("")
     table.add_column("", justify="right")
     table.add_row("outcome", report["outcome"])
-    table.add_row("the tree ticks", f"every {report['tree_every']} frame(s) (\\[loop] tree_every)")
+    table.add_row("the tree ticks", f"every {report['tree_every']} frame(s) ([loop] tree_every)")
     table.add_row("simulated", f"{report['sim_time_s']:.1f} s ({report['ticks']} ticks)")
     table.add_row("CPU", f"{report['cpu_s']:.1f} s ({report['cpu_ms_per_tick']:.3f} ms a tick)")
     table.add_row("wall", f"{report['wall_s']:.1f} s")
