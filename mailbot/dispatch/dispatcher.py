@@ -33,8 +33,6 @@ Every change is written with its audit row in one transaction, before anything i
 from __future__ import annotations
 
 import datetime as dt
-import functools
-import json
 import logging
 import time
 from collections.abc import Callable
@@ -48,12 +46,12 @@ from mailbot.dispatch.assign import Candidate, choose_robot
 from mailbot.dispatch.charging import Charging
 from mailbot.dispatch.database import Database
 from mailbot.dispatch.models import Assignment as AssignmentRow
-from mailbot.dispatch.models import AssignmentState, AuditEvent, Request, RequestSource, RequestState
-from mailbot.dispatch.models import Robot as RobotRow
-from mailbot.dispatch.requests import add_request, checked_request
+from mailbot.dispatch.models import AssignmentState, Request, RequestState
+from mailbot.dispatch.mqtt_request import take_request
+from mailbot.dispatch.records import audit, busy_robots, live_assignment, robot_row, set_state
+from mailbot.dispatch.reports import forgot, pending, rejection, run_failure, trigger_waits
 from mailbot.dispatch.traffic import Reservations, Traffic, narrow_for
-from mailbot.errors import MailbotError
-from mailbot.fleet.messages import WAIT_FOR_TRIGGER, ActionStatus, ConnectionState
+from mailbot.fleet.messages import ActionStatus, ConnectionState
 from mailbot.fleet.validation import MessageError
 from mailbot.fleet.vda5050 import Headers, Report, encode, parse_connection, parse_state
 from mapping.model import TunnelMap
@@ -61,14 +59,12 @@ from mapping.planner import plan
 
 log = logging.getLogger("mailbot.dispatch")
 
-ACTOR = "dispatcher"
 #: An order its robot has not reported after this long is sent again (seconds).
 RESEND_S = 30.0
 #: A robot that rejected a request's order is not offered that request again for this long.
 REJECTED_HOLD_S = 120.0
 #: A full battery, when the robots say nothing else: the Create 2's 2068 mAh.
 CAPACITY_AH = 2.068
-LIVE = (AssignmentState.ASSIGNED, AssignmentState.UNDERWAY)
 
 Send = Callable[[str, str, bytes], None]
 
@@ -131,7 +127,7 @@ class Dispatcher:
             log.info("robot %s %s", serial, "online" if online else str(state).lower())
         view.online = online
         with self.db.transaction() as session:
-            row = self._robot_row(session, serial)
+            row = robot_row(session, serial)
             row.online = online
             row.last_seen_t = self._utc()
 
@@ -151,12 +147,12 @@ class Dispatcher:
             self._pending_out.append(self._cancel_order(serial, report.order_id))  # stopped on its way
         self.traffic.follow(serial, report)
         with self.db.transaction() as session:
-            row = self._robot_row(session, serial)
+            row = robot_row(session, serial)
             row.online = True
             row.battery_fraction = report.battery_fraction
             row.last_node = report.last_node_id or None
             row.last_seen_t = self._utc()
-            live = self._live(session, serial)
+            live = live_assignment(session, serial)
             if live is not None:
                 self._follow(session, live, report)
         out, self._pending_out = self._pending_out, []
@@ -167,15 +163,8 @@ class Dispatcher:
         request = session.get(Request, live.request_id)
         assert request is not None
         if report.order_id != live.order_id:
-            rejected = next(
-                (
-                    d
-                    for kind, d, order in report.errors
-                    if kind.startswith("order") and order == live.order_id
-                ),
-                None,
-            )
-            if rejected is None and live.state is AssignmentState.UNDERWAY and _forgot(report):
+            rejected = rejection(report, live.order_id)
+            if rejected is None and live.state is AssignmentState.UNDERWAY and forgot(report):
                 self._carry_on(session, live, request, report)
                 return
             if rejected is not None:
@@ -186,58 +175,32 @@ class Dispatcher:
             self._requeue_refused(session, live, request, f"update rejected: {refused}")
             return
         self._sent.pop(live.id, None)  # the robot has it
-        pickup, dropoff = _waits(live.order_json)
+        pickup, dropoff = trigger_waits(live.order_json)
         if live.state is AssignmentState.ASSIGNED and report.actions.get(pickup) is ActionStatus.FINISHED:
             live.state = AssignmentState.UNDERWAY
             if request.state is RequestState.ASSIGNED:
-                self._set(
-                    session, request, RequestState.UNDERWAY, "request.pickup", {"robot": live.robot_serial}
+                set_state(
+                    session,
+                    request,
+                    RequestState.UNDERWAY,
+                    "request.pickup",
+                    {"robot": live.robot_serial},
+                    t=self._utc(),
                 )
         if report.actions.get(dropoff) is ActionStatus.FINISHED and report.nodes_left == 0:
             self._end(
                 session, live, request, ended=AssignmentState.DONE, state=RequestState.DELIVERED, reason=None
             )
             return
-        failed = next(
-            (d for kind, d, order in report.errors if kind == "runFailed" and order == live.order_id), None
-        )
+        failed = run_failure(report, live.order_id)
         if failed is not None and request.state in (RequestState.ASSIGNED, RequestState.UNDERWAY):
             self._end(
                 session, live, request, ended=AssignmentState.FAILED, state=RequestState.FAILED, reason=failed
             )
 
     def on_request(self, who: str, payload: bytes) -> bytes:
-        """A delivery request from account ``who`` (MQTT): ``{"id", "from", "to", "sender",
-        "recipient"}``. Added as a queued request, audited as ``mqtt:<who>``; the answer says which
-        request it became, or why it was refused, in one line."""
-        request_id: str | None = None
-        try:
-            fields = _request_fields(payload)
-            request_id = fields.get("id")
-            ask = checked_request(
-                self.tmap,
-                fields["from"],
-                fields["to"],
-                sender=fields["sender"],
-                recipient=fields["recipient"],
-            )
-            with self.db.transaction() as session:
-                request = add_request(
-                    session,
-                    self.tmap,
-                    ask.origin,
-                    ask.destination,
-                    sender=ask.sender,
-                    recipient=ask.recipient,
-                    actor=f"mqtt:{who}",
-                    source=RequestSource.MQTT,
-                    now=self._utc(),
-                )
-                answer: dict[str, object] = {"id": request_id, "accepted": True, "request": request.as_dict()}
-        except MailbotError as err:
-            log.warning("request from %s refused: %s", who, err)
-            answer = {"id": request_id, "accepted": False, "reason": str(err)}
-        return json.dumps(answer, separators=(",", ":")).encode("utf-8")
+        """A delivery request from account ``who`` (MQTT), answered in one line (``mqtt_request``)."""
+        return take_request(self.db, self.tmap, who, payload, self._utc())
 
     # ------------------------------------------------------------------ the loop's step
 
@@ -259,7 +222,7 @@ class Dispatcher:
         ).all()
         if not queued:
             return
-        busy = self._busy(session)
+        busy = busy_robots(session)
         now = self.now()
         for request in queued:
             held = {
@@ -292,7 +255,7 @@ class Dispatcher:
                 ) or ("no robot has been heard from",)
                 if self._waiting.get(request.id) != reasons:
                     self._waiting[request.id] = reasons
-                    self._audit(session, request, "request.wait", {"reasons": list(reasons)})
+                    audit(session, request, "request.wait", {"reasons": list(reasons)}, t=self._utc())
                 continue
             self._waiting.pop(request.id, None)
             view = self.robots[choice.serial]
@@ -317,7 +280,7 @@ class Dispatcher:
                 updated_t=self._utc(),
                 order_json=encode(message).decode("utf-8"),
             )
-            self._robot_row(session, choice.serial)
+            robot_row(session, choice.serial)
             session.add(assignment)
             session.flush()
             detail = {
@@ -327,7 +290,7 @@ class Dispatcher:
                 "trip_m": round(choice.trip_m, 1),
                 "passed": [f"{p.serial}: {p.reason}" for p in passed],
             }
-            self._set(session, request, RequestState.ASSIGNED, "request.assign", detail)
+            set_state(session, request, RequestState.ASSIGNED, "request.assign", detail, t=self._utc())
             busy.add(choice.serial)
             self._sent[assignment.id] = _Sent(order_id, self.now())
             out.append((choice.serial, "order", encode(message)))
@@ -357,11 +320,12 @@ class Dispatcher:
             encode(message).decode("utf-8"),
             self._utc(),
         )
-        self._audit(
+        audit(
             session,
             request,
             "order.resend",
             {"robot": live.robot_serial, "was": previous, "order": order_id, "from": at},
+            t=self._utc(),
         )
         self._pending_out.append((live.robot_serial, "order", encode(message)))
         log.info(
@@ -408,7 +372,7 @@ class Dispatcher:
         carried = {
             r.report.order_id: r.serial
             for r in self.robots.values()
-            if r.report is not None and r.report.order_id and (r.report.nodes_left or _pending(r.report))
+            if r.report is not None and r.report.order_id and (r.report.nodes_left or pending(r.report))
         }
         if not carried:
             return
@@ -427,7 +391,13 @@ class Dispatcher:
             out.append(self._cancel_order(serial, cancelled.order_id))
             request = session.get(Request, cancelled.request_id)
             assert request is not None
-            self._audit(session, request, "order.cancel", {"robot": serial, "order": cancelled.order_id})
+            audit(
+                session,
+                request,
+                "order.cancel",
+                {"robot": serial, "order": cancelled.order_id},
+                t=self._utc(),
+            )
             log.info("order %s of %s cancelled", cancelled.order_id, serial)
 
     def _cancel_order(self, serial: str, order_id: str) -> tuple[str, str, bytes]:
@@ -459,7 +429,7 @@ class Dispatcher:
         now = self.now()
         reports = {s: v.report for s, v in self.robots.items() if v.report is not None}
         online = [s for s, v in self.robots.items() if v.online]
-        for serial, route in self.charging.due(reports, online=online, busy=self._busy(session), now=now):
+        for serial, route in self.charging.due(reports, online=online, busy=busy_robots(session), now=now):
             order_id = f"charge-{serial}-{now:.0f}"
             message = self._drive(serial, order_id, list(route.path), charge=True)
             self.charging.sent(serial, route, order_id, now)
@@ -473,20 +443,6 @@ class Dispatcher:
             )
 
     # ------------------------------------------------------------------ helpers
-
-    def _busy(self, session: Session) -> set[str]:
-        """The robots with a live assignment."""
-        return {
-            a.robot_serial
-            for a in session.scalars(select(AssignmentRow).where(AssignmentRow.state.in_(LIVE)))
-        }
-
-    def _live(self, session: Session, serial: str) -> AssignmentRow | None:
-        return session.scalars(
-            select(AssignmentRow)
-            .where(AssignmentRow.robot_serial == serial, AssignmentRow.state.in_(LIVE))
-            .order_by(AssignmentRow.id.desc())
-        ).first()
 
     def _requeue_refused(self, session: Session, live: AssignmentRow, request: Request, reason: str) -> None:
         """The robot refused the order (or an update of it): the request goes back to the queue,
@@ -517,43 +473,17 @@ class Dispatcher:
             RequestState.FAILED: "request.failed",
             RequestState.QUEUED: "request.requeue",
         }[state]
-        self._set(
+        set_state(
             session,
             request,
             state,
             action,
             {"robot": live.robot_serial, "order": live.order_id, "reason": reason},
+            t=self._utc(),
         )
         log.info(
             "request %d %s by %s%s", request.id, state, live.robot_serial, f": {reason}" if reason else ""
         )
-
-    def _set(
-        self, session: Session, request: Request, state: RequestState, action: str, detail: dict[str, object]
-    ) -> None:
-        request.state = state
-        request.updated_t = self._utc()
-        self._audit(session, request, action, detail)
-
-    def _audit(self, session: Session, request: Request, action: str, detail: dict[str, object]) -> None:
-        session.add(
-            AuditEvent(
-                t=self._utc(),
-                actor=ACTOR,
-                action=action,
-                request_id=request.id,
-                detail=json.dumps(detail, sort_keys=True),
-            )
-        )
-
-    def _robot_row(self, session: Session, serial: str) -> RobotRow:
-        row = session.get(RobotRow, serial)
-        if row is None:
-            row = RobotRow(
-                serial=serial, online=False, battery_fraction=None, last_node=None, last_seen_t=None
-            )
-            session.add(row)
-        return row
 
     def _refuse(self, serial: str, reason: str) -> None:
         self.refused += 1
@@ -561,59 +491,3 @@ class Dispatcher:
 
     def _utc(self) -> dt.datetime:
         return dt.datetime.fromtimestamp(self.now(), dt.UTC)
-
-
-@functools.lru_cache(maxsize=256)
-def _waits(order_json: str) -> tuple[str, str]:
-    """The actionIds of an order's first and last waitForTrigger: the pickup and the drop-off
-    (asked on every state a robot sends, so each order is parsed once)."""
-    try:
-        nodes = json.loads(order_json)["nodes"]
-    except (ValueError, KeyError, TypeError):
-        return "", ""
-    ids = [
-        a["actionId"] for n in nodes for a in n.get("actions", []) if a.get("actionType") == WAIT_FOR_TRIGGER
-    ]
-    return (ids[0], ids[-1]) if ids else ("", "")
-
-
-def _pending(report: Report) -> bool:
-    return any(status in (ActionStatus.WAITING, ActionStatus.RUNNING) for status in report.actions.values())
-
-
-#: A request's fields: each a string of printable text, at most this long.
-REQUEST_FIELDS = {"id": False, "from": True, "to": True, "sender": True, "recipient": True}
-MAX_FIELD_CHARS = 200
-MAX_REQUEST_BYTES = 4096
-
-
-def _request_fields(payload: bytes) -> dict[str, str]:
-    """A request's fields, or MailbotError in one line: a JSON object of at most 4 KiB whose
-    members are the known fields, each printable text."""
-    if len(payload) > MAX_REQUEST_BYTES:
-        raise MailbotError(f"request: {len(payload)} bytes is over the {MAX_REQUEST_BYTES}-byte limit")
-    try:
-        obj = json.loads(payload.decode("utf-8"))
-    except (UnicodeDecodeError, ValueError, RecursionError):
-        raise MailbotError("request: not a JSON object in UTF-8") from None
-    if not isinstance(obj, dict):
-        raise MailbotError("request: not a JSON object")
-    unknown = sorted(set(obj) - set(REQUEST_FIELDS))
-    if unknown:
-        raise MailbotError(f"request: unknown field {unknown[0][:40]!r}")
-    fields: dict[str, str] = {}
-    for name, required in REQUEST_FIELDS.items():
-        value = obj.get(name)
-        if value is None:
-            if required:
-                raise MailbotError(f"request: {name!r} is missing")
-            continue
-        if not (isinstance(value, str) and 0 < len(value) <= MAX_FIELD_CHARS and value.isprintable()):
-            raise MailbotError(f"request: {name!r} must be 1–{MAX_FIELD_CHARS} printable characters")
-        fields[name] = value
-    return fields
-
-
-def _forgot(report: Report) -> bool:
-    """The robot holds no order at all: it restarted (the service forgets its order)."""
-    return report.order_id == "" and report.nodes_left == 0 and not _pending(report)
