@@ -177,15 +177,13 @@ class Charging:
         trip = self.trips.get(serial)
         if trip is None:
             return False
-        rejected = any(
-            kind.startswith("order") and order == trip.order_id for kind, _, order in report.errors
-        )
-        failed = any(kind == "runFailed" and order == trip.order_id for kind, _, order in report.errors)
+        order = trip.order_id
+        refused = report.order_refused(order) is not None or report.run_failed(order) is not None
         outcome = trip_outcome(trip, report)
         if outcome is ActionStatus.FINISHED:
             del self.trips[serial]
             log.info("robot %s charging at %s", serial, trip.dock)
-        elif outcome is ActionStatus.FAILED or rejected or failed:
+        elif outcome is ActionStatus.FAILED or refused:
             del self.trips[serial]
             self._dock_failed[(serial, trip.dock)] = now
             log.warning("robot %s could not charge at %s", serial, trip.dock)

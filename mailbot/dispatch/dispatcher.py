@@ -49,9 +49,9 @@ from mailbot.dispatch.models import Assignment as AssignmentRow
 from mailbot.dispatch.models import AssignmentState, Request, RequestState
 from mailbot.dispatch.mqtt_request import take_request
 from mailbot.dispatch.records import audit, busy_robots, live_assignment, robot_row, set_state
-from mailbot.dispatch.reports import forgot, pending, rejection, run_failure, trigger_waits
 from mailbot.dispatch.traffic import Reservations, Traffic, narrow_for
 from mailbot.fleet.messages import ActionStatus, ConnectionState
+from mailbot.fleet.orders import wait_action_ids
 from mailbot.fleet.validation import MessageError
 from mailbot.fleet.vda5050 import Headers, Report, encode, parse_connection, parse_state
 from mapping.model import TunnelMap
@@ -163,8 +163,8 @@ class Dispatcher:
         request = session.get(Request, live.request_id)
         assert request is not None
         if report.order_id != live.order_id:
-            rejected = rejection(report, live.order_id)
-            if rejected is None and live.state is AssignmentState.UNDERWAY and forgot(report):
+            rejected = report.order_refused(live.order_id)
+            if rejected is None and live.state is AssignmentState.UNDERWAY and report.holds_no_order:
                 self._carry_on(session, live, request, report)
                 return
             if rejected is not None:
@@ -175,7 +175,7 @@ class Dispatcher:
             self._requeue_refused(session, live, request, f"update rejected: {refused}")
             return
         self._sent.pop(live.id, None)  # the robot has it
-        pickup, dropoff = trigger_waits(live.order_json)
+        pickup, dropoff = wait_action_ids(live.order_json)
         if live.state is AssignmentState.ASSIGNED and report.actions.get(pickup) is ActionStatus.FINISHED:
             live.state = AssignmentState.UNDERWAY
             if request.state is RequestState.ASSIGNED:
@@ -192,7 +192,7 @@ class Dispatcher:
                 session, live, request, ended=AssignmentState.DONE, state=RequestState.DELIVERED, reason=None
             )
             return
-        failed = run_failure(report, live.order_id)
+        failed = report.run_failed(live.order_id)
         if failed is not None and request.state in (RequestState.ASSIGNED, RequestState.UNDERWAY):
             self._end(
                 session, live, request, ended=AssignmentState.FAILED, state=RequestState.FAILED, reason=failed
@@ -372,7 +372,7 @@ class Dispatcher:
         carried = {
             r.report.order_id: r.serial
             for r in self.robots.values()
-            if r.report is not None and r.report.order_id and (r.report.nodes_left or pending(r.report))
+            if r.report is not None and r.report.order_id and (r.report.nodes_left or r.report.acting)
         }
         if not carried:
             return

@@ -27,6 +27,8 @@ one onto the decision point.
 
 from __future__ import annotations
 
+import functools
+import json
 from collections.abc import Iterable
 from dataclasses import dataclass, replace
 from enum import StrEnum
@@ -373,3 +375,18 @@ class OrderTracker:
             return StateError("noOrderToCancel", "no order to cancel", references=(("actionId", action_id),))
         self._cancelled = True
         return None
+
+
+@functools.lru_cache(maxsize=256)
+def wait_action_ids(order_json: str) -> tuple[str, str]:
+    """The actionIds of an order's first and last waitForTrigger (the pickup's and the
+    drop-off's), or empty strings. Asked of the stored order at every state its robot sends, so
+    each order is parsed once."""
+    try:
+        nodes = json.loads(order_json)["nodes"]
+    except (ValueError, KeyError, TypeError):
+        return "", ""
+    ids = [
+        a["actionId"] for n in nodes for a in n.get("actions", []) if a.get("actionType") == WAIT_FOR_TRIGGER
+    ]
+    return (ids[0], ids[-1]) if ids else ("", "")

@@ -320,6 +320,28 @@ class Report:
             (d for kind, d, order in self.errors if kind == "orderUpdateError" and order == order_id), None
         )
 
+    def order_refused(self, order_id: str) -> str | None:
+        """Why the robot refused ``order_id`` or an update of it (an ``order…`` error naming it),
+        or None."""
+        return next(
+            (d for kind, d, order in self.errors if kind.startswith("order") and order == order_id), None
+        )
+
+    def run_failed(self, order_id: str) -> str | None:
+        """The robot's reason when its run of ``order_id`` failed (``runFailed``), or None."""
+        return next((d for kind, d, order in self.errors if kind == "runFailed" and order == order_id), None)
+
+    @property
+    def acting(self) -> bool:
+        """An action of its order is still waiting or running."""
+        return any(status in (ActionStatus.WAITING, ActionStatus.RUNNING) for status in self.actions.values())
+
+    @property
+    def holds_no_order(self) -> bool:
+        """No order at all, nothing left to drive, nothing acting: as after a restart (the
+        service forgets its order)."""
+        return self.order_id == "" and self.nodes_left == 0 and not self.acting
+
 
 def parse_state(payload: bytes) -> Report:
     """A robot's ``state`` payload, or MessageError (size, JSON, the official schema, the limits)."""

@@ -32,6 +32,7 @@ from mailbot.fleet.vda5050 import (
     encode,
     parse_instant_actions,
     parse_order,
+    parse_state,
     state_message,
     timestamp,
     topic,
@@ -533,6 +534,33 @@ def test_a_driving_robots_state_lists_what_is_left_and_validates() -> None:
     ]
     assert state["distanceSinceLastNode"] == 12.346 and state["headerId"] == 0
     assert robot_state(tracker, headers)["headerId"] == 1
+
+
+def test_what_a_parsed_state_says_about_an_order() -> None:
+    # What the dispatcher asks of a robot's state: only errors naming the order count for it.
+    errors = [
+        StateError("orderError", "no such node", references=(("orderId", "request-1-1"),)),
+        StateError("orderUpdateError", "older update", references=(("orderId", "request-2-1"),)),
+        StateError("runFailed", "blocked at Loeb", references=(("orderId", "request-3-1"),)),
+        StateError("orderError", "not this one", references=(("orderId", "other"),)),
+    ]
+    report = parse_state(encode(robot_state(OrderTracker(), Headers("mb-1"), errors=errors)))
+    assert report.order_refused("request-1-1") == "no such node"
+    assert report.order_refused("request-2-1") == "older update"  # an update refused counts
+    assert (
+        report.update_refused("request-1-1") is None
+        and report.update_refused("request-2-1") == "older update"
+    )
+    assert report.order_refused("request-3-1") is None
+    assert report.run_failed("request-3-1") == "blocked at Loeb" and report.run_failed("request-1-1") is None
+    assert report.holds_no_order and not report.acting  # idle, as after a restart
+    waiting = robot_state(
+        OrderTracker(),
+        Headers("mb-1"),
+        action_states=[ActionState("a/waitForTrigger@0", ActionStatus.WAITING, "waitForTrigger")],
+    )
+    report = parse_state(encode(waiting))
+    assert report.acting and not report.holds_no_order
 
 
 @pytest.mark.parametrize(
