@@ -112,7 +112,9 @@ def save_figure(build: Callable[[], Figure], path: Path, fmt: str, *, salt: str)
     """Build and save a figure so the same drawing always gives the same bytes, atomically.
 
     Text stays text in SVG (searchable, selectable); the salt makes clip-path ids reproducible
-    and no date is written. The settings hold only while the figure is built and saved.
+    and no date is written. Text is never mathtext: a station named ``$x`` is drawn as typed,
+    and two ``$`` in a title cannot fail the save. The settings hold only while the figure is
+    built and saved.
     """
     with matplotlib.rc_context(
         {
@@ -121,6 +123,7 @@ def save_figure(build: Callable[[], Figure], path: Path, fmt: str, *, salt: str)
             "font.family": "DejaVu Sans",
             "savefig.bbox": "standard",
             "path.simplify": False,
+            "text.parse_math": False,
         }
     ):
         figure = build()

@@ -320,3 +320,21 @@ def test_sim_prints_station_names_as_they_are(
     assert lines[0] == "[/x] → [bold]B"
     assert any(line.startswith("│ path") and "[/x] → [bold]B" in line for line in lines)
     assert any(line.startswith("│ junction [bold]B") and "arrive, ok" in line for line in lines)
+
+
+def test_sim_plots_station_names_as_they_are(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    # Two "$" in the plot's title were read as mathtext: "$\frac → B$" failed the save, after the
+    # whole delivery had run, with an internal error.
+    (tmp_path / "map").mkdir()
+    folder = _two_stations(tmp_path / "map", r"$\frac", "B$")
+    plot = tmp_path / "run.svg"
+    code, out, err = run(
+        capsys, "sim", "--map", str(folder), "--from", r"$\frac", "--to", "B$", "--json", "--plot", str(plot)
+    )
+    assert (code, err) == (0, "")
+    assert json.loads(out)["outcome"] == "delivered"
+    texts = {
+        "".join(t.itertext())
+        for t in ET.fromstring(plot.read_bytes()).iter("{http://www.w3.org/2000/svg}text")
+    }
+    assert r"$\frac → B$: delivered" in texts
