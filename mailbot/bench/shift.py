@@ -315,6 +315,7 @@ def _report(
         for a in assignments:
             if a.state.value == "done":
                 by_robot[a.robot_serial] = by_robot.get(a.robot_serial, 0) + 1
+        per_request = _per_request(requests, events, assignments)
     robots = []
     for serial, m in members.items():
         frame = m.service.frame
@@ -354,4 +355,36 @@ def _report(
         "day_s": round(day_s, 1),
         "wall_s": round(wall_s, 1),
         "per_robot": robots,
+        "per_request": per_request,
     }
+
+
+def _per_request(requests: Any, events: Any, assignments: Any) -> list[dict[str, Any]]:
+    """Each request's day, to trace a figure back to the requests behind it: where from and to,
+    the robots its assignments went to (in order; more than one after a requeue), its end state,
+    and when it was made, assigned, picked up and delivered, in seconds of the day."""
+
+    def day_s(t: dt.datetime | None) -> float | None:
+        return round(t.timestamp() - EPOCH, 1) if t is not None else None
+
+    first: dict[tuple[int, str], dt.datetime] = {}
+    for e in events:
+        if e.request_id is not None:
+            first.setdefault((e.request_id, e.action), e.t)
+    robots: dict[int, list[str]] = {}
+    for a in sorted(assignments, key=lambda a: a.id):
+        robots.setdefault(a.request_id, []).append(a.robot_serial)
+    return [
+        {
+            "request": r.id,
+            "from": r.origin,
+            "to": r.destination,
+            "robots": robots.get(r.id, []),
+            "state": r.state.value,
+            "requested_s": day_s(r.created_t),
+            "assigned_s": day_s(first.get((r.id, "request.assign"))),
+            "picked_up_s": day_s(first.get((r.id, "request.pickup"))),
+            "delivered_s": day_s(first.get((r.id, "request.delivered"))),
+        }
+        for r in requests
+    ]

@@ -40,6 +40,17 @@ def test_a_short_day_with_two_robots_delivers_every_request() -> None:
     )
     assert [r["delivered"] for r in report["per_robot"]] == [1, 1]
     assert all(0.0 <= r["utilisation"] <= 1.0 for r in report["per_robot"])
+    # Each request's own day: who took it, and when, in order.
+    first, second = report["per_request"]
+    assert (first["from"], first["to"], first["robots"]) == ("Canal", "UC", ["mb-1"])
+    assert (second["from"], second["to"], second["robots"]) == ("Mackenzie/Minto", "Frontenac", ["mb-2"])
+    for r in (first, second):
+        assert r["state"] == "delivered"
+        assert r["requested_s"] <= r["assigned_s"] <= r["picked_up_s"] < r["delivered_s"] <= report["day_s"]
+    assert first["requested_s"] == pytest.approx(1.0, abs=0.1)
+    assert second["requested_s"] == pytest.approx(20.0, abs=0.1)
+    slowest = max(r["delivered_s"] - r["requested_s"] for r in (first, second))
+    assert slowest == pytest.approx(report["delivery_s"]["max"], abs=0.2)  # each rounded to 0.1 s
 
 
 @pytest.mark.slow
