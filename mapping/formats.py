@@ -164,14 +164,37 @@ def id_key(text: str) -> str:
     return " ".join(unicodedata.normalize("NFKC", text).split()).casefold()
 
 
-def _control_character(file: str, line: int, cells: list[str]) -> Problem | None:
-    """A cell holding a control character would reach a terminal raw (show, validate, route)."""
+#: What a spreadsheet takes a cell to be a formula by, when it begins with one (OWASP's "CSV
+#: injection"; tab and carriage return are control characters, refused anyway).
+FORMULA_STARTS = ("=", "+", "-", "@")
+
+
+def _unsafe_cell(file: str, line: int, cells: list[str]) -> Problem | None:
+    """A cell holding a control character would reach a terminal raw (show, validate, route); a
+    cell that a spreadsheet would run as a formula would run when someone opens the map's file in
+    one (the files are meant to be edited by hand). A number (``-3.5``) and a lone ``-`` are not
+    formulas."""
     unprintable = next((c for c in cells if not c.isprintable()), None)
-    if unprintable is None:
-        return None
-    return _problem(
-        file, line, "control-character", f"a cell holds a control character: {unprintable!r}", str(line)
-    )
+    if unprintable is not None:
+        return _problem(
+            file, line, "control-character", f"a cell holds a control character: {unprintable!r}", str(line)
+        )
+    formula = next((c for c in cells if formula_cell(c)), None)
+    if formula is not None:
+        return _problem(
+            file,
+            line,
+            "formula-cell",
+            f"a cell begins with {formula[0]!r}, so a spreadsheet would run it as a formula: {formula!r}",
+            str(line),
+        )
+    return None
+
+
+def formula_cell(cell: str) -> bool:
+    """Whether a spreadsheet would take ``cell`` for a formula (:data:`FORMULA_STARTS`)."""
+    text = cell.lstrip()
+    return text.startswith(FORMULA_STARTS) and text != "-" and not NUMBER_PATTERN.fullmatch(text)
 
 
 def _id_problem(
@@ -254,7 +277,7 @@ def read_junctions(data: bytes | str, file: str) -> JunctionFile:
         if not junction_id:
             problems.append(_problem(file, line, "empty-id", "empty junction id", str(line)))
             continue
-        bad = _control_character(file, line, cells) or _id_problem(
+        bad = _unsafe_cell(file, line, cells) or _id_problem(
             file, line, "junction", junction_id, seen, first_on="first defined on line"
         )
         if bad is not None:
@@ -417,9 +440,9 @@ def read_beacons(data: bytes | str, file: str) -> BeaconFile:
         if not beacon_id:
             problems.append(_problem(file, line, "empty-id", "empty beacon id", str(line)))
             continue
-        control = _control_character(file, line, cells)
-        if control is not None:
-            problems.append(control)
+        unsafe = _unsafe_cell(file, line, cells)
+        if unsafe is not None:
+            problems.append(unsafe)
             continue
         if mac is None:
             problems.append(
@@ -496,9 +519,9 @@ def read_hallways(data: bytes | str, file: str) -> HallwayFile:
                 )
             )
             continue
-        control = _control_character(file, line, cells)
-        if control is not None:
-            problems.append(control)
+        unsafe = _unsafe_cell(file, line, cells)
+        if unsafe is not None:
+            problems.append(unsafe)
             continue
         a, b = cells[0], cells[1]
         length = parse_number(cells[2], file, line, "Length", problems)

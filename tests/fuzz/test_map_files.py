@@ -41,6 +41,7 @@ from mapping.formats import (
     Dialect,
     decode,
     format_number,
+    formula_cell,
     id_key,
     normalise_mac,
     parse_number,
@@ -664,7 +665,7 @@ EDGE_BEARINGS = (0.0, -0.0, 90.0, -360.0, MAX_BEARING_DEG, 359.99999999999994, 1
 def _valid_ids(rng: random.Random, count: int) -> tuple[tuple[str, str], ...]:
     """Ids the readers must take as they are, with their keys: printable, not blank, not the
     empty token, not a MAC (a beacon list tells its columns apart by which holds MACs), not the
-    header's first cell."""
+    header's first cell, not what a spreadsheet would run as a formula."""
     found: dict[str, str] = {}
     while len(found) < count:
         text = (
@@ -672,7 +673,8 @@ def _valid_ids(rng: random.Random, count: int) -> tuple[tuple[str, str], ...]:
             if rng.random() < 0.05
             else "".join(rng.choices(ID_ALPHABET, k=rng.randint(1, 8))).strip()
         )
-        if text and id_key(text) not in (NONE_TOKEN, "junction id") and normalise_mac(text) is None:
+        ok = text and id_key(text) not in (NONE_TOKEN, "junction id") and normalise_mac(text) is None
+        if ok and not formula_cell(text):
             found[text] = id_key(text)
     return tuple(found.items())
 
@@ -711,6 +713,7 @@ def random_junctions(rng: random.Random) -> tuple[list[Junction], bool]:
         junction = Junction(jid, exits=exits)  # type: ignore[arg-type]
         if extended:
             name = "".join(rng.choices(ID_ALPHABET, k=rng.randint(0, 10))).strip()
+            name = name.lstrip("- ")  # a name that begins with "-" is a formula (formats.FORMULA_STARTS)
             position = None
             if rng.random() < 0.8:
                 position = (

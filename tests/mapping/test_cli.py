@@ -284,6 +284,20 @@ def test_a_control_character_in_a_cell_is_an_error_never_printed_raw(
     assert f"{path}:1: error: a cell holds a control character: 'A\\x1b[2J'" in out
 
 
+def test_a_name_a_spreadsheet_would_run_is_refused_and_the_map_left_unchanged(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    d = tmp_path / "m"
+    assert run(capsys, "new", str(d))[0] == 0
+    assert run(capsys, "add", str(d), "A", "--at", "0,0")[0] == 0
+    before = snapshot(d)
+    code, out, err = run(capsys, "add", str(d), "B", "--name", '=HYPERLINK("http://x")', "--at", "5,0")
+    assert code != 0 and "Traceback" not in out + err
+    assert "so a spreadsheet would run it as a formula" in out + err
+    assert "not saved; the files are unchanged" in out + err
+    assert snapshot(d) == before
+
+
 def _two_junction_map(directory: Path, y: str, hallways: str | None = None) -> Path:
     directory.mkdir()
     (directory / "junctions.csv").write_text(

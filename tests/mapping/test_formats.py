@@ -210,7 +210,7 @@ def _one_junction(x: str = "0", y: str = "0", bearing: str = "") -> str:
     return HEADER + EXTRA + f"\nA,none,none,none,none,none,none,none,none,,{x},{y},{bearing},no,no\n"
 
 
-@pytest.mark.parametrize("text", ["1_000", "١٢", "0x10", "nan", "Infinity", "1e400", "1,5", "+-1"])
+@pytest.mark.parametrize("text", ["1_000", "١٢", "0x10", "nan", "Infinity", "1e400", "1,5", "1+1"])
 def test_a_number_python_reads_but_a_map_file_does_not_mean_is_an_error(text: str) -> None:
     """float() took '1_000' as 1000 and '١٢' as 12: a typo for 1.000 became a kilometre."""
     problems = read_junctions(_one_junction(y=f'"{text}"'), "m.csv").problems
@@ -284,6 +284,28 @@ def test_control_characters_in_hallway_and_beacon_cells_are_errors_never_printed
     assert [str(p) for p in beacons.problems] == [
         "b.csv:1: error: a cell holds a control character: 'x\\x07'"
     ]
+
+
+@pytest.mark.parametrize("cell", ["=1+2", "=cmd|' /C calc'!A0", "+1+2", "-2+3", "@SUM(A1)", " =1", "+-1"])
+def test_a_cell_a_spreadsheet_would_run_as_a_formula_is_an_error(cell: str) -> None:
+    """People open these files in spreadsheets; a name like =HYPERLINK(…) ran as a formula there."""
+    junctions = read_junctions(_one_junction().replace(",,0,0,", f',"{cell}",0,0,'), "m.csv")
+    assert junctions.junctions == {}
+    why = "so a spreadsheet would run it as a formula"
+    assert [str(p) for p in junctions.problems] == [
+        f"m.csv:2: error: a cell begins with {cell.lstrip()[0]!r}, {why}: {cell.strip()!r}"
+    ]
+    assert [p.code for p in read_beacons(f'"{cell}",d0:6a:d2:02:42:eb\n', "b.csv").problems] == [
+        "formula-cell"
+    ]
+    hallways = read_hallways(f'A,B,Length,Width\n"{cell}",B,1,1\n', "h.csv")
+    assert hallways.hallways == {} and [p.code for p in hallways.problems] == ["formula-cell"]
+
+
+@pytest.mark.parametrize("cell", ["-", "-3.5", "+2", "a=b", "Loeb-East", "e@mail"])
+def test_numbers_a_lone_dash_and_signs_inside_a_name_are_not_formulas(cell: str) -> None:
+    parsed = read_junctions(_one_junction().replace(",,0,0,", f",{cell},0,0,"), "m.csv")
+    assert parsed.problems == [] and parsed.junctions["A"].name == cell
 
 
 def test_a_non_utf8_byte_is_located_by_line() -> None:
