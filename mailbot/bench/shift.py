@@ -179,7 +179,7 @@ def run_shift(
     def wall() -> float:
         return EPOCH + clock.now()
 
-    wall0 = time.perf_counter()
+    wall0, cpu0 = time.perf_counter(), time.process_time()
     with tempfile.TemporaryDirectory(prefix="mailbot-shift-") as tmp:
         db = open_database(f"sqlite:///{Path(tmp) / 'dispatch.sqlite3'}")
         members: dict[str, _Member] = {}
@@ -271,7 +271,11 @@ def run_shift(
                 clock.advance(PERIOD_S)
             for member in members.values():
                 member.close(clock.now())
-            report = _report(db, plan, members, world, day_s=clock.now(), wall_s=time.perf_counter() - wall0)
+            report = _report(db, plan, members, world, day_s=clock.now())
+            report["wall_s"] = round(time.perf_counter() - wall0, 1)
+            # The figure to compare between runs: unlike wall time, it does not grow when other
+            # work shares the cores.
+            report["cpu_s"] = round(time.process_time() - cpu0, 1)
         finally:
             for jobs in stores:
                 jobs.close()
@@ -298,7 +302,7 @@ def _percentiles(values: list[float]) -> dict[str, float | None]:
 
 
 def _report(
-    db: Any, plan: ShiftPlan, members: dict[str, _Member], world: Any, *, day_s: float, wall_s: float
+    db: Any, plan: ShiftPlan, members: dict[str, _Member], world: Any, *, day_s: float
 ) -> dict[str, Any]:
     with db.transaction() as session:
         requests = session.scalars(select(Request).order_by(Request.id)).all()
@@ -353,7 +357,6 @@ def _report(
         "person_contacts": sum(r["person_contacts"] for r in robots),
         "collisions": sum(r["collisions"] for r in robots),
         "day_s": round(day_s, 1),
-        "wall_s": round(wall_s, 1),
         "per_robot": robots,
         "per_request": per_request,
     }

@@ -3,9 +3,14 @@ short day with two robots under the dispatcher delivers what it is asked."""
 
 from __future__ import annotations
 
+import json
+from pathlib import Path
+
 import pytest
 
+from mailbot import config
 from mailbot.bench.shift import ShiftPlan, arrivals, run_shift, start_places
+from mailbot.cli import main
 from mapping import store
 
 STATIONS = ["A", "B", "C", "D"]
@@ -91,3 +96,30 @@ def test_more_robots_than_docks_start_at_stations_and_the_one_there_takes_its_re
     assert report["states"] == {"delivered": 1}
     assert [r["delivered"] for r in report["per_robot"]] == [0, 0, 0, 0, 0, 1]  # mb-6, at CTTC
     assert report["robot_contacts"] == 0 and report["collisions"] == 0 and report["robots_stranded"] == 0
+
+
+def test_bench_shift_reports_its_wall_and_cpu_time(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str], monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """A day of 36 s with no requests: one robot stands on its dock until the day's end is next
+    checked, once a simulated minute. The CPU time is the cost figure to compare, since other work
+    on the cores stretches the wall time."""
+    monkeypatch.setenv(config.CONFIG_ENV, str(tmp_path / "absent.toml"))
+    argv = ["bench", "shift", "--robots", "1", "--hours", "0.01", "--requests-per-hour", "0"]
+    assert main([*argv, "--json"]) == 0
+    report = json.loads(capsys.readouterr().out)
+    assert report["requests"] == 0 and report["per_request"] == []
+    assert report["day_s"] == pytest.approx(60.0, abs=0.1)
+    assert report["cpu_s"] > 0 and report["wall_s"] > 0
+    assert main(argv) == 0
+    table = capsys.readouterr().out
+    assert "CPU time" in table and "a robot-hour" in table
+
+
+def test_bench_shift_refuses_more_robots_than_places_in_one_line(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str], monkeypatch: pytest.MonkeyPatch
+) -> None:
+    monkeypatch.setenv(config.CONFIG_ENV, str(tmp_path / "absent.toml"))
+    assert main(["bench", "shift", "--robots", "99", "--hours", "0.01"]) != 0
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "--robots 99" in err

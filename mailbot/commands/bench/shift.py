@@ -142,6 +142,13 @@ def run(args: argparse.Namespace) -> int:
         "day / wall time",
         f"{report['day_s'] / 3600:.2f} h in {report['wall_s']:.0f} s ({factor:.1f}× real time)",
     )
+    robot_hours = report["robots"] * report["day_s"] / 3600
+    table.add_row(
+        "CPU time",
+        f"{report['cpu_s']:.0f} s ({report['cpu_s'] / robot_hours:.0f} s a robot-hour)"
+        if robot_hours
+        else "-",
+    )
     out.print(table)
     robots = Table(title="robots")
     for column in ("robot", "delivered", "utilisation", "charging", "battery", "stranded"):
