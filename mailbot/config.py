@@ -266,6 +266,9 @@ class ServiceConfig:
     #: At a stop of a dispatcher's order (a ``waitForTrigger``), how long the person loading or
     #: collecting the mail has before the robot drives on (assumed: a letter or two into a box).
     station_dwell_s: float = 20.0
+    #: This robot is one of a fleet: other robots may stand on the docks it passes, and it passes
+    #: them clear (``trees.context.TreeContext.fleet``; docs/fleet.md, "Passing a docked robot").
+    fleet: bool = False
 
     def __post_init__(self) -> None:
         if not (math.isfinite(self.station_dwell_s) and 0 <= self.station_dwell_s <= 3600):

@@ -9,7 +9,8 @@ it charges on a dock), as the service holds it between jobs.
 
 Each robot's stack comes from the composition root (``build_stack``), in a blackboard namespace
 of its own (its name: ``/mb-1``, ``/mb-2``, ...), and robot ``i`` gives way in rank ``i``
-(``mailbot.config.give_way_rank``). Every random number comes from the seed: the
+(``mailbot.config.give_way_rank``); two or more pass each other's docks clear
+(``TreeContext.fleet``). Every random number comes from the seed: the
 world's (fading, people) as in ``simulate()``, and robot ``i``'s sensors from
 ``default_rng(seed)`` for the first and ``default_rng([seed, i])`` for the others. So a fleet of
 one drives exactly as ``simulate()`` does.
@@ -18,7 +19,7 @@ one drives exactly as ``simulate()`` does.
 from __future__ import annotations
 
 from collections.abc import Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
@@ -86,6 +87,10 @@ class FleetSimulation:
             tmap, config, seed=seed, noise=noise, pedestrians=pedestrians, crowd=crowd
         )
         self.members: list[Member] = []
+        # Robots that share the tunnels pass each other's docks clear; a fleet of one is alone.
+        shared = replace(
+            config, service=replace(config.service, fleet=config.service.fleet or len(starts) > 1)
+        )
         for i, start in enumerate(starts):
             clock = LockstepClock(self.clock)
             robot = SimRobot(
@@ -99,7 +104,7 @@ class FleetSimulation:
                 charge_fraction=charge_fraction,
             )
             name = f"mb-{i + 1}"
-            ctx = tree_context(tmap, config, self.world.geometry, give_way_rank=give_way_rank(name))
+            ctx = tree_context(tmap, shared, self.world.geometry, give_way_rank=give_way_rank(name))
             stack = build_stack(robot, clock, ctx, config, ir_profile=robot.ir_profile, namespace=f"/{name}")
             stack.place(start)
             self.members.append(Member(name, robot, stack))

@@ -84,7 +84,8 @@ def tree_context(
     tmap: TunnelMap, config: Config, geometry: TunnelGeometry | None = None, *, give_way_rank: int = 0
 ) -> TreeContext:
     """What the subtrees know of the map, with the wall-follow gains the robot's config holds;
-    ``give_way_rank``: ``TreeContext.give_way_rank``. A tree that ticks only every few frames
+    ``give_way_rank``: ``TreeContext.give_way_rank``; ``TreeContext.fleet`` is the config's
+    ``[service] fleet``. A tree that ticks only every few frames
     holds its command for the frames between, so its clearance rule's latency grows by them."""
     held_s = (config.loop.tree_every - 1) * PERIOD_S
     return TreeContext(
@@ -94,6 +95,7 @@ def tree_context(
         robot=config.robot,
         clearance=replace(config.clearance, latency_s=config.clearance.latency_s + held_s),
         give_way_rank=give_way_rank,
+        fleet=config.service.fleet,
     )
 
 

@@ -11,12 +11,17 @@ floor without needing to see a wall, which is where the lineage's robots failed.
 * straight: across to the exit lane beyond the junction;
 * u-turn: into the junction, turn left, cross to the opposite lane, turn left again;
 * arrive: to the lane point level with the junction's centre, or short of a robot on its dock.
+
+In a fleet (``TreeContext.fleet``) a dock may hold a robot, and the entry lane along a dock's
+side of the square passes it 0.04 m away or through it: there the points on the entry lane move
+left of it, as little as clears the docked robot.
 """
 
 from __future__ import annotations
 
 import math
 from dataclasses import dataclass, replace
+from itertools import pairwise
 
 import numpy as np
 
@@ -41,9 +46,10 @@ CORNER_CLEARANCE_M = 0.1
 #: The entry lane is searched back from the corner in steps of this.
 CORNER_STEP_M = 0.05
 #: An arrival at a station with a dock (a delivery that does not dock) stops this far short of a
-#: robot sitting on the dock, body to body. In a fleet the docks hold idle robots, and on
-#: carleton the point level with the centre was 0.04 m from one (UC from Steacie, Canal from
-#: Nicol) or inside it (Mackenzie/Minto from Nicol).
+#: robot sitting on the dock, body to body, and a fleet's straight pass keeps this far from one.
+#: In a fleet the docks hold idle robots, and on carleton the point level with the centre was
+#: 0.04 m from one (UC from Steacie, Canal from Nicol) or inside it (Mackenzie/Minto from Nicol);
+#: the straight passes there went 0.04 m from one or through it.
 DOCKED_ROBOT_GAP_M = 0.3
 
 
@@ -105,30 +111,44 @@ def plan(ctx: TreeContext, leg: Leg) -> Manoeuvre:
         turn_at = lane_in + u_in * into
         back = turn_at - _right(u_in) * across
         u_out = -u_in
-        u_turn = _set_back(ctx, np.array([turn_at, back, back + u_out * 0.3]), u_in, into + half)
-        return Manoeuvre(junction, action, tuple(map(tuple, u_turn)), math.atan2(u_out[1], u_out[0]))
-    next_pos = tmap.junctions[following].position
-    assert next_pos is not None
-    u_out = _unit(tuple(centre), next_pos)
-    w_out = geometry.width(junction, following)
-    lane_out = centre + _right(u_out) * (w_out / 2 - lane_offset_m)
-    heading_out = math.atan2(u_out[1], u_out[0])
-    if _intersect(lane_in, u_in, lane_out, u_out) is None:
-        # Straight on, or nearly: shift to the exit lane inside the square (the lanes are offset
-        # where the widths differ), then out along it, clear of the narrower hallway's corner.
-        shift = min(0.3, half / 2)
-        exit_point = lane_out + u_out * (half + EXIT_MARGIN_M)
-        points = (tuple(lane_in - u_in * shift), tuple(lane_out + u_out * shift), tuple(exit_point))
-        return Manoeuvre(junction, action, points, heading_out)
-    # Any bend (a "straight" through a junction whose hallways meet at an angle too): turn where
-    # the entry lane meets the exit line, the exit lane set in by the turn margin.
-    line_out = lane_out - _right(u_out) * min(TURN_MARGIN_M, max(w_out / 2 - lane_offset_m, 0.0))
-    corner = _intersect(lane_in, u_in, line_out, u_out)
-    assert corner is not None  # the same directions as the lanes'
-    along = float(np.dot(corner - lane_in, u_in))
-    corner = _set_back(ctx, corner[None, :], u_in, along + half)[0]
-    exit_point = line_out + u_out * (half + EXIT_MARGIN_M)
-    return Manoeuvre(junction, action, (tuple(corner), tuple(exit_point)), heading_out)
+        points = _set_back(ctx, np.array([turn_at, back, back + u_out * 0.3]), u_in, into + half)
+        on_lane = 1  # where it turns to cross
+    else:
+        next_pos = tmap.junctions[following].position
+        assert next_pos is not None
+        u_out = _unit(tuple(centre), next_pos)
+        w_out = geometry.width(junction, following)
+        lane_out = centre + _right(u_out) * (w_out / 2 - lane_offset_m)
+        if _intersect(lane_in, u_in, lane_out, u_out) is None:
+            # Straight on, or nearly: shift to the exit lane inside the square (the lanes are
+            # offset where the widths differ), then out along it, clear of the narrower hallway's
+            # corner.
+            shift = min(0.3, half / 2)
+            exit_point = lane_out + u_out * (half + EXIT_MARGIN_M)
+            points = np.array([lane_in - u_in * shift, lane_out + u_out * shift, exit_point])
+            on_lane = 2  # both inside the square
+        else:
+            # Any bend (a "straight" through a junction whose hallways meet at an angle too): turn
+            # where the entry lane meets the exit line, the exit lane set in by the turn margin.
+            line_out = lane_out - _right(u_out) * min(TURN_MARGIN_M, max(w_out / 2 - lane_offset_m, 0.0))
+            corner = _intersect(lane_in, u_in, line_out, u_out)
+            assert corner is not None  # the same directions as the lanes'
+            along = float(np.dot(corner - lane_in, u_in))
+            corner = _set_back(ctx, corner[None, :], u_in, along + half)[0]
+            points = np.array([corner, line_out + u_out * (half + EXIT_MARGIN_M)])
+            on_lane = 1  # the corner
+    if ctx.fleet:
+        start = lane_in - u_in * (half + ctx.approach_m)
+        points = _past_the_dock(
+            ctx,
+            junction,
+            start=start,
+            points=points,
+            on_lane=on_lane,
+            u_in=u_in,
+            most_m=w_in / 2 - lane_offset_m,
+        )
+    return Manoeuvre(junction, action, tuple(map(tuple, points)), math.atan2(u_out[1], u_out[0]))
 
 
 def _set_back(ctx: TreeContext, points: np.ndarray, u_in: np.ndarray, most_m: float) -> np.ndarray:
@@ -143,6 +163,57 @@ def _set_back(ctx: TreeContext, points: np.ndarray, u_in: np.ndarray, most_m: fl
         return points
     moved: np.ndarray = shifted[int(np.argmax(clear))]
     return moved
+
+
+def _past_the_dock(
+    ctx: TreeContext,
+    junction: str,
+    *,
+    start: np.ndarray,
+    points: np.ndarray,
+    on_lane: int,
+    u_in: np.ndarray,
+    most_m: float,
+) -> np.ndarray:
+    """``points``, or the first ``on_lane`` of them (those on the entry lane inside the square)
+    moved left of it by the least multiple of ``CORNER_STEP_M`` (``most_m`` at the most: the
+    centreline) that leaves ``DOCKED_ROBOT_GAP_M`` between the body and a robot on ``junction``'s
+    dock, all the way from where the manoeuvre starts (``start``); failing that (a u-turn headed
+    for the dock), all of them moved back along the entry by the least such multiple. The body is
+    kept ``CORNER_CLEARANCE_M`` clear of the walls at each point moved."""
+    dock = ctx.dock(junction)
+    if dock is None:
+        return points
+    docked = np.array(on_dock(dock)[:2])
+    reach = 2 * ctx.body_radius_m + DOCKED_ROBOT_GAP_M
+    left = -_right(u_in)
+    half = ctx.geometry.square_m(junction) / 2
+
+    def clear(moved: np.ndarray) -> bool:
+        path = [start, *moved]
+        return all(_distance_to_segment(docked, a, b) >= reach for a, b in pairwise(path))
+
+    for step in np.arange(0.0, max(most_m, 0.0) + CORNER_STEP_M, CORNER_STEP_M):
+        moved = points.copy()
+        moved[:on_lane] += left * step
+        if clear(moved):
+            return moved if _off_the_walls(ctx, moved[:on_lane]) else points
+    # Headed for the dock (a u-turn into the square from the side facing it): turn earlier.
+    for step in np.arange(CORNER_STEP_M, half + CORNER_STEP_M, CORNER_STEP_M):
+        moved = points - u_in * step
+        if clear(moved):
+            return moved if _off_the_walls(ctx, moved) else points
+    return points
+
+
+def _off_the_walls(ctx: TreeContext, points: np.ndarray) -> bool:
+    return bool((ctx.geometry.free_clearances(points) >= ctx.body_radius_m + CORNER_CLEARANCE_M).all())
+
+
+def _distance_to_segment(point: np.ndarray, a: np.ndarray, b: np.ndarray) -> float:
+    ab = b - a
+    k = min(1.0, max(0.0, float(np.dot(point - a, ab) / max(float(np.dot(ab, ab)), 1e-12))))
+    return float(np.linalg.norm(a + k * ab - point))
 
 
 def _short_of_the_dock(ctx: TreeContext, junction: str, point: np.ndarray, u_in: np.ndarray) -> np.ndarray:

@@ -196,7 +196,10 @@ def run_shift(
                 at = places[i]
                 start, facing = station_start(tmap, world.geometry, at, config)
                 cfg = replace(
-                    config, service=replace(config.service, robot_id=serial, station_dwell_s=plan.dwell_s)
+                    config,
+                    service=replace(
+                        config.service, robot_id=serial, station_dwell_s=plan.dwell_s, fleet=True
+                    ),
                 )
                 robot_clock = LockstepClock(clock)
                 robot = SimRobot(

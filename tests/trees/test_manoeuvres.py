@@ -7,7 +7,7 @@ from itertools import pairwise
 
 import numpy as np
 import pytest
-from shapely.geometry import LineString
+from shapely.geometry import LineString, Point
 
 from mapping.geometry import build_geometry, dock_start
 from mapping.model import Junction, Side, TunnelMap
@@ -28,14 +28,15 @@ def _every_leg(tmap: TunnelMap) -> list[Leg]:
     return legs
 
 
+@pytest.mark.parametrize("fleet", [False, True])
 @pytest.mark.parametrize("name", bundled_maps())
-def test_every_manoeuvre_leaves_the_body_clear_of_the_walls(name: str) -> None:
+def test_every_manoeuvre_leaves_the_body_clear_of_the_walls(name: str, fleet: bool) -> None:
     """Each point is in the tunnels with the body ``CORNER_CLEARANCE_M`` clear, and each segment
     between points keeps the body off the walls. At Azrieli/Tory the left from TunnelJunction into
     Library (a hairpin) once turned at a corner 0.4 m beyond the square's side, and a u-turn at
     Loeb crossed to a point 0.07 m from a wall: both drove the robot into the wall."""
     tmap = load(name).map
-    ctx = TreeContext(tmap, build_geometry(tmap))
+    ctx = TreeContext(tmap, build_geometry(tmap), fleet=fleet)
     radius = ctx.body_radius_m
     for leg in _every_leg(tmap):
         if leg.action is Action.ARRIVE:
@@ -92,3 +93,56 @@ def test_an_arrival_at_a_dock_station_stops_short_of_a_robot_on_the_dock() -> No
             else:
                 moved += 1
     assert moved == 3  # UC from Steacie, Canal from Nicol, Mackenzie/Minto from Nicol
+
+
+def _docked_gap(ctx: TreeContext, leg: Leg) -> float:
+    """Body to body, the least gap between a robot driving ``leg``'s manoeuvre (from where it
+    starts, ``approach_m`` before the square, on the entry lane) and a robot on the junction's dock."""
+    tmap = ctx.map
+    docked = dock_start(tmap, ctx.geometry, leg.junction)
+    assert docked is not None
+    a, b = tmap.junctions[leg.previous].position, tmap.junctions[leg.junction].position
+    assert a is not None and b is not None
+    half = ctx.geometry.square_m(leg.junction) / 2
+    start = ctx.lane_point(leg.previous, leg.junction, math.dist(a, b) - half - ctx.approach_m)
+    path = LineString([start, *plan(ctx, leg).points])
+    return float(path.distance(Point(docked.x, docked.y))) - 2 * ctx.body_radius_m
+
+
+def test_in_a_fleet_every_pass_keeps_clear_of_a_robot_on_the_dock() -> None:
+    """Idle robots stand on the docks. On the entry lane along a dock's side of the square, nine
+    of carleton's manoeuvres went 0.04 m from one or through it: the passing robot stopped, and
+    after its wait turned back to go round. On a four-robot day that sent a delivery from Steacie
+    to CTTC round by Loeb. In a fleet their points on the entry lane move left of it (a u-turn
+    headed for the dock turns earlier instead); a robot alone keeps its lane."""
+    tmap = load("carleton").map
+    geometry = build_geometry(tmap)
+    alone, fleet = TreeContext(tmap, geometry), TreeContext(tmap, geometry, fleet=True)
+    moved = []
+    for leg in _every_leg(tmap):
+        if leg.action is Action.ARRIVE or leg.junction not in fleet.docks:
+            continue
+        assert _docked_gap(fleet, leg) >= DOCKED_ROBOT_GAP_M - 1e-9, leg
+        lane, clear = plan(alone, leg).points, plan(fleet, leg).points
+        if clear == lane:
+            continue
+        moved.append((leg.previous, leg.junction, leg.following, leg.action.value))
+        assert _docked_gap(alone, leg) < DOCKED_ROBOT_GAP_M, leg
+        if leg.action is not Action.U_TURN:
+            assert clear[-1] == lane[-1]  # back on the exit's line by the exit point
+            across = np.array(clear[0]) - np.array(lane[0])
+            a, b = tmap.junctions[leg.previous].position, tmap.junctions[leg.junction].position
+            assert a is not None and b is not None
+            u_in = (np.array(b) - np.array(a)) / math.dist(a, b)
+            assert abs(float(np.dot(across, u_in))) < 1e-9  # moved across the lane, not along it
+    assert sorted(moved) == [
+        ("Azrieli/Tory", "UC", "Azrieli/Tory", "u-turn"),
+        ("Frontenac", "ResComms", "Frontenac", "u-turn"),
+        ("Nicol", "Canal", "Nicol", "u-turn"),
+        ("Nicol", "Canal", "UC", "straight"),
+        ("Nicol", "Mackenzie/Minto", "Frontenac", "straight"),
+        ("Nicol", "Mackenzie/Minto", "Nicol", "u-turn"),
+        ("Steacie", "UC", "Azrieli/Tory", "left"),
+        ("Steacie", "UC", "Canal", "straight"),
+        ("Steacie", "UC", "Steacie", "u-turn"),
+    ]
