@@ -112,9 +112,8 @@ def _docked_gap(ctx: TreeContext, leg: Leg) -> float:
 def test_in_a_fleet_every_pass_keeps_clear_of_a_robot_on_the_dock() -> None:
     """Idle robots stand on the docks. On the entry lane along a dock's side of the square, nine
     of carleton's manoeuvres went 0.04 m from one or through it: the passing robot stopped, and
-    after its wait turned back to go round. On a four-robot day that sent a delivery from Steacie
-    to CTTC round by Loeb. In a fleet their points on the entry lane move left of it (a u-turn
-    headed for the dock turns earlier instead); a robot alone keeps its lane."""
+    after its wait turned back to go round. In a fleet their points on the entry lane move left of
+    it (a u-turn headed for the dock turns earlier instead); a robot alone keeps its lane."""
     tmap = load("carleton").map
     geometry = build_geometry(tmap)
     alone, fleet = TreeContext(tmap, geometry), TreeContext(tmap, geometry, fleet=True)
