@@ -367,8 +367,9 @@ def _report(
 
 def _per_request(requests: Any, events: Any, assignments: Any) -> list[dict[str, Any]]:
     """Each request's day, to trace a figure back to the requests behind it: where from and to,
-    the robots its assignments went to (in order; more than one after a requeue), its end state,
-    and when it was made, assigned, picked up and delivered, in seconds of the day."""
+    the robots its assignments went to (in order; more than one after a requeue), its end state
+    and why it failed (``reason``, None otherwise), and when it was made, assigned, picked up and
+    delivered, in seconds of the day."""
 
     def day_s(t: dt.datetime | None) -> float | None:
         return round(t.timestamp() - EPOCH, 1) if t is not None else None
@@ -387,6 +388,7 @@ def _per_request(requests: Any, events: Any, assignments: Any) -> list[dict[str,
             "to": r.destination,
             "robots": robots.get(r.id, []),
             "state": r.state.value,
+            "reason": r.reason,
             "requested_s": day_s(r.created_t),
             "assigned_s": day_s(first.get((r.id, "request.assign"))),
             "picked_up_s": day_s(first.get((r.id, "request.pickup"))),

@@ -50,7 +50,7 @@ def test_a_short_day_with_two_robots_delivers_every_request() -> None:
     assert (first["from"], first["to"], first["robots"]) == ("Canal", "UC", ["mb-1"])
     assert (second["from"], second["to"], second["robots"]) == ("Mackenzie/Minto", "Frontenac", ["mb-2"])
     for r in (first, second):
-        assert r["state"] == "delivered"
+        assert r["state"] == "delivered" and r["reason"] is None
         assert r["requested_s"] <= r["assigned_s"] <= r["picked_up_s"] < r["delivered_s"] <= report["day_s"]
     assert first["requested_s"] == pytest.approx(1.0, abs=0.1)
     assert second["requested_s"] == pytest.approx(20.0, abs=0.1)
