@@ -46,10 +46,10 @@ CORNER_CLEARANCE_M = 0.1
 #: The entry lane is searched back from the corner in steps of this.
 CORNER_STEP_M = 0.05
 #: An arrival at a station with a dock (a delivery that does not dock) stops this far short of a
-#: robot sitting on the dock, body to body, and a fleet's straight pass keeps this far from one.
+#: robot sitting on the dock, body to body, and a fleet's manoeuvres pass this far from one.
 #: In a fleet the docks hold idle robots, and on carleton the point level with the centre was
 #: 0.04 m from one (UC from Steacie, Canal from Nicol) or inside it (Mackenzie/Minto from Nicol);
-#: the straight passes there went 0.04 m from one or through it.
+#: nine manoeuvres along those entry lanes passed as near, or through one.
 DOCKED_ROBOT_GAP_M = 0.3
 
 
