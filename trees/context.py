@@ -35,9 +35,9 @@ class TreeContext:
     slow_zone_m: float = 3.0  # slow down this far before a junction's square
     #: This robot's place in the order of giving way (``mailbot.config.give_way_rank``).
     give_way_rank: int = 0
-    #: Other robots share the tunnels (``[service] fleet``), so a dock may hold one: a straight
-    #: pass through a dock junction keeps clear of it (``trees.manoeuvres``). A robot alone passes
-    #: on its lane, as the single-robot benches measured.
+    #: Other robots share the tunnels (``[service] fleet``), so a dock may hold one: the manoeuvres
+    #: through a dock junction keep clear of it (``trees.manoeuvres``). A robot alone keeps its
+    #: lane, as the single-robot benches measured.
     fleet: bool = False
     #: Each dock's pose (x, y, facing), by junction: filled once from the map, by the rule the
     #: simulator places its docks by (:func:`mapping.geometry.dock_poses`).

@@ -21,9 +21,9 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, replace
-from itertools import pairwise
 
 import numpy as np
+from shapely.geometry import LineString, Point
 
 from mapping.geometry import on_dock
 from mapping.planner import Action, Leg
@@ -184,14 +184,13 @@ def _past_the_dock(
     dock = ctx.dock(junction)
     if dock is None:
         return points
-    docked = np.array(on_dock(dock)[:2])
+    docked = Point(on_dock(dock)[:2])
     reach = 2 * ctx.body_radius_m + DOCKED_ROBOT_GAP_M
     left = -_right(u_in)
     half = ctx.geometry.square_m(junction) / 2
 
     def clear(moved: np.ndarray) -> bool:
-        path = [start, *moved]
-        return all(_distance_to_segment(docked, a, b) >= reach for a, b in pairwise(path))
+        return bool(LineString([start, *moved]).distance(docked) >= reach)
 
     for step in np.arange(0.0, max(most_m, 0.0) + CORNER_STEP_M, CORNER_STEP_M):
         moved = points.copy()
@@ -208,12 +207,6 @@ def _past_the_dock(
 
 def _off_the_walls(ctx: TreeContext, points: np.ndarray) -> bool:
     return bool((ctx.geometry.free_clearances(points) >= ctx.body_radius_m + CORNER_CLEARANCE_M).all())
-
-
-def _distance_to_segment(point: np.ndarray, a: np.ndarray, b: np.ndarray) -> float:
-    ab = b - a
-    k = min(1.0, max(0.0, float(np.dot(point - a, ab) / max(float(np.dot(ab, ab)), 1e-12))))
-    return float(np.linalg.norm(a + k * ab - point))
 
 
 def _short_of_the_dock(ctx: TreeContext, junction: str, point: np.ndarray, u_in: np.ndarray) -> np.ndarray:

@@ -276,8 +276,8 @@ def run_shift(
                 member.close(clock.now())
             report = _report(db, plan, members, world, day_s=clock.now())
             report["wall_s"] = round(time.perf_counter() - wall0, 1)
-            # The figure to compare between runs: unlike wall time, it does not grow when other
-            # work shares the cores.
+            # The figure to compare between runs: other work on the cores stretches it far less
+            # than the wall time (docs/fleet.md).
             report["cpu_s"] = round(time.process_time() - cpu0, 1)
         finally:
             for jobs in stores:
